@@ -1,0 +1,1 @@
+//! cohort (see docs/ARCHITECTURE.md).

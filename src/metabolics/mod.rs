@@ -1,0 +1,1 @@
+//! metabolics (see docs/ARCHITECTURE.md).

@@ -1,0 +1,39 @@
+//! Musculoskeletal model: planar 7-segment, 9-DoF body with 16 Hill-type muscles
+//! and the paper's midsole contact, in implicit form f(x, ẋ, u) = 0
+//! (Dorschky et al. 2019, Eq. 3; van den Bogert et al. 2011; MODEL.md 3-7).
+
+pub mod params;
+
+pub use params::{ModelDefaults, ModelParams, MuscleParams, NCONTACT, NJOINT, NQ, NU, NX};
+
+/// Sparsity of the Jacobian of an implicit dynamics f(x, ẋ, u): (row, column)
+/// pairs of the structurally non-zero entries of ∂f/∂x, ∂f/∂ẋ and ∂f/∂u.
+/// The order of each list is the order of the value arrays filled by
+/// [`ImplicitDynamics::eval`]. Computed once per model shape.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DynPattern {
+    pub x: Vec<(usize, usize)>,
+    pub xdot: Vec<(usize, usize)>,
+    pub u: Vec<(usize, usize)>,
+}
+
+/// Jacobian values of f in [`DynPattern`] order.
+pub struct DynJacobian<'a> {
+    pub x: &'a mut [f64],
+    pub xdot: &'a mut [f64],
+    pub u: &'a mut [f64],
+}
+
+/// An implicit dynamical system f(x, ẋ, u) = 0 with a known sparse Jacobian.
+/// The optimal control layer (`ocp`) is written against this trait only.
+/// Implementations must not allocate on the heap in `eval`.
+pub trait ImplicitDynamics: Send + Sync {
+    /// Number of states (= number of residuals).
+    fn nx(&self) -> usize;
+    /// Number of controls.
+    fn nu(&self) -> usize;
+    /// Structural sparsity of the Jacobian blocks.
+    fn pattern(&self) -> &DynPattern;
+    /// Evaluate the residuals into `f` (length nx) and, when given, the Jacobian values.
+    fn eval(&self, x: &[f64], xdot: &[f64], u: &[f64], f: &mut [f64], jac: Option<DynJacobian<'_>>);
+}

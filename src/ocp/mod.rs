@@ -1,0 +1,1 @@
+//! ocp (see docs/ARCHITECTURE.md).

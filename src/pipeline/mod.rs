@@ -1,0 +1,1 @@
+//! Pipeline infrastructure: study config, content keys, artifact store, stage runner, audit.

@@ -1,0 +1,1 @@
+//! The study's stages, registered with the pipeline runner in data-flow order.
