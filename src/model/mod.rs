@@ -3,6 +3,7 @@
 //! (Dorschky et al. 2019, Eq. 3; van den Bogert et al. 2011; MODEL.md 3-7).
 
 pub mod params;
+pub mod symmetry;
 
 pub use params::{ModelDefaults, ModelParams, MuscleParams, NCONTACT, NJOINT, NQ, NU, NX};
 
@@ -36,4 +37,12 @@ pub trait ImplicitDynamics: Send + Sync {
     fn pattern(&self) -> &DynPattern;
     /// Evaluate the residuals into `f` (length nx) and, when given, the Jacobian values.
     fn eval(&self, x: &[f64], xdot: &[f64], u: &[f64], f: &mut [f64], jac: Option<DynJacobian<'_>>);
+    /// Number of auxiliary outputs that objectives track. For the gait model these are
+    /// the ground reaction forces in body weights: [GRF_x_r, GRF_y_r, GRF_x_l, GRF_y_l].
+    fn n_outputs(&self) -> usize {
+        0
+    }
+    /// The auxiliary outputs y(x) and, when given, ∂y/∂x dense row-major (n_outputs × nx).
+    /// They depend on the state only (not on ẋ or u).
+    fn outputs_at(&self, _x: &[f64], _y: &mut [f64], _dydx: Option<&mut [f64]>) {}
 }

@@ -1,0 +1,80 @@
+//! Left/right mirror operators Π_x and Π_u (MODEL.md 3.7), used by the
+//! periodicity constraint (P Eq. 6) and for mirrored data.
+
+use super::params::{NU, NX};
+
+/// π of MODEL.md 3.7: `(Π_x x)_k = x[STATE_MIRROR[k]]`. An involution; fixes
+/// the first three coordinates (pelvis_tx, pelvis_ty, pelvis_tilt) and their velocities.
+pub const STATE_MIRROR: [usize; NX] = {
+    let mut p = [0usize; NX];
+    let mut k = 0;
+    while k < NX {
+        p[k] = k;
+        k += 1;
+    }
+    // q and q̇ blocks: 3↔6, 4↔7, 5↔8 and 12↔15, 13↔16, 14↔17
+    let mut j = 0;
+    while j < 3 {
+        p[3 + j] = 6 + j;
+        p[6 + j] = 3 + j;
+        p[12 + j] = 15 + j;
+        p[15 + j] = 12 + j;
+        j += 1;
+    }
+    // CE lengths 18+m ↔ 26+m and activations 34+m ↔ 42+m
+    let mut m = 0;
+    while m < 8 {
+        p[18 + m] = 26 + m;
+        p[26 + m] = 18 + m;
+        p[34 + m] = 42 + m;
+        p[42 + m] = 34 + m;
+        m += 1;
+    }
+    p
+};
+
+/// Π_u: u_m ↔ u_{m+8}.
+pub const CONTROL_MIRROR: [usize; NU] = {
+    let mut p = [0usize; NU];
+    let mut m = 0;
+    while m < 8 {
+        p[m] = m + 8;
+        p[m + 8] = m;
+        m += 1;
+    }
+    p
+};
+
+/// Index of `pelvis_tx`, the state translated by v·T in the periodicity condition.
+pub const TRANSLATED_STATE: usize = 0;
+
+/// Π_x x.
+pub fn mirror_state(x: &[f64]) -> [f64; NX] {
+    std::array::from_fn(|k| x[STATE_MIRROR[k]])
+}
+
+/// Π_u u.
+pub fn mirror_controls(u: &[f64]) -> [f64; NU] {
+    std::array::from_fn(|k| u[CONTROL_MIRROR[k]])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mirrors_are_involutions_fixing_pelvis_tx() {
+        for k in 0..NX {
+            assert_eq!(STATE_MIRROR[STATE_MIRROR[k]], k);
+        }
+        for k in 0..NU {
+            assert_eq!(CONTROL_MIRROR[CONTROL_MIRROR[k]], k);
+            assert_ne!(CONTROL_MIRROR[k], k);
+        }
+        assert_eq!(STATE_MIRROR[TRANSLATED_STATE], TRANSLATED_STATE);
+        assert_eq!(STATE_MIRROR[4], 7);
+        assert_eq!(STATE_MIRROR[13], 16);
+        assert_eq!(STATE_MIRROR[20], 28);
+        assert_eq!(STATE_MIRROR[49], 41);
+    }
+}
