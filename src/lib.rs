@@ -4,6 +4,7 @@
 //! ingest → fit contact → tracking/cohort → solve → metabolics → statistics → report.
 //! Modules follow the data flow; see `docs/ARCHITECTURE.md`.
 
+pub mod app;
 pub mod cohort;
 pub mod contact;
 pub mod ingest;

@@ -1,0 +1,68 @@
+//! Command implementations behind the `midsole` binary (the binary only parses
+//! arguments). Each returns what it printed so tests can call it.
+
+use crate::pipeline::{Store, audit};
+use crate::stages;
+use anyhow::{Context, Result};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+/// `midsole run`: run a stage and what it needs; returns the summary line.
+pub fn run(study_file: &Path, stage: Option<&str>, force: bool) -> Result<String> {
+    let (study, _) = stages::load_study(study_file)?;
+    let reg = stages::registry();
+    if let Some(s) = stage {
+        reg.get(s)?;
+    }
+    let summary = reg.run(&study, stage, force)?;
+    Ok(summary.line())
+}
+
+/// `midsole status`.
+pub fn status(study_file: &Path, json: bool) -> Result<String> {
+    let (study, _) = stages::load_study(study_file)?;
+    let st = stages::registry().status(&study)?;
+    if json {
+        return Ok(serde_json::to_string_pretty(&st)?);
+    }
+    let mut s = format!("{:<16} {:<66} {:<8} {:>8} {:>9}\n", "stage", "key", "state", "rows", "seconds");
+    for x in st {
+        let rows = x.rows.map(|r| r.to_string()).unwrap_or_else(|| "-".into());
+        let secs = x.seconds.map(|r| format!("{r:.2}")).unwrap_or_else(|| "-".into());
+        s += &format!("{:<16} {:<66} {:<8} {:>8} {:>9}\n", x.stage, x.key, x.state, rows, secs);
+    }
+    Ok(s.trim_end().to_string())
+}
+
+/// `midsole audit`.
+pub fn audit(store_dir: &Path, key_or_path: &str, json: bool) -> Result<String> {
+    let store = Store::open(store_dir)?;
+    let dir = audit::resolve(&store, key_or_path)?;
+    let nodes = audit::lineage(&store, &dir)?;
+    if json { Ok(serde_json::to_string_pretty(&nodes)?) } else { Ok(audit::render(&nodes).trim_end().to_string()) }
+}
+
+/// `midsole clean --unreferenced`: keep what any study in `studies_dir` refers to.
+pub fn clean_unreferenced(studies_dir: &Path, store_override: Option<&Path>, dry_run: bool) -> Result<String> {
+    let mut keep: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut store_dir = store_override.map(Path::to_path_buf);
+    let mut files: Vec<_> = std::fs::read_dir(studies_dir)
+        .with_context(|| format!("cannot list {}", studies_dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    let reg = stages::registry();
+    for f in &files {
+        let (study, _) = stages::load_study(f)?;
+        store_dir.get_or_insert_with(|| study.store_dir.clone());
+        for p in reg.plan(&study)? {
+            keep.entry(p.stage.to_string()).or_default().insert(p.key);
+        }
+    }
+    let store_dir = store_dir.ok_or_else(|| anyhow::anyhow!("no study files in {}", studies_dir.display()))?;
+    let store = Store::open(&store_dir)?;
+    let removed = audit::clean_unreferenced(&store, &keep, dry_run)?;
+    let verb = if dry_run { "would remove" } else { "removed" };
+    Ok(format!("{verb} {} unreferenced artifacts from {}", removed.len(), store_dir.display()))
+}

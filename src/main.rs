@@ -1,0 +1,80 @@
+//! The `midsole` command line: parses arguments and calls `midsole::app`.
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "midsole",
+    version,
+    about = "Virtual running-shoe studies: predictive simulation of midsole effects on the energy cost of running"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a stage and whatever it needs (all stages by default).
+    Run {
+        #[arg(long, default_value = "pipeline/study.toml")]
+        study: PathBuf,
+        #[arg(long)]
+        stage: Option<String>,
+        /// Rebuild the named stage (all stages without --stage) even if cached.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Show each stage's key and whether its artifact is fresh, stale or missing.
+    Status {
+        #[arg(long, default_value = "pipeline/study.toml")]
+        study: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Lineage of an artifact back to raw files, with hashes and configs.
+    Audit {
+        /// A content key (or unique prefix) or a path inside an artifact.
+        key_or_path: String,
+        /// Artifact store to search.
+        #[arg(long, default_value = "artifacts")]
+        store: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Remove artifacts that no study in pipeline/ refers to.
+    Clean {
+        #[arg(long, required = true)]
+        unreferenced: bool,
+        #[arg(long, default_value = "pipeline")]
+        studies: PathBuf,
+        #[arg(long)]
+        store: Option<PathBuf>,
+        #[arg(long)]
+        dry_run: bool,
+    },
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let out = match cli.cmd {
+        Cmd::Run { study, stage, force } => midsole::app::run(&study, stage.as_deref(), force),
+        Cmd::Status { study, json } => midsole::app::status(&study, json),
+        Cmd::Audit { key_or_path, store, json } => midsole::app::audit(&store, &key_or_path, json),
+        Cmd::Clean { unreferenced: _, studies, store, dry_run } => {
+            midsole::app::clean_unreferenced(&studies, store.as_deref(), dry_run)
+        }
+    };
+    match out {
+        Ok(s) => {
+            if !s.is_empty() {
+                println!("{s}");
+            }
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}

@@ -1,0 +1,362 @@
+//! Stages, their content keys and the runner that executes a study's DAG.
+//!
+//! Content key of a stage artifact = SHA-256 of the canonical JSON of
+//! `{stage, version, config, inputs: {stage: key}, raw: [{label, sha256}]}`.
+//! `config` is the stage's own section minus keys that only say *where* raw
+//! files are (`Stage::location_keys`), because those files enter by content.
+//! Per-item artifacts (`RunCtx::cached_item`) are keyed the same way from the
+//! item's own description, so adding one runner only builds what is new.
+
+use super::hash::{content_key, sha256_file};
+use super::store::{Artifact, Builder, RawFile, Spec, Store};
+use super::study::Study;
+use anyhow::{Context, Result, anyhow, bail};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::PathBuf;
+
+/// A raw input file: a logical label and where it is read from.
+#[derive(Debug, Clone)]
+pub struct RawInput {
+    pub label: String,
+    pub path: PathBuf,
+}
+
+/// One step of the pipeline. Implementations are pure functions of their
+/// config section, their input artifacts, their raw files and their code
+/// version (bump `version` whenever the output for the same inputs changes).
+pub trait Stage: Send + Sync {
+    fn name(&self) -> &'static str;
+    fn version(&self) -> &'static str;
+    /// Upstream stages whose artifacts this stage reads.
+    fn inputs(&self) -> &'static [&'static str];
+    /// Keys of the config section that only locate raw files; excluded from the key.
+    fn location_keys(&self) -> &'static [&'static str] {
+        &[]
+    }
+    /// Raw files read by the stage, hashed by content. Errors name the study key.
+    fn raw_inputs(&self, _study: &Study) -> Result<Vec<RawInput>> {
+        Ok(vec![])
+    }
+    /// Build the artifact.
+    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()>;
+}
+
+/// Everything a stage's key is made of, computed without running anything.
+#[derive(Debug, Clone)]
+pub struct Planned {
+    pub stage: &'static str,
+    pub key: String,
+    pub spec: Spec,
+    raw_paths: Vec<PathBuf>,
+}
+
+/// The ordered list of stages of a study.
+pub struct Registry {
+    stages: Vec<Box<dyn Stage>>,
+}
+
+/// Outcome of a run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunSummary {
+    pub ran: Vec<String>,
+    pub reused: Vec<String>,
+    pub items_ran: usize,
+    pub items_reused: usize,
+}
+
+impl RunSummary {
+    pub fn line(&self) -> String {
+        format!("ran {}, reused {}", self.ran.len(), self.reused.len())
+    }
+}
+
+/// Per-stage state reported by `midsole status`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct StageStatus {
+    pub stage: String,
+    pub key: String,
+    /// `fresh` (artifact for the current key exists and verifies), `stale` (only
+    /// artifacts for other keys exist) or `missing`.
+    pub state: String,
+    pub rows: Option<u64>,
+    pub seconds: Option<f64>,
+}
+
+/// Context handed to `Stage::run`.
+pub struct RunCtx<'a> {
+    pub study: &'a Study,
+    pub store: &'a Store,
+    pub stage: &'static str,
+    pub version: &'static str,
+    /// The stage's full config section (including location keys).
+    pub config: &'a serde_json::Value,
+    inputs: BTreeMap<String, Artifact>,
+    raw: Vec<(RawFile, PathBuf)>,
+    pub out: Builder,
+    items: BTreeMap<String, String>,
+    notes: BTreeMap<String, serde_json::Value>,
+    pub items_ran: usize,
+    pub items_reused: usize,
+}
+
+impl<'a> RunCtx<'a> {
+    /// The verified artifact of an upstream stage.
+    pub fn input(&self, stage: &str) -> Result<&Artifact> {
+        self.inputs.get(stage).ok_or_else(|| anyhow!("stage `{}` did not declare input `{stage}`", self.stage))
+    }
+
+    /// The stage's config section as a typed value.
+    pub fn config<T: DeserializeOwned>(&self) -> Result<T> {
+        serde_json::from_value(self.config.clone())
+            .with_context(|| format!("{}: section [{}]", self.study.file.display(), self.stage))
+    }
+
+    /// Path of a raw input by label.
+    pub fn raw_path(&self, label: &str) -> Result<&std::path::Path> {
+        self.raw
+            .iter()
+            .find(|(r, _)| r.label == label)
+            .map(|(_, p)| p.as_path())
+            .ok_or_else(|| anyhow!("stage `{}` has no raw input `{label}`", self.stage))
+    }
+
+    /// All raw inputs (label, path) in declaration order.
+    pub fn raw_files(&self) -> impl Iterator<Item = (&str, &std::path::Path)> {
+        self.raw.iter().map(|(r, p)| (r.label.as_str(), p.as_path()))
+    }
+
+    /// Record a fact in the manifest.
+    pub fn note(&mut self, key: &str, value: impl Serialize) {
+        self.notes.insert(key.to_string(), serde_json::to_value(value).unwrap_or(serde_json::Value::Null));
+    }
+
+    /// Record that this artifact was assembled from an item artifact.
+    pub fn record_item(&mut self, id: &str, key: &str) {
+        self.items.insert(id.to_string(), key.to_string());
+    }
+
+    /// Per-item caching: return the item artifact for `(id, description)`,
+    /// building it with `build` only when no valid one exists.
+    pub fn cached_item(
+        &mut self,
+        id: &str,
+        description: &serde_json::Value,
+        inputs: BTreeMap<String, String>,
+        build: impl FnOnce(&mut Builder) -> Result<BTreeMap<String, serde_json::Value>>,
+    ) -> Result<Artifact> {
+        let (a, built) = cached_item(self.store, self.stage, self.version, id, description, inputs, build)?;
+        if built {
+            self.items_ran += 1
+        } else {
+            self.items_reused += 1
+        }
+        self.record_item(id, &a.manifest.key);
+        Ok(a)
+    }
+}
+
+/// Key of an item artifact.
+pub fn item_key(stage: &str, version: &str, id: &str, description: &serde_json::Value) -> Result<String> {
+    content_key(&serde_json::json!({"stage": stage, "version": version, "item": id, "config": description}))
+}
+
+/// Per-item caching usable outside a `RunCtx` (e.g. in worker processes).
+/// Returns the artifact and whether it was built now.
+pub fn cached_item(
+    store: &Store,
+    stage: &str,
+    version: &str,
+    id: &str,
+    description: &serde_json::Value,
+    inputs: BTreeMap<String, String>,
+    build: impl FnOnce(&mut Builder) -> Result<BTreeMap<String, serde_json::Value>>,
+) -> Result<(Artifact, bool)> {
+    let key = item_key(stage, version, id, description)?;
+    if let Some(a) = store.lookup(stage, true, &key)? {
+        return Ok((a, false));
+    }
+    let mut b = store.begin(stage, true)?;
+    let notes = match build(&mut b) {
+        Ok(n) => n,
+        Err(e) => {
+            store.abort(b);
+            return Err(e);
+        }
+    };
+    let spec = Spec {
+        stage: stage.to_string(),
+        item: Some(id.to_string()),
+        key,
+        version: version.to_string(),
+        config: description.clone(),
+        inputs,
+        raw_files: vec![],
+    };
+    Ok((store.commit(b, spec, BTreeMap::new(), notes)?, true))
+}
+
+fn strip_keys(config: &serde_json::Value, keys: &[&str]) -> serde_json::Value {
+    match config {
+        serde_json::Value::Object(m) => serde_json::Value::Object(
+            m.iter().filter(|(k, _)| !keys.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect(),
+        ),
+        v => v.clone(),
+    }
+}
+
+impl Registry {
+    pub fn new(stages: Vec<Box<dyn Stage>>) -> Result<Registry> {
+        let mut seen = BTreeSet::new();
+        for s in &stages {
+            for i in s.inputs() {
+                if !seen.contains(i) {
+                    bail!("stage `{}` reads `{i}`, which is not registered before it", s.name());
+                }
+            }
+            if !seen.insert(s.name()) {
+                bail!("stage `{}` registered twice", s.name());
+            }
+        }
+        Ok(Registry { stages })
+    }
+
+    pub fn names(&self) -> Vec<&'static str> {
+        self.stages.iter().map(|s| s.name()).collect()
+    }
+
+    pub fn get(&self, name: &str) -> Result<&dyn Stage> {
+        self.stages
+            .iter()
+            .find(|s| s.name() == name)
+            .map(|b| b.as_ref())
+            .ok_or_else(|| anyhow!("unknown stage `{name}` (stages: {})", self.names().join(", ")))
+    }
+
+    /// The stage and all its ancestors, in registration (topological) order.
+    pub fn closure(&self, target: Option<&str>) -> Result<Vec<&'static str>> {
+        let Some(t) = target else { return Ok(self.names()) };
+        let mut need: BTreeSet<&'static str> = BTreeSet::new();
+        let mut stack = vec![self.get(t)?.name()];
+        while let Some(n) = stack.pop() {
+            if need.insert(n) {
+                stack.extend(self.get(n)?.inputs().iter().copied());
+            }
+        }
+        Ok(self.names().into_iter().filter(|n| need.contains(n)).collect())
+    }
+
+    /// Compute the keys of every stage (all raw files hashed, nothing run, nothing written).
+    pub fn plan(&self, study: &Study) -> Result<Vec<Planned>> {
+        let mut keys: BTreeMap<&'static str, String> = BTreeMap::new();
+        let mut out = Vec::new();
+        for s in &self.stages {
+            let section = study.section(s.name());
+            let config = strip_keys(section, s.location_keys());
+            let mut raw_files = Vec::new();
+            let mut raw_paths = Vec::new();
+            for r in s.raw_inputs(study)? {
+                let sha =
+                    sha256_file(&r.path).with_context(|| format!("stage `{}`: raw input `{}`", s.name(), r.label))?;
+                raw_files.push(RawFile { label: r.label, path: r.path.display().to_string(), sha256: sha });
+                raw_paths.push(r.path);
+            }
+            let inputs: BTreeMap<String, String> =
+                s.inputs().iter().map(|i| (i.to_string(), keys[i].clone())).collect();
+            let raw_id: Vec<_> =
+                raw_files.iter().map(|r| serde_json::json!({"label": r.label, "sha256": r.sha256})).collect();
+            let key = content_key(&serde_json::json!({
+                "stage": s.name(), "version": s.version(), "config": config, "inputs": inputs, "raw": raw_id,
+            }))?;
+            keys.insert(s.name(), key.clone());
+            out.push(Planned {
+                stage: s.name(),
+                key: key.clone(),
+                spec: Spec {
+                    stage: s.name().to_string(),
+                    item: None,
+                    key,
+                    version: s.version().to_string(),
+                    config,
+                    inputs,
+                    raw_files,
+                },
+                raw_paths,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Run `target` (or every stage) and whatever it needs. `force` rebuilds the
+    /// target stage (all stages when no target is given) even if cached.
+    pub fn run(&self, study: &Study, target: Option<&str>, force: bool) -> Result<RunSummary> {
+        let plan = self.plan(study)?;
+        let needed = self.closure(target)?;
+        let store = Store::open(&study.store_dir)?;
+        let mut built: BTreeMap<&'static str, Artifact> = BTreeMap::new();
+        let mut summary = RunSummary::default();
+        for p in plan.iter().filter(|p| needed.contains(&p.stage)) {
+            let stage = self.get(p.stage)?;
+            let forced = force && target.is_none_or(|t| t == p.stage);
+            if !forced && let Some(a) = store.lookup(p.stage, false, &p.key)? {
+                summary.reused.push(p.stage.to_string());
+                built.insert(p.stage, a);
+                continue;
+            }
+            eprintln!("running {} ({})", p.stage, &p.key[..12]);
+            let inputs: BTreeMap<String, Artifact> =
+                stage.inputs().iter().map(|i| (i.to_string(), built[i].clone())).collect();
+            let mut ctx = RunCtx {
+                study,
+                store: &store,
+                stage: p.stage,
+                version: stage.version(),
+                config: study.section(p.stage),
+                inputs,
+                raw: p.spec.raw_files.iter().cloned().zip(p.raw_paths.iter().cloned()).collect(),
+                out: store.begin(p.stage, false)?,
+                items: BTreeMap::new(),
+                notes: BTreeMap::new(),
+                items_ran: 0,
+                items_reused: 0,
+            };
+            if let Err(e) = stage.run(&mut ctx) {
+                store.abort(ctx.out);
+                return Err(e.context(format!("stage `{}` failed", p.stage)));
+            }
+            summary.items_ran += ctx.items_ran;
+            summary.items_reused += ctx.items_reused;
+            let RunCtx { out, items, notes, .. } = ctx;
+            if forced {
+                // A forced rebuild replaces the existing artifact of this key.
+                let dir = store.dir(p.stage, false, &p.key);
+                if dir.exists() {
+                    let trash = store.root().join(".trash");
+                    std::fs::create_dir_all(&trash)?;
+                    let _ = std::fs::rename(&dir, trash.join(format!("{}-forced-{}", p.key, std::process::id())));
+                }
+            }
+            let a = store.commit(out, p.spec.clone(), items, notes)?;
+            summary.ran.push(p.stage.to_string());
+            built.insert(p.stage, a);
+        }
+        Ok(summary)
+    }
+
+    /// Per-stage status of a study.
+    pub fn status(&self, study: &Study) -> Result<Vec<StageStatus>> {
+        let plan = self.plan(study)?;
+        let store = Store::open(&study.store_dir)?;
+        let mut v = Vec::new();
+        for p in plan {
+            let (state, rows, seconds) = match store.lookup(p.stage, false, &p.key)? {
+                Some(a) => ("fresh", Some(a.manifest.rows()), Some(a.manifest.wall_seconds)),
+                None if !store.keys(p.stage).is_empty() => ("stale", None, None),
+                None => ("missing", None, None),
+            };
+            v.push(StageStatus { stage: p.stage.to_string(), key: p.key, state: state.to_string(), rows, seconds });
+        }
+        Ok(v)
+    }
+}

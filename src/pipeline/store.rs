@@ -1,0 +1,455 @@
+//! The content-addressed artifact store.
+//!
+//! Layout: `<root>/<stage>/<key>/` for stage artifacts and
+//! `<root>/<stage>/items/<key>/` for per-item artifacts (e.g. one solved
+//! optimal control problem). Each holds output files plus `manifest.json`.
+//!
+//! Safety: an artifact is built in a temporary directory next to its final
+//! place, every file is fsynced, the manifest is written last, and the
+//! directory is renamed into place (atomic on POSIX). Two processes building the
+//! same key both succeed: the loser finds a valid artifact and discards its own.
+//! On lookup every output file is re-hashed; a truncated or altered artifact is
+//! moved to `<root>/.trash/` with a warning and rebuilt by the caller.
+
+use super::hash::{sha256_file, sha256_hex};
+use super::table::Table;
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// One output file of an artifact.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OutputFile {
+    pub file: String,
+    pub sha256: String,
+    pub bytes: u64,
+    /// Row count for tables, absent for other files.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub rows: Option<u64>,
+}
+
+/// A raw input file (outside the store), hashed by content.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RawFile {
+    /// Logical name (relative to the folder the stage reads from).
+    pub label: String,
+    /// Where it was read from at build time (informational, not part of the key).
+    pub path: String,
+    pub sha256: String,
+}
+
+/// `manifest.json`: how an artifact was made.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub stage: String,
+    /// `None` for stage artifacts, the item id for per-item artifacts.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub item: Option<String>,
+    pub key: String,
+    pub version: String,
+    /// Exactly what was hashed into `key` (besides the inputs below).
+    pub config: serde_json::Value,
+    /// Upstream stage artifacts: stage name → key.
+    pub inputs: BTreeMap<String, String>,
+    /// Per-item artifacts this artifact was assembled from: item id → key.
+    #[serde(default)]
+    pub items: BTreeMap<String, String>,
+    pub raw_files: Vec<RawFile>,
+    pub crate_version: String,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub git_commit: Option<String>,
+    pub started_at: String,
+    pub wall_seconds: f64,
+    pub outputs: Vec<OutputFile>,
+    /// Free-form facts the stage wants recorded (counts, statuses, …).
+    #[serde(default)]
+    pub notes: BTreeMap<String, serde_json::Value>,
+}
+
+impl Manifest {
+    pub fn rows(&self) -> u64 {
+        self.outputs.iter().filter_map(|o| o.rows).sum()
+    }
+}
+
+/// A verified artifact on disk.
+#[derive(Debug, Clone)]
+pub struct Artifact {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+}
+
+impl Artifact {
+    pub fn path(&self, file: &str) -> PathBuf {
+        self.dir.join(file)
+    }
+    /// Read the table `<name>.parquet` of this artifact.
+    pub fn table(&self, name: &str) -> Result<Table> {
+        let file = format!("{name}.parquet");
+        anyhow::ensure!(
+            self.manifest.outputs.iter().any(|o| o.file == file),
+            "artifact {}/{} has no table `{name}`",
+            self.manifest.stage,
+            self.manifest.key
+        );
+        Table::read_parquet(&self.dir.join(file))
+    }
+    /// Deserialize the JSON file `<name>.json` of this artifact.
+    pub fn json<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<T> {
+        let p = self.dir.join(format!("{name}.json"));
+        let text = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{} is not valid", p.display()))
+    }
+}
+
+/// Files being assembled for a new artifact (in a temporary directory).
+pub struct Builder {
+    tmp: PathBuf,
+    outputs: Vec<OutputFile>,
+    started: Instant,
+    started_at: String,
+}
+
+impl Builder {
+    /// Write bytes as an output file (fsynced).
+    pub fn write_bytes(&mut self, file: &str, bytes: &[u8], rows: Option<u64>) -> Result<()> {
+        anyhow::ensure!(!file.contains('/') && file != "manifest.json", "invalid output file name `{file}`");
+        anyhow::ensure!(!self.outputs.iter().any(|o| o.file == file), "output `{file}` written twice");
+        write_synced(&self.tmp.join(file), bytes)?;
+        self.outputs.push(OutputFile {
+            file: file.to_string(),
+            sha256: sha256_hex(bytes),
+            bytes: bytes.len() as u64,
+            rows,
+        });
+        Ok(())
+    }
+
+    /// Write a table as `<name>.parquet`.
+    pub fn write_table(&mut self, name: &str, table: &Table) -> Result<()> {
+        let bytes = table.to_parquet_bytes()?;
+        self.write_bytes(&format!("{name}.parquet"), &bytes, Some(table.n_rows() as u64))
+    }
+
+    /// Write a serializable value as pretty `<name>.json`.
+    pub fn write_json<T: Serialize>(&mut self, name: &str, value: &T) -> Result<()> {
+        let mut bytes = serde_json::to_vec_pretty(value)?;
+        bytes.push(b'\n');
+        self.write_bytes(&format!("{name}.json"), &bytes, None)
+    }
+
+    pub fn tmp_dir(&self) -> &Path {
+        &self.tmp
+    }
+}
+
+/// Identity of an artifact to build: everything that goes into the manifest
+/// except the outputs and timings.
+#[derive(Debug, Clone)]
+pub struct Spec {
+    pub stage: String,
+    pub item: Option<String>,
+    pub key: String,
+    pub version: String,
+    pub config: serde_json::Value,
+    pub inputs: BTreeMap<String, String>,
+    pub raw_files: Vec<RawFile>,
+}
+
+/// The artifact store rooted at a directory.
+pub struct Store {
+    root: PathBuf,
+    /// Directories verified by this process (hashing once per run is enough).
+    verified: Mutex<BTreeMap<PathBuf, Manifest>>,
+}
+
+fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut f = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    f.write_all(bytes).with_context(|| format!("cannot write {}", path.display()))?;
+    f.sync_all().with_context(|| format!("cannot sync {}", path.display()))?;
+    Ok(())
+}
+
+fn sync_dir(dir: &Path) {
+    // Persist the rename itself; failure to open a directory for sync is not fatal
+    // on filesystems that do not support it.
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+fn unique_suffix() -> String {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
+    format!("{}-{}-{}", std::process::id(), t, n)
+}
+
+/// Current git commit of the working directory, if any (recorded, never hashed).
+pub fn git_commit() -> Option<String> {
+    static COMMIT: std::sync::OnceLock<Option<String>> = std::sync::OnceLock::new();
+    COMMIT
+        .get_or_init(|| {
+            let out = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output().ok()?;
+            out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+        })
+        .clone()
+}
+
+impl Store {
+    pub fn open(root: impl Into<PathBuf>) -> Result<Store> {
+        let root = root.into();
+        std::fs::create_dir_all(&root).with_context(|| format!("cannot create artifact store {}", root.display()))?;
+        Ok(Store { root, verified: Mutex::new(BTreeMap::new()) })
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// Directory of an artifact (whether or not it exists).
+    pub fn dir(&self, stage: &str, item: bool, key: &str) -> PathBuf {
+        if item { self.root.join(stage).join("items").join(key) } else { self.root.join(stage).join(key) }
+    }
+
+    /// Look an artifact up and verify every output hash. A corrupt artifact is
+    /// moved to the trash with a warning and reported as absent.
+    pub fn lookup(&self, stage: &str, item: bool, key: &str) -> Result<Option<Artifact>> {
+        let dir = self.dir(stage, item, key);
+        if !dir.exists() {
+            return Ok(None);
+        }
+        match self.verify(&dir) {
+            Ok(manifest) if manifest.key == key && manifest.stage == stage => Ok(Some(Artifact { dir, manifest })),
+            Ok(_) => {
+                self.discard_corrupt(&dir, "manifest names another stage or key")?;
+                Ok(None)
+            }
+            Err(e) => {
+                self.discard_corrupt(&dir, &format!("{e:#}"))?;
+                Ok(None)
+            }
+        }
+    }
+
+    /// Verify an artifact directory: parse its manifest and re-hash every output.
+    pub fn verify(&self, dir: &Path) -> Result<Manifest> {
+        if let Some(m) = self.verified.lock().unwrap().get(dir) {
+            return Ok(m.clone());
+        }
+        let mpath = dir.join("manifest.json");
+        let text = std::fs::read_to_string(&mpath).with_context(|| format!("missing {}", mpath.display()))?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).with_context(|| format!("unreadable manifest {}", mpath.display()))?;
+        for o in &manifest.outputs {
+            let p = dir.join(&o.file);
+            let h = sha256_file(&p).with_context(|| format!("output {} missing", o.file))?;
+            if h != o.sha256 {
+                bail!("output {} does not match its hash (altered or truncated)", o.file);
+            }
+        }
+        self.verified.lock().unwrap().insert(dir.to_path_buf(), manifest.clone());
+        Ok(manifest)
+    }
+
+    fn discard_corrupt(&self, dir: &Path, why: &str) -> Result<()> {
+        eprintln!("warning: artifact {} is corrupt ({why}); it will be rebuilt", dir.display());
+        self.verified.lock().unwrap().remove(dir);
+        let trash = self.root.join(".trash");
+        std::fs::create_dir_all(&trash)?;
+        let name = format!("{}-{}", dir.file_name().unwrap_or_default().to_string_lossy(), unique_suffix());
+        match std::fs::rename(dir, trash.join(name)) {
+            Ok(()) => Ok(()),
+            // Another process already moved (or replaced) it.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+            Err(e) => Err(e).with_context(|| format!("cannot move corrupt artifact {}", dir.display())),
+        }
+    }
+
+    /// Start building an artifact in a fresh temporary directory.
+    pub fn begin(&self, stage: &str, item: bool) -> Result<Builder> {
+        let parent = if item { self.root.join(stage).join("items") } else { self.root.join(stage) };
+        std::fs::create_dir_all(&parent).with_context(|| format!("cannot create {}", parent.display()))?;
+        let tmp = parent.join(format!(".tmp-{}", unique_suffix()));
+        std::fs::create_dir(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        Ok(Builder {
+            tmp,
+            outputs: vec![],
+            started: Instant::now(),
+            started_at: chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Secs, true),
+        })
+    }
+
+    /// Finish an artifact: write its manifest and move it into place atomically.
+    pub fn commit(
+        &self,
+        b: Builder,
+        spec: Spec,
+        items: BTreeMap<String, String>,
+        notes: BTreeMap<String, serde_json::Value>,
+    ) -> Result<Artifact> {
+        let manifest = Manifest {
+            stage: spec.stage.clone(),
+            item: spec.item.clone(),
+            key: spec.key.clone(),
+            version: spec.version,
+            config: spec.config,
+            inputs: spec.inputs,
+            items,
+            raw_files: spec.raw_files,
+            crate_version: env!("CARGO_PKG_VERSION").to_string(),
+            git_commit: git_commit(),
+            started_at: b.started_at.clone(),
+            wall_seconds: b.started.elapsed().as_secs_f64(),
+            outputs: b.outputs.clone(),
+            notes,
+        };
+        let mut bytes = serde_json::to_vec_pretty(&manifest)?;
+        bytes.push(b'\n');
+        write_synced(&b.tmp.join("manifest.json"), &bytes)?;
+        sync_dir(&b.tmp);
+        let dest = self.dir(&spec.stage, spec.item.is_some(), &spec.key);
+        for _attempt in 0..3 {
+            match std::fs::rename(&b.tmp, &dest) {
+                Ok(()) => {
+                    sync_dir(dest.parent().unwrap());
+                    self.verified.lock().unwrap().insert(dest.clone(), manifest.clone());
+                    return Ok(Artifact { dir: dest, manifest });
+                }
+                Err(_) if dest.exists() => {
+                    // Someone else produced this key concurrently: keep theirs if valid.
+                    if let Some(a) = self.lookup(&spec.stage, spec.item.is_some(), &spec.key)? {
+                        let _ = std::fs::remove_dir_all(&b.tmp);
+                        return Ok(a);
+                    }
+                    // theirs was corrupt and has been moved away: retry the rename.
+                }
+                Err(e) => {
+                    let _ = std::fs::remove_dir_all(&b.tmp);
+                    return Err(e).with_context(|| format!("cannot move artifact into {}", dest.display()));
+                }
+            }
+        }
+        bail!("could not place artifact {}", dest.display())
+    }
+
+    /// Abandon a build (its temporary directory is removed).
+    pub fn abort(&self, b: Builder) {
+        let _ = std::fs::remove_dir_all(&b.tmp);
+    }
+
+    /// Keys present on disk for a stage (stage artifacts only).
+    pub fn keys(&self, stage: &str) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(self.root.join(stage))
+            .map(|rd| {
+                rd.filter_map(|e| e.ok())
+                    .filter(|e| e.path().is_dir())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| !n.starts_with('.') && n != "items")
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.sort();
+        v
+    }
+
+    /// Item keys present on disk for a stage.
+    pub fn item_keys(&self, stage: &str) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(self.root.join(stage).join("items"))
+            .map(|rd| {
+                rd.filter_map(|e| e.ok())
+                    .filter(|e| e.path().is_dir())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| !n.starts_with('.'))
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.sort();
+        v
+    }
+
+    /// Stage names present in the store.
+    pub fn stages(&self) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(&self.root)
+            .map(|rd| {
+                rd.filter_map(|e| e.ok())
+                    .filter(|e| e.path().is_dir())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| !n.starts_with('.'))
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.sort();
+        v
+    }
+
+    /// Find an artifact by key (stage or item) anywhere in the store.
+    pub fn find_key(&self, key: &str) -> Result<Option<Artifact>> {
+        for stage in self.stages() {
+            for item in [false, true] {
+                if self.dir(&stage, item, key).is_dir() {
+                    return self.lookup(&stage, item, key);
+                }
+            }
+        }
+        Ok(None)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(key: &str) -> Spec {
+        Spec {
+            stage: "demo".into(),
+            item: None,
+            key: key.into(),
+            version: "1".into(),
+            config: serde_json::json!({"a": 1}),
+            inputs: BTreeMap::new(),
+            raw_files: vec![],
+        }
+    }
+
+    #[test]
+    fn commit_verify_and_detect_corruption() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let mut b = store.begin("demo", false).unwrap();
+        b.write_table("t", &Table::new().with("x", vec![1.0, 2.0])).unwrap();
+        let a = store.commit(b, spec("k1"), BTreeMap::new(), BTreeMap::new()).unwrap();
+        assert_eq!(a.manifest.rows(), 2);
+        assert_eq!(a.table("t").unwrap().f64("x").unwrap(), &[1.0, 2.0]);
+        // A fresh store instance (new process) re-verifies from disk.
+        let store2 = Store::open(dir.path()).unwrap();
+        assert!(store2.lookup("demo", false, "k1").unwrap().is_some());
+        // Truncate the table: detected, moved to trash.
+        std::fs::write(a.path("t.parquet"), b"PAR1").unwrap();
+        let store3 = Store::open(dir.path()).unwrap();
+        assert!(store3.lookup("demo", false, "k1").unwrap().is_none());
+        assert!(!a.dir.exists());
+        assert_eq!(std::fs::read_dir(dir.path().join(".trash")).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn concurrent_commits_of_one_key_leave_one_valid_artifact() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let mut b1 = store.begin("demo", false).unwrap();
+        let mut b2 = store.begin("demo", false).unwrap();
+        b1.write_bytes("f.txt", b"same", None).unwrap();
+        b2.write_bytes("f.txt", b"same", None).unwrap();
+        store.commit(b1, spec("k"), BTreeMap::new(), BTreeMap::new()).unwrap();
+        let a = store.commit(b2, spec("k"), BTreeMap::new(), BTreeMap::new()).unwrap();
+        assert_eq!(std::fs::read(a.path("f.txt")).unwrap(), b"same");
+        // no temporary directories left behind
+        let left: Vec<_> = std::fs::read_dir(dir.path().join("demo")).unwrap().collect();
+        assert_eq!(left.len(), 1);
+    }
+}
