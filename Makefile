@@ -1,0 +1,47 @@
+# midsole — virtual running-shoe studies.
+# `make study` runs the default study end to end, `make test` the test suite.
+
+CARGO   ?= cargo
+STUDY   ?= pipeline/study.toml
+STAGE   ?=
+BIN     := $(CARGO) run --release --quiet --
+
+.PHONY: setup build study quick stage status test bench fmt clippy clean-unreferenced
+
+# System packages (IPOPT + MUMPS, build tools). Idempotent; no-op when present.
+setup:
+	@scripts/setup.sh
+
+build: setup
+	$(CARGO) build --release
+
+study: build
+	$(BIN) run --study $(STUDY)
+
+# The CI-sized study.
+quick: build
+	$(BIN) run --study pipeline/quick.toml
+
+# Re-run one stage and what it needs:  make stage STAGE=fit_contact
+stage: build
+	@test -n "$(STAGE)" || (echo "usage: make stage STAGE=name" && exit 2)
+	$(BIN) run --study $(STUDY) --stage $(STAGE)
+
+status: build
+	$(BIN) status --study $(STUDY)
+
+# Everything is built once, in release (solver tests in debug would crawl).
+test: setup
+	$(CARGO) test --release
+
+bench: setup
+	$(CARGO) bench
+
+fmt:
+	$(CARGO) fmt --all
+
+clippy: setup
+	$(CARGO) clippy --release --all-targets -- -D warnings
+
+clean-unreferenced: build
+	$(BIN) clean --unreferenced

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Install the system packages midsole needs, only if something is missing.
+# Idempotent: does nothing (and needs no network) when everything is present.
+set -euo pipefail
+
+# Debian packages: IPOPT 3.11.9 with MUMPS (and the tools to build ipopt-sys).
+PKGS=(coinor-libipopt-dev cmake pkg-config libclang-dev gfortran)
+
+missing=()
+for p in "${PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  exit 0
+fi
+
+echo "setup: installing ${missing[*]}"
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
