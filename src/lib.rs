@@ -4,6 +4,10 @@
 //! ingest → fit contact → tracking/cohort → solve → metabolics → statistics → report.
 //! Modules follow the data flow; see `docs/ARCHITECTURE.md`.
 
+// Numerical code: `!(a > b)` deliberately treats NaN as failing the test, and
+// index loops mirror the equations' subscripts.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop, clippy::too_many_arguments)]
+
 pub mod app;
 pub mod cohort;
 pub mod contact;

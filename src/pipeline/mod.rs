@@ -8,6 +8,7 @@ pub mod stage;
 pub mod store;
 pub mod study;
 pub mod table;
+pub mod workers;
 
 pub use stage::{Planned, RawInput, Registry, RunCtx, RunSummary, Stage, StageStatus};
 pub use store::{Artifact, Builder, Manifest, Store};

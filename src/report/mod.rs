@@ -1,1 +1,5 @@
-//! report (see docs/ARCHITECTURE.md).
+//! The study report: figures (SVG) and an HTML + Markdown document built only
+//! from artifacts, with the artifact keys behind every number.
+
+pub mod doc;
+pub mod figures;

@@ -1,0 +1,212 @@
+//! Figure primitives for the report, rendered to SVG strings with plotters'
+//! SVG backend (text becomes SVG `<text>`, so no font files are needed).
+
+use anyhow::{Result, anyhow};
+use plotters::prelude::*;
+
+/// A curve with an optional ±band (e.g. mean ± SD across runners).
+#[derive(Debug, Clone)]
+pub struct BandSeries {
+    pub name: String,
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    /// Half-width of the band around `y` (same length), if any.
+    pub band: Option<Vec<f64>>,
+    pub color: RGBColor,
+    pub dashed: bool,
+}
+
+/// Colours used consistently: SOFT, CONTROL, tracked data.
+pub const SOFT: RGBColor = RGBColor(0, 114, 178);
+pub const CONTROL: RGBColor = RGBColor(213, 94, 0);
+pub const DATA: RGBColor = RGBColor(120, 120, 120);
+
+fn bounds(series: &[BandSeries]) -> (f64, f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for s in series {
+        for (i, (&x, &y)) in s.x.iter().zip(&s.y).enumerate() {
+            let b = s.band.as_ref().map_or(0.0, |b| b[i]);
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y - b);
+            y1 = y1.max(y + b);
+        }
+    }
+    if !(x1 > x0) {
+        x1 = x0 + 1.0;
+    }
+    if !(y1 > y0) {
+        y0 -= 0.5;
+        y1 += 0.5;
+    }
+    let pad = 0.05 * (y1 - y0);
+    (x0, x1, y0 - pad, y1 + pad)
+}
+
+/// Line plot with shaded bands; returns the SVG document.
+pub fn line_band_svg(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[BandSeries],
+    size: (u32, u32),
+) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let (x0, x1, y0, y1) = bounds(series);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(32)
+            .y_label_area_size(48)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        for s in series {
+            if let Some(b) = &s.band {
+                let mut poly: Vec<(f64, f64)> = s.x.iter().zip(&s.y).zip(b).map(|((&x, &y), &b)| (x, y + b)).collect();
+                poly.extend(s.x.iter().zip(&s.y).zip(b).rev().map(|((&x, &y), &b)| (x, y - b)));
+                chart
+                    .draw_series(std::iter::once(Polygon::new(poly, s.color.mix(0.18))))
+                    .map_err(|e| anyhow!("{e}"))?;
+            }
+            let pts: Vec<(f64, f64)> = s.x.iter().copied().zip(s.y.iter().copied()).collect();
+            let style = ShapeStyle::from(&s.color).stroke_width(2);
+            let color = s.color;
+            if s.dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(pts, 6, 4, style))
+                    .map_err(|e| anyhow!("{e}"))?
+                    .label(s.name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts, style))
+                    .map_err(|e| anyhow!("{e}"))?
+                    .label(s.name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK.mix(0.3))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    Ok(svg)
+}
+
+/// Five-number summary used for box plots (quartiles by linear interpolation).
+pub fn quartiles(v: &[f64]) -> Option<[f64; 5]> {
+    let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if s.is_empty() {
+        return None;
+    }
+    s.sort_by(|a, b| a.total_cmp(b));
+    let q = |p: f64| {
+        let pos = p * (s.len() - 1) as f64;
+        let lo = pos.floor() as usize;
+        let hi = pos.ceil() as usize;
+        s[lo] + (s[hi] - s[lo]) * (pos - lo as f64)
+    };
+    Some([s[0], q(0.25), q(0.5), q(0.75), s[s.len() - 1]])
+}
+
+/// Box plot of several groups (whiskers at min/max, points overlaid), with a
+/// horizontal reference line at zero; returns the SVG document.
+pub fn box_plot_svg(title: &str, y_label: &str, groups: &[(String, Vec<f64>)], size: (u32, u32)) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let all: Vec<f64> = groups.iter().flat_map(|g| g.1.iter().copied()).filter(|x| x.is_finite()).collect();
+        let (mut y0, mut y1) = all.iter().fold((0.0f64, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+        if !(y1 > y0) {
+            y0 -= 1.0;
+            y1 += 1.0;
+        }
+        let pad = 0.08 * (y1 - y0);
+        let n = groups.len().max(1);
+        let labels: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(40)
+            .y_label_area_size(52)
+            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), (y0 - pad)..(y1 + pad))
+            .map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .y_desc(y_label)
+            .x_labels(n)
+            .x_label_formatter(&|x| {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < labels.len() {
+                    labels[i as usize].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(vec![(-0.5, 0.0), (n as f64 - 0.5, 0.0)], BLACK.mix(0.5))))
+            .map_err(|e| anyhow!("{e}"))?;
+        for (i, (_, v)) in groups.iter().enumerate() {
+            let Some([mn, q1, med, q3, mx]) = quartiles(v) else { continue };
+            let x = i as f64;
+            let w = 0.3;
+            chart
+                .draw_series([
+                    Rectangle::new([(x - w, q1), (x + w, q3)], SOFT.mix(0.25).filled()),
+                    Rectangle::new([(x - w, q1), (x + w, q3)], SOFT.stroke_width(1)),
+                ])
+                .map_err(|e| anyhow!("{e}"))?;
+            chart
+                .draw_series([
+                    PathElement::new(vec![(x - w, med), (x + w, med)], BLACK.stroke_width(2)),
+                    PathElement::new(vec![(x, q3), (x, mx)], BLACK.stroke_width(1)),
+                    PathElement::new(vec![(x, q1), (x, mn)], BLACK.stroke_width(1)),
+                ])
+                .map_err(|e| anyhow!("{e}"))?;
+            chart
+                .draw_series(v.iter().enumerate().map(|(k, &y)| {
+                    let jitter = ((k * 7919) % 13) as f64 / 13.0 * 0.3 - 0.15;
+                    Circle::new((x + jitter, y), 2, CONTROL.mix(0.7).filled())
+                }))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    Ok(svg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn figures_render_to_nonempty_svg() {
+        let x: Vec<f64> = (0..50).map(|i| i as f64 * 2.0).collect();
+        let y: Vec<f64> = x.iter().map(|v| (v / 20.0).sin()).collect();
+        let s = BandSeries { name: "SOFT".into(), x, y, band: Some(vec![0.1; 50]), color: SOFT, dashed: false };
+        let svg = line_band_svg("GRF", "% cycle", "BW", &[s], (480, 320)).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("SOFT") && svg.contains("<polygon"));
+        let b = box_plot_svg("dE", "%", &[("W=1".into(), vec![-1.0, 0.5, -0.3]), ("W=10".into(), vec![])], (400, 300))
+            .unwrap();
+        assert!(b.contains("W=1") && b.contains("<rect"));
+        assert_eq!(quartiles(&[1.0, 2.0, 3.0, 4.0, 5.0]).unwrap(), [1.0, 2.0, 3.0, 4.0, 5.0]);
+        assert_eq!(quartiles(&[4.0, 1.0]).unwrap()[2], 2.5);
+    }
+}
