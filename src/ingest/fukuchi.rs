@@ -200,6 +200,12 @@ impl TextTable {
     }
 }
 
+/// cm → m as the decimal shift (187.2 → 1.872 exactly as parsed from "1.872"; plain
+/// division by 100 gives 1.8719999999999999).
+fn cm_to_m(cm: f64) -> f64 {
+    format!("{cm}e-2").parse().unwrap_or(cm / 100.0)
+}
+
 /// Read the participant table `RBDSinfo.txt` (tab-separated, one row per data file,
 /// data README 1.3): one [`Participant`] per subject, sorted by subject. Columns are
 /// found by header name; height is converted from cm to m. The subject's values are
@@ -230,7 +236,7 @@ pub fn read_rbds_info(path: &Path) -> Result<Vec<Participant>> {
         let p = Participant {
             subject,
             age: t.opt_num(line, f, c_age)?,
-            height_m: height_cm / 100.0,
+            height_m: cm_to_m(height_cm),
             mass_kg,
             gender: Some(f[c_g].clone()).filter(|g| !g.is_empty() && g != "-"),
             foot_strike_right_35: fs(c_r)?,

@@ -85,9 +85,9 @@ pub fn resample_mirrored(x: &[f64], partner: &[f64], out: &mut [f64]) {
     let n = x.len();
     let nn = out.len();
     for (i, o) in out.iter_mut().enumerate() {
-        let s = i as f64 / nn as f64 * n as f64;
-        let k = (s.floor() as usize).min(n - 1);
-        let f = s - k as f64;
+        // position i·n/N in samples, split exactly into integer part and fraction
+        let k = i * n / nn;
+        let f = (i * n % nn) as f64 / nn as f64;
         let next = if k + 1 < n { x[k + 1] } else { partner[0] };
         *o = if f == 0.0 { x[k] } else { x[k] * (1.0 - f) + next * f };
     }
@@ -157,7 +157,8 @@ pub struct ConventionReport {
     /// Peak right vertical GRF [BW] and its phase (fraction of the half cycle).
     pub grf_y_r_peak: f64,
     pub grf_y_r_peak_phase: f64,
-    /// Right-foot contact (GRF_y_r > 0.001 BW, README 2.3), samples from heel strike.
+    /// Right-foot contact (GRF_y_r > 0.001 BW, README 2.3): length in samples of the
+    /// first contact run of the half cycle.
     pub contact_samples: usize,
     /// Largest |GRF| of the left foot over the half cycle [BW].
     pub grf_l_max_abs: f64,
@@ -188,9 +189,11 @@ pub fn check_conventions(data: &HalfCycleData) -> Result<ConventionReport, Track
     let n = gy.len();
     let (k_peak, &peak) =
         gy.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).ok_or_else(|| fail("GRF_y_r empty".into()))?;
-    let contact_samples = gy.iter().take_while(|&&v| v > 0.001).count();
-    let early = (contact_samples / 5).max(1);
-    let grf_x_r_early = gx[..early].iter().sum::<f64>() / early as f64;
+    // contact: the run of samples above 0.001 BW (README 2.3) starting at or just after heel strike
+    let first = gy.iter().position(|&v| v > 0.001).unwrap_or(0);
+    let contact_samples = gy[first..].iter().take_while(|&&v| v > 0.001).count();
+    let early = (contact_samples / 5).max(1).min(n - first);
+    let grf_x_r_early = gx[first..first + early].iter().sum::<f64>() / early as f64;
     let grf_l_max_abs = get("GRF_x_l")?.mean.iter().chain(&get("GRF_y_l")?.mean).fold(0.0f64, |m, v| m.max(v.abs()));
     let knees: Vec<f64> = get("knee_angle_r")?.mean.iter().chain(&get("knee_angle_l")?.mean).copied().collect();
     let knee_max = knees.iter().copied().fold(f64::NEG_INFINITY, f64::max);
