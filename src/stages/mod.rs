@@ -2,6 +2,7 @@
 //! study's stages in data-flow order. The science lives in the domain modules;
 //! the files here only move data between artifacts and those modules.
 
+pub mod runners;
 pub mod solution;
 
 use crate::pipeline::{Registry, Stage, Study};
@@ -84,6 +85,10 @@ impl Default for StatisticsSection {
 pub struct StudyConfig {
     pub study: StudySection,
     #[serde(default)]
+    pub tracking: runners::TrackingSection,
+    #[serde(default)]
+    pub cohort: runners::CohortSection,
+    #[serde(default)]
     pub metabolics: MetabolicsSection,
     #[serde(default)]
     pub statistics: StatisticsSection,
@@ -96,6 +101,6 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
 
 /// All stages of a study, in data-flow order.
 pub fn registry() -> Registry {
-    let stages: Vec<Box<dyn Stage>> = vec![];
+    let stages: Vec<Box<dyn Stage>> = vec![Box::new(runners::Tracking), Box::new(runners::Cohort)];
     Registry::new(stages).expect("stage registry is consistent")
 }
