@@ -2,9 +2,15 @@
 //! and the paper's midsole contact, in implicit form f(x, ẋ, u) = 0
 //! (Dorschky et al. 2019, Eq. 3; van den Bogert et al. 2011; MODEL.md 3-7).
 
+pub mod dual;
+pub mod dynamics;
+pub mod multibody;
+pub mod muscle;
 pub mod params;
 pub mod symmetry;
 
+pub use dynamics::{Model, Outputs};
+pub use multibody::Effects;
 pub use params::{ModelDefaults, ModelParams, MuscleParams, NCONTACT, NJOINT, NQ, NU, NX};
 
 /// Sparsity of the Jacobian of an implicit dynamics f(x, ẋ, u): (row, column)

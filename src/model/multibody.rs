@@ -1,0 +1,373 @@
+//! Planar 7-segment, 9-DoF multibody model (MODEL.md 3.2-3.3, 4.3-4.4, 4.6) and the
+//! kinematics of the four contact points with the paper's contact forces
+//! (MODEL.md 6.1-6.5, P Eqs. 1, 4, 5 through [`crate::contact::law`]).
+//!
+//! The equations of motion are evaluated in recursive Newton–Euler form. For a
+//! coordinate q_j that rotates the sub-tree distal to its pivot O_j (the hip for
+//! q2, q3, q6; the knee for q4, q7; the ankle for q5, q8) the column j of a point
+//! Jacobian is J_P[:, j] = E (P − O_j), so the generalised force of a force F at P
+//! is (P − O_j) × F, the moment about the pivot. Hence
+//!
+//! r_j = Σ_{i distal to j} [ (p_i − O_j) × m_i (p̈_i + g ŷ) + I_i φ̈_i ] − Σ_c (p_c − O_j) × F_c
+//!
+//! (and the plain force sums for q0, q1). This is exactly
+//! r_EoM + Bτ = M(q) q̈ + C(q, q̇) + G(q) − J_cᵀF_c − J_Tᵀ F_drag of MODEL.md 4.4; the
+//! joint moments τ are subtracted by the caller. The moments are accumulated from
+//! the foot to the hip, so one evaluation costs O(number of bodies).
+//!
+//! All functions are generic over [`Real`] so that the same code gives residuals
+//! (`f64`) and exact derivatives ([`super::dual::Dual`]).
+
+use super::dual::Real;
+use super::params::{ContactParams, ModelParams, NCONTACT, NQ, SegmentParams};
+use crate::contact::law;
+
+type V2<T> = [T; 2];
+
+/// z-component of the planar cross product a × b.
+#[inline]
+fn cross<T: Real>(a: V2<T>, b: V2<T>) -> T {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+#[inline]
+fn sub<T: Real>(a: V2<T>, b: V2<T>) -> V2<T> {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+/// One rigid body of the chain: its angle rate and acceleration, and a frame
+/// rotation (sin, cos) of its absolute angle.
+#[derive(Clone, Copy)]
+struct Frame<T> {
+    sin: T,
+    cos: T,
+    omega: T,
+    alpha: T,
+}
+
+impl<T: Real> Frame<T> {
+    fn new(phi: T, omega: T, alpha: T) -> Self {
+        let (sin, cos) = phi.sin_cos();
+        Frame { sin, cos, omega, alpha }
+    }
+    /// R(φ) ρ (MODEL.md 4.3).
+    #[inline]
+    fn rot(&self, rho: [f64; 2]) -> V2<T> {
+        [self.cos * rho[0] - self.sin * rho[1], self.sin * rho[0] + self.cos * rho[1]]
+    }
+    /// Position, velocity and acceleration of the body-fixed point O + R(φ)ρ
+    /// (MODEL.md 4.3: ṗ = ṗ_O + φ̇ E R ρ, p̈ = p̈_O + φ̈ E R ρ − φ̇² R ρ).
+    #[inline]
+    fn point(&self, o: &PointKin<T>, rho: [f64; 2]) -> PointKin<T> {
+        let r = self.rot(rho);
+        let er = [-r[1], r[0]];
+        let w2 = self.omega * self.omega;
+        PointKin {
+            p: [o.p[0] + r[0], o.p[1] + r[1]],
+            v: [o.v[0] + self.omega * er[0], o.v[1] + self.omega * er[1]],
+            a: [o.a[0] + self.alpha * er[0] - w2 * r[0], o.a[1] + self.alpha * er[1] - w2 * r[1]],
+        }
+    }
+}
+
+/// Position, velocity and acceleration of a point in the ground frame.
+#[derive(Clone, Copy)]
+pub struct PointKin<T> {
+    pub p: V2<T>,
+    pub v: V2<T>,
+    pub a: V2<T>,
+}
+
+/// One leg's kinematics (thigh, shank, foot).
+#[derive(Clone, Copy)]
+struct LegKin<T> {
+    frames: [Frame<T>; 3],
+    knee: PointKin<T>,
+    ankle: PointKin<T>,
+    /// CoM of thigh, shank, foot.
+    com: [PointKin<T>; 3],
+    /// heel, ball.
+    contact: [PointKin<T>; 2],
+}
+
+/// State and force of one contact point (MODEL.md 6.2-6.5).
+#[derive(Clone, Copy, Debug)]
+pub struct ContactState<T> {
+    /// Position (x_c, y_c) [m].
+    pub p: V2<T>,
+    /// Velocity (ẋ_c, ẏ_c) [m/s].
+    pub v: V2<T>,
+    /// Force (F_x, F_y) on the foot [N].
+    pub f: V2<T>,
+    /// Smoothed deformation d of P Eq. 4 [m].
+    pub d: f64,
+    /// Its exact time derivative ḋ = (∂d/∂y_c) ẏ_c [m/s] (MODEL.md 6.3, proposal).
+    pub d_dot: f64,
+}
+
+/// Which external effects the multibody residual includes (the full model uses all;
+/// tests of M, C, G and energy switch them off).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Effects {
+    pub gravity: bool,
+    pub contact: bool,
+    pub drag: bool,
+}
+
+impl Effects {
+    pub const ALL: Effects = Effects { gravity: true, contact: true, drag: true };
+    pub const NONE: Effects = Effects { gravity: false, contact: false, drag: false };
+}
+
+/// Segment and contact constants of the multibody model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Multibody {
+    pub hat: SegmentParams,
+    pub thigh: SegmentParams,
+    pub shank: SegmentParams,
+    pub foot: SegmentParams,
+    pub gravity: f64,
+    pub air_drag: f64,
+    pub contact: ContactParams,
+}
+
+/// Pivot of each rotational coordinate q2..q8 (MODEL.md 3.3): 0 hip, 1 knee_r,
+/// 2 ankle_r, 3 knee_l, 4 ankle_l.
+const PIVOT: [usize; NQ] = [0, 0, 0, 0, 1, 2, 0, 3, 4];
+
+impl Multibody {
+    pub fn new(p: &ModelParams) -> Self {
+        Multibody {
+            hat: p.hat,
+            thigh: p.thigh,
+            shank: p.shank,
+            foot: p.foot,
+            gravity: p.gravity,
+            air_drag: p.air_drag,
+            contact: p.contact,
+        }
+    }
+
+    /// Total mass of the seven segments [kg].
+    pub fn total_mass(&self) -> f64 {
+        self.hat.mass + 2.0 * (self.thigh.mass + self.shank.mass + self.foot.mass)
+    }
+
+    fn leg<T: Real>(&self, hip: &PointKin<T>, trunk: (T, T, T), q: [T; 3], qd: [T; 3], qdd: [T; 3]) -> LegKin<T> {
+        // absolute angles, rates and accelerations (MODEL.md 3.3)
+        let (mut phi, mut om, mut al) = trunk;
+        let mut frames = [Frame::new(phi, om, al); 3];
+        for k in 0..3 {
+            phi += q[k];
+            om += qd[k];
+            al += qdd[k];
+            frames[k] = Frame::new(phi, om, al);
+        }
+        let [th, sh, ft] = frames;
+        let knee = th.point(hip, [0.0, -self.thigh.length]);
+        let ankle = sh.point(&knee, [0.0, -self.shank.length]);
+        let com = [th.point(hip, self.thigh.com), sh.point(&knee, self.shank.com), ft.point(&ankle, self.foot.com)];
+        let contact = [ft.point(&ankle, self.contact.heel), ft.point(&ankle, self.contact.ball)];
+        LegKin { frames, knee, ankle, com, contact }
+    }
+
+    /// Contact force of P Eqs. 1, 4, 5 at a point with height y_c and velocity
+    /// (ẋ_c, ẏ_c), using the shared law and the chain rule for derivatives.
+    fn contact_force<T: Real>(&self, k: &PointKin<T>, heel: bool) -> ContactState<T> {
+        let c = &self.contact;
+        let eq = if heel { &c.rf } else { &c.ff };
+        let (yc, vx, vy) = (k.p[1], k.v[0], k.v[1]);
+        let (d, dd, d2) = law::deformation(yc.val(), c.y0);
+        let d_dot = dd * vy.val();
+        // P Eq. 1 is in mm and mm/s (MODEL.md 1, 6.4)
+        let (fy, f_delta, f_rate) = eq.force_partials(1000.0 * d, 1000.0 * d_dot);
+        let fy = yc.lift2(vy, fy, 1000.0 * (f_delta * dd + f_rate * d2 * vy.val()), 1000.0 * f_rate * dd);
+        let (fx, fx_fy, fx_vx) = law::friction(fy.val(), vx.val(), c.friction, c.v0);
+        let fx = fy.lift2(vx, fx, fx_fy, fx_vx);
+        ContactState { p: k.p, v: k.v, f: [fx, fy], d, d_dot }
+    }
+
+    /// Kinematics of both legs and the trunk frame.
+    fn kinematics<T: Real>(&self, q: &[T; NQ], qd: &[T; NQ], qdd: &[T; NQ]) -> (PointKin<T>, Frame<T>, [LegKin<T>; 2]) {
+        let hip = PointKin { p: [q[0], q[1]], v: [qd[0], qd[1]], a: [qdd[0], qdd[1]] };
+        let trunk = Frame::new(q[2], qd[2], qdd[2]);
+        let leg = |o: usize| {
+            self.leg(
+                &hip,
+                (q[2], qd[2], qdd[2]),
+                [q[o], q[o + 1], q[o + 2]],
+                [qd[o], qd[o + 1], qd[o + 2]],
+                [qdd[o], qdd[o + 1], qdd[o + 2]],
+            )
+        };
+        (hip, trunk, [leg(3), leg(6)])
+    }
+
+    /// Contact states of heel_r, ball_r, heel_l, ball_l (MODEL.md 6.2) from q, q̇.
+    pub fn contacts<T: Real>(&self, q: &[T; NQ], qd: &[T; NQ]) -> [ContactState<T>; NCONTACT] {
+        let zero = [T::cst(0.0); NQ];
+        let (_, _, legs) = self.kinematics(q, qd, &zero);
+        [
+            self.contact_force(&legs[0].contact[0], true),
+            self.contact_force(&legs[0].contact[1], false),
+            self.contact_force(&legs[1].contact[0], true),
+            self.contact_force(&legs[1].contact[1], false),
+        ]
+    }
+
+    /// Multibody residual without joint moments, r_EoM + Bτ (MODEL.md 4.4), and the
+    /// contact states. With `Effects::ALL` this is M q̈ + C + G − J_cᵀF_c − J_Tᵀ F_drag.
+    pub fn residual<T: Real>(
+        &self,
+        q: &[T; NQ],
+        qd: &[T; NQ],
+        qdd: &[T; NQ],
+        fx: Effects,
+    ) -> ([T; NQ], [ContactState<T>; NCONTACT]) {
+        let (hip, trunk, legs) = self.kinematics(q, qd, qdd);
+        let g = if fx.gravity { self.gravity } else { 0.0 };
+        let zero = T::cst(0.0);
+        let mut contacts = [ContactState { p: [zero; 2], v: [zero; 2], f: [zero; 2], d: 0.0, d_dot: 0.0 }; NCONTACT];
+        if fx.contact {
+            for s in 0..2 {
+                contacts[2 * s] = self.contact_force(&legs[s].contact[0], true);
+                contacts[2 * s + 1] = self.contact_force(&legs[s].contact[1], false);
+            }
+        }
+        // inertial-plus-gravity force m (p̈ + g ŷ) of a body
+        let inertial = |m: f64, k: &PointKin<T>| [k.a[0] * m, (k.a[1] + T::cst(g)) * m];
+        let mut r = [zero; NQ];
+        let mut leg_force = [[zero; 2]; 2];
+        let mut leg_moment = [zero; 2];
+        for s in 0..2 {
+            let l = &legs[s];
+            let o = 3 + 3 * s;
+            let segs = [&self.thigh, &self.shank, &self.foot];
+            let f_seg: [V2<T>; 3] = std::array::from_fn(|k| inertial(segs[k].mass, &l.com[k]));
+            // foot: moment about the ankle
+            let mut net = f_seg[2];
+            let mut mom = cross(sub(l.com[2].p, l.ankle.p), f_seg[2]) + l.frames[2].alpha * self.foot.inertia;
+            for c in &contacts[2 * s..2 * s + 2] {
+                net = sub(net, c.f);
+                mom -= cross(sub(c.p, l.ankle.p), c.f);
+            }
+            r[o + 2] = mom;
+            // shank: moment about the knee
+            mom += cross(sub(l.ankle.p, l.knee.p), net)
+                + cross(sub(l.com[1].p, l.knee.p), f_seg[1])
+                + l.frames[1].alpha * self.shank.inertia;
+            net = [net[0] + f_seg[1][0], net[1] + f_seg[1][1]];
+            r[o + 1] = mom;
+            // thigh: moment about the hip
+            mom += cross(sub(l.knee.p, hip.p), net)
+                + cross(sub(l.com[0].p, hip.p), f_seg[0])
+                + l.frames[0].alpha * self.thigh.inertia;
+            net = [net[0] + f_seg[0][0], net[1] + f_seg[0][1]];
+            r[o] = mom;
+            leg_force[s] = net;
+            leg_moment[s] = mom;
+        }
+        // HAT, with the air drag at its CoM (MODEL.md 4.6)
+        let hat = trunk.point(&hip, self.hat.com);
+        let mut f_hat = inertial(self.hat.mass, &hat);
+        if fx.drag && self.air_drag != 0.0 {
+            let v = hat.v;
+            let speed2 = (v[0] * v[0] + v[1] * v[1]).val();
+            let speed = speed2.sqrt();
+            // |v| as a differentiable function of (vx, vy); zero slope at rest
+            let (sx, sy) = if speed > 0.0 { (v[0].val() / speed, v[1].val() / speed) } else { (0.0, 0.0) };
+            let norm = v[0].lift2(v[1], speed, sx, sy);
+            // F_drag = −c_d |v| v enters the residual as −F_drag
+            f_hat = [f_hat[0] + norm * v[0] * self.air_drag, f_hat[1] + norm * v[1] * self.air_drag];
+        }
+        // both legs first, in the same order for every row, so mirrored states give
+        // bitwise mirrored residuals
+        r[0] = (leg_force[0][0] + leg_force[1][0]) + f_hat[0];
+        r[1] = (leg_force[0][1] + leg_force[1][1]) + f_hat[1];
+        r[2] = (leg_moment[0] + leg_moment[1]) + cross(sub(hat.p, hip.p), f_hat) + trunk.alpha * self.hat.inertia;
+        (r, contacts)
+    }
+
+    /// Positions of the seven CoMs (HAT, thigh_r, shank_r, foot_r, thigh_l, shank_l,
+    /// foot_l) and the pivots (hip, knee_r, ankle_r, knee_l, ankle_l).
+    fn com_and_pivots(&self, q: &[f64; NQ]) -> ([[f64; 2]; 7], [[f64; 2]; 5]) {
+        let zero = [0.0; NQ];
+        let (hip, trunk, legs) = self.kinematics(q, &zero, &zero);
+        let hat = trunk.point(&hip, self.hat.com);
+        let coms = [
+            hat.p,
+            legs[0].com[0].p,
+            legs[0].com[1].p,
+            legs[0].com[2].p,
+            legs[1].com[0].p,
+            legs[1].com[1].p,
+            legs[1].com[2].p,
+        ];
+        let pivots = [hip.p, legs[0].knee.p, legs[0].ankle.p, legs[1].knee.p, legs[1].ankle.p];
+        (coms, pivots)
+    }
+
+    fn bodies(&self) -> [&SegmentParams; 7] {
+        [&self.hat, &self.thigh, &self.shank, &self.foot, &self.thigh, &self.shank, &self.foot]
+    }
+
+    /// Coordinates whose rotation moves body i (MODEL.md 3.3: φ_i = s_iᵀ q).
+    fn rotates(i: usize, j: usize) -> bool {
+        match j {
+            2 => true,
+            3..=5 => (1..=3).contains(&i) && j - 3 < i,
+            6..=8 => (4..=6).contains(&i) && j - 6 < i - 3,
+            _ => false,
+        }
+    }
+
+    /// Mass matrix M(q) = Σ m_i J_iᵀJ_i + I_i s_i s_iᵀ (MODEL.md 4.4).
+    pub fn mass_matrix(&self, q: &[f64; NQ]) -> [[f64; NQ]; NQ] {
+        let (coms, pivots) = self.com_and_pivots(q);
+        let mut m = [[0.0; NQ]; NQ];
+        for (i, b) in self.bodies().iter().enumerate() {
+            // columns of the CoM Jacobian: unit vectors for q0, q1, E (p − O_j) otherwise
+            let mut jac = [[0.0; 2]; NQ];
+            jac[0] = [1.0, 0.0];
+            jac[1] = [0.0, 1.0];
+            let mut sel = [0.0; NQ];
+            for j in 2..NQ {
+                if Self::rotates(i, j) {
+                    let o = pivots[PIVOT[j]];
+                    jac[j] = [-(coms[i][1] - o[1]), coms[i][0] - o[0]];
+                    sel[j] = 1.0;
+                }
+            }
+            for j in 0..NQ {
+                for k in 0..NQ {
+                    m[j][k] += b.mass * (jac[j][0] * jac[k][0] + jac[j][1] * jac[k][1]) + b.inertia * sel[j] * sel[k];
+                }
+            }
+        }
+        m
+    }
+
+    /// Whole-body centre of mass [m].
+    pub fn com(&self, q: &[f64; NQ]) -> [f64; 2] {
+        let (coms, _) = self.com_and_pivots(q);
+        let mut c = [0.0; 2];
+        for (i, b) in self.bodies().iter().enumerate() {
+            c[0] += b.mass * coms[i][0];
+            c[1] += b.mass * coms[i][1];
+        }
+        let m = self.total_mass();
+        [c[0] / m, c[1] / m]
+    }
+
+    /// Kinetic plus potential energy ½ q̇ᵀM q̇ + Σ m_i g y_i [J].
+    pub fn energy(&self, q: &[f64; NQ], qd: &[f64; NQ]) -> f64 {
+        let m = self.mass_matrix(q);
+        let mut ke = 0.0;
+        for j in 0..NQ {
+            for k in 0..NQ {
+                ke += 0.5 * qd[j] * m[j][k] * qd[k];
+            }
+        }
+        ke + self.total_mass() * self.gravity * self.com(q)[1]
+    }
+}
