@@ -1,1 +1,4 @@
-//! ocp (see docs/ARCHITECTURE.md).
+//! Optimal control layer (MODEL.md 8): direct collocation of the running problem,
+//! initial guesses and the W continuation, and the IPOPT adapter.
+
+pub mod solver;

@@ -1,0 +1,531 @@
+//! A small general NLP interface and its adapter to IPOPT (MODEL.md 8.8, 8.10).
+//!
+//! Problems implement [`Nlp`]: bounds, an initial point, objective and gradient,
+//! constraints with a sparse Jacobian (structure computed once, values filled
+//! without allocation) and optionally a sparse lower-triangle Hessian of the
+//! Lagrangian. [`solve`] runs IPOPT (through the `ipopt` crate) with
+//! [`SolverOptions`] and returns a [`SolveReport`].
+//!
+//! MUMPS, IPOPT's linear solver here, is not thread-safe: never run two solves
+//! concurrently in one process.
+
+use std::cell::RefCell;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use ipopt::{BasicProblem, ConstrainedProblem, Index, Ipopt, Number, SolveStatus};
+
+/// A nonlinear program  min f(x)  s.t.  g_L ≤ g(x) ≤ g_U,  x_L ≤ x ≤ x_U.
+///
+/// Evaluation methods take `&mut self` so that implementations can keep scratch
+/// buffers (allocated once at construction) and avoid allocation per call.
+pub trait Nlp {
+    /// Number of variables n.
+    fn num_variables(&self) -> usize;
+    /// Number of constraints m.
+    fn num_constraints(&self) -> usize;
+    /// Variable bounds (length n each); use ±1e20 or larger for "none".
+    fn bounds(&self, x_l: &mut [f64], x_u: &mut [f64]);
+    /// Constraint bounds (length m each); equal bounds make an equality.
+    fn constraint_bounds(&self, g_l: &mut [f64], g_u: &mut [f64]);
+    /// Initial point (length n).
+    fn initial_point(&self, x: &mut [f64]);
+    /// Objective f(x).
+    fn objective(&mut self, x: &[f64]) -> f64;
+    /// Objective gradient ∇f(x) (dense, length n).
+    fn gradient(&mut self, x: &[f64], grad: &mut [f64]);
+    /// Constraint values g(x) (length m).
+    fn constraints(&mut self, x: &[f64], g: &mut [f64]);
+    /// Structural non-zeros (row, column) of ∂g/∂x, in the order of [`Nlp::jacobian_values`].
+    /// Each pair at most once.
+    fn jacobian_structure(&self) -> &[(usize, usize)];
+    /// Values of ∂g/∂x at x in [`Nlp::jacobian_structure`] order.
+    fn jacobian_values(&mut self, x: &[f64], vals: &mut [f64]);
+    /// Structural non-zeros (row ≥ column) of the Hessian of the Lagrangian, or `None`
+    /// when only the limited-memory approximation is available.
+    fn hessian_structure(&self) -> Option<&[(usize, usize)]> {
+        None
+    }
+    /// σ ∇²f + Σ λ_k ∇²g_k in [`Nlp::hessian_structure`] order. Returns false if not available.
+    fn hessian_values(&mut self, _x: &[f64], _obj_factor: f64, _lambda: &[f64], _vals: &mut [f64]) -> bool {
+        false
+    }
+    /// Optional variable scaling factors (IPOPT `nlp_scaling_method user-scaling`).
+    fn variable_scaling(&self, _s: &mut [f64]) -> bool {
+        false
+    }
+    /// Optional constraint scaling factors (IPOPT `nlp_scaling_method user-scaling`).
+    fn constraint_scaling(&self, _s: &mut [f64]) -> bool {
+        false
+    }
+    /// Objective scaling factor (IPOPT `nlp_scaling_method user-scaling`).
+    fn objective_scaling(&self) -> f64 {
+        1.0
+    }
+}
+
+/// Hessian choice for IPOPT's `hessian_approximation`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HessianMode {
+    /// Exact Hessian of the Lagrangian from [`Nlp::hessian_values`].
+    Exact,
+    /// Limited-memory quasi-Newton (L-BFGS) approximation, the toolbox default (MODEL.md 8.10).
+    LimitedMemory,
+}
+
+/// Value of a free-form IPOPT option.
+#[derive(Debug, Clone, PartialEq)]
+pub enum OptionValue {
+    Num(f64),
+    Int(i32),
+    Str(String),
+}
+
+/// IPOPT options used by the project. Defaults are the toolbox's (MODEL.md 8.10).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolverOptions {
+    pub tol: f64,
+    pub constr_viol_tol: f64,
+    pub compl_inf_tol: f64,
+    pub acceptable_tol: f64,
+    pub max_iter: i32,
+    pub hessian: HessianMode,
+    /// "adaptive" or "monotone".
+    pub mu_strategy: String,
+    /// Initial barrier parameter; `None` keeps IPOPT's default (0.1).
+    pub mu_init: Option<f64>,
+    pub bound_push: f64,
+    pub bound_frac: f64,
+    pub print_level: i32,
+    /// Use [`Nlp::variable_scaling`]/[`Nlp::constraint_scaling`] (`user-scaling`)
+    /// instead of IPOPT's default gradient-based scaling.
+    pub user_scaling: bool,
+    /// Start from the supplied multipliers (`warm_start_init_point yes`).
+    pub warm_start: bool,
+    /// Any further options, passed verbatim after the ones above.
+    pub extra: Vec<(String, OptionValue)>,
+}
+
+impl Default for SolverOptions {
+    fn default() -> Self {
+        Self {
+            tol: 2e-4,
+            constr_viol_tol: 1e-3,
+            compl_inf_tol: 1e-3,
+            acceptable_tol: 1e-6,
+            max_iter: 4000,
+            hessian: HessianMode::LimitedMemory,
+            mu_strategy: "adaptive".into(),
+            mu_init: None,
+            bound_push: 1e-3,
+            bound_frac: 1e-3,
+            print_level: 0,
+            user_scaling: false,
+            warm_start: false,
+            extra: Vec::new(),
+        }
+    }
+}
+
+/// IPOPT's return status (mirrors `ipopt::SolveStatus`, with the C++ status names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    SolveSucceeded,
+    SolvedToAcceptableLevel,
+    FeasiblePointFound,
+    InfeasibleProblemDetected,
+    SearchDirectionBecomesTooSmall,
+    DivergingIterates,
+    UserRequestedStop,
+    MaximumIterationsExceeded,
+    MaximumCpuTimeExceeded,
+    RestorationFailed,
+    ErrorInStepComputation,
+    InvalidOption,
+    NotEnoughDegreesOfFreedom,
+    InvalidProblemDefinition,
+    InvalidNumberDetected,
+    UnrecoverableException,
+    NonIpoptExceptionThrown,
+    InsufficientMemory,
+    InternalError,
+    UnknownError,
+}
+
+impl Status {
+    fn from_ipopt(s: SolveStatus) -> Self {
+        use SolveStatus as S;
+        match s {
+            S::SolveSucceeded => Self::SolveSucceeded,
+            S::SolvedToAcceptableLevel => Self::SolvedToAcceptableLevel,
+            S::FeasiblePointFound => Self::FeasiblePointFound,
+            S::InfeasibleProblemDetected => Self::InfeasibleProblemDetected,
+            S::SearchDirectionBecomesTooSmall => Self::SearchDirectionBecomesTooSmall,
+            S::DivergingIterates => Self::DivergingIterates,
+            S::UserRequestedStop => Self::UserRequestedStop,
+            S::MaximumIterationsExceeded => Self::MaximumIterationsExceeded,
+            S::MaximumCpuTimeExceeded => Self::MaximumCpuTimeExceeded,
+            S::RestorationFailed => Self::RestorationFailed,
+            S::ErrorInStepComputation => Self::ErrorInStepComputation,
+            S::InvalidOption => Self::InvalidOption,
+            S::NotEnoughDegreesOfFreedom => Self::NotEnoughDegreesOfFreedom,
+            S::InvalidProblemDefinition => Self::InvalidProblemDefinition,
+            S::InvalidNumberDetected => Self::InvalidNumberDetected,
+            S::UnrecoverableException => Self::UnrecoverableException,
+            S::NonIpoptExceptionThrown => Self::NonIpoptExceptionThrown,
+            S::InsufficientMemory => Self::InsufficientMemory,
+            S::InternalError => Self::InternalError,
+            S::UnknownError => Self::UnknownError,
+        }
+    }
+
+    /// IPOPT's `ApplicationReturnStatus` name, e.g. "Solve_Succeeded".
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Self::SolveSucceeded => "Solve_Succeeded",
+            Self::SolvedToAcceptableLevel => "Solved_To_Acceptable_Level",
+            Self::FeasiblePointFound => "Feasible_Point_Found",
+            Self::InfeasibleProblemDetected => "Infeasible_Problem_Detected",
+            Self::SearchDirectionBecomesTooSmall => "Search_Direction_Becomes_Too_Small",
+            Self::DivergingIterates => "Diverging_Iterates",
+            Self::UserRequestedStop => "User_Requested_Stop",
+            Self::MaximumIterationsExceeded => "Maximum_Iterations_Exceeded",
+            Self::MaximumCpuTimeExceeded => "Maximum_CpuTime_Exceeded",
+            Self::RestorationFailed => "Restoration_Failed",
+            Self::ErrorInStepComputation => "Error_In_Step_Computation",
+            Self::InvalidOption => "Invalid_Option",
+            Self::NotEnoughDegreesOfFreedom => "Not_Enough_Degrees_Of_Freedom",
+            Self::InvalidProblemDefinition => "Invalid_Problem_Definition",
+            Self::InvalidNumberDetected => "Invalid_Number_Detected",
+            Self::UnrecoverableException => "Unrecoverable_Exception",
+            Self::NonIpoptExceptionThrown => "NonIpopt_Exception_Thrown",
+            Self::InsufficientMemory => "Insufficient_Memory",
+            Self::InternalError => "Internal_Error",
+            Self::UnknownError => "Unknown_Error",
+        }
+    }
+
+    /// Converged to the requested (not only the acceptable) tolerance.
+    pub fn is_success(&self) -> bool {
+        matches!(self, Self::SolveSucceeded)
+    }
+}
+
+impl std::fmt::Display for Status {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Multipliers for a warm start (IPOPT `warm_start_init_point`).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Multipliers {
+    /// Constraint multipliers λ (length m).
+    pub lambda: Vec<f64>,
+    /// Lower-bound multipliers z_L (length n).
+    pub z_l: Vec<f64>,
+    /// Upper-bound multipliers z_U (length n).
+    pub z_u: Vec<f64>,
+}
+
+/// Result record of one solve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveReport {
+    pub status: Status,
+    /// Number of IPOPT iterations (incl. restoration), counted by the intermediate callback.
+    pub iterations: usize,
+    /// Wall-clock time of the solve [s].
+    pub wall_time: f64,
+    /// CPU time of the whole process during the solve [s].
+    pub cpu_time: f64,
+    /// Final objective f(x*).
+    pub objective: f64,
+    /// max over constraints of the violation of g_L ≤ g(x*) ≤ g_U, computed by us.
+    pub constraint_violation: f64,
+    /// max over variables of the violation of x_L ≤ x* ≤ x_U.
+    pub bound_violation: f64,
+    /// Final primal point x*.
+    pub x: Vec<f64>,
+    /// Final multipliers (for warm starts).
+    pub multipliers: Multipliers,
+}
+
+impl SolveReport {
+    /// The status name, e.g. "Solve_Succeeded".
+    pub fn status_str(&self) -> &'static str {
+        self.status.as_str()
+    }
+}
+
+/// CPU time of this process (user + system, all threads) in seconds.
+pub fn process_cpu_time() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec into the valid pointer we pass.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 + 1e-9 * ts.tv_nsec as f64
+}
+
+/// Bridges our `&mut self` [`Nlp`] to the `&self` callbacks of the `ipopt` crate.
+struct Adapter<'a, P: Nlp> {
+    nlp: RefCell<&'a mut P>,
+    n: usize,
+    m: usize,
+    nnz_jac: usize,
+    nnz_hess: usize,
+    exact_hessian: bool,
+    x0: &'a [f64],
+    warm: Option<&'a Multipliers>,
+    iterations: usize,
+}
+
+fn to_index(v: usize) -> Index {
+    v as Index
+}
+
+impl<P: Nlp> BasicProblem for Adapter<'_, P> {
+    fn num_variables(&self) -> usize {
+        self.n
+    }
+    fn bounds(&self, x_l: &mut [Number], x_u: &mut [Number]) -> bool {
+        self.nlp.borrow().bounds(x_l, x_u);
+        true
+    }
+    fn initial_point(&self, x: &mut [Number]) -> bool {
+        x.copy_from_slice(self.x0);
+        true
+    }
+    fn initial_bounds_multipliers(&self, z_l: &mut [Number], z_u: &mut [Number]) -> bool {
+        match self.warm {
+            Some(w) if w.z_l.len() == z_l.len() && w.z_u.len() == z_u.len() => {
+                z_l.copy_from_slice(&w.z_l);
+                z_u.copy_from_slice(&w.z_u);
+            }
+            _ => {
+                z_l.fill(0.0);
+                z_u.fill(0.0);
+            }
+        }
+        true
+    }
+    fn objective(&self, x: &[Number], _new_x: bool, obj: &mut Number) -> bool {
+        *obj = self.nlp.borrow_mut().objective(x);
+        obj.is_finite()
+    }
+    fn objective_grad(&self, x: &[Number], _new_x: bool, grad_f: &mut [Number]) -> bool {
+        self.nlp.borrow_mut().gradient(x, grad_f);
+        true
+    }
+    fn variable_scaling(&self, s: &mut [Number]) -> bool {
+        self.nlp.borrow().variable_scaling(s)
+    }
+    fn objective_scaling(&self) -> f64 {
+        self.nlp.borrow().objective_scaling()
+    }
+}
+
+impl<P: Nlp> ConstrainedProblem for Adapter<'_, P> {
+    fn num_constraints(&self) -> usize {
+        self.m
+    }
+    fn num_constraint_jacobian_non_zeros(&self) -> usize {
+        self.nnz_jac
+    }
+    fn constraint(&self, x: &[Number], _new_x: bool, g: &mut [Number]) -> bool {
+        self.nlp.borrow_mut().constraints(x, g);
+        g.iter().all(|v| v.is_finite())
+    }
+    fn constraint_bounds(&self, g_l: &mut [Number], g_u: &mut [Number]) -> bool {
+        self.nlp.borrow().constraint_bounds(g_l, g_u);
+        true
+    }
+    fn initial_constraint_multipliers(&self, lambda: &mut [Number]) -> bool {
+        match self.warm {
+            Some(w) if w.lambda.len() == lambda.len() => lambda.copy_from_slice(&w.lambda),
+            _ => lambda.fill(0.0),
+        }
+        true
+    }
+    fn constraint_jacobian_indices(&self, rows: &mut [Index], cols: &mut [Index]) -> bool {
+        let nlp = self.nlp.borrow();
+        for (k, &(r, c)) in nlp.jacobian_structure().iter().enumerate() {
+            rows[k] = to_index(r);
+            cols[k] = to_index(c);
+        }
+        true
+    }
+    fn constraint_jacobian_values(&self, x: &[Number], _new_x: bool, vals: &mut [Number]) -> bool {
+        self.nlp.borrow_mut().jacobian_values(x, vals);
+        true
+    }
+    fn num_hessian_non_zeros(&self) -> usize {
+        self.nnz_hess
+    }
+    fn hessian_indices(&self, rows: &mut [Index], cols: &mut [Index]) -> bool {
+        if !self.exact_hessian {
+            return false;
+        }
+        let nlp = self.nlp.borrow();
+        let Some(s) = nlp.hessian_structure() else { return false };
+        for (k, &(r, c)) in s.iter().enumerate() {
+            rows[k] = to_index(r);
+            cols[k] = to_index(c);
+        }
+        true
+    }
+    fn hessian_values(
+        &self,
+        x: &[Number],
+        _new_x: bool,
+        obj_factor: Number,
+        lambda: &[Number],
+        vals: &mut [Number],
+    ) -> bool {
+        self.exact_hessian && self.nlp.borrow_mut().hessian_values(x, obj_factor, lambda, vals)
+    }
+    fn constraint_scaling(&self, s: &mut [Number]) -> bool {
+        self.nlp.borrow().constraint_scaling(s)
+    }
+}
+
+fn count_iteration<P: Nlp>(a: &mut Adapter<'_, P>, d: ipopt::IntermediateCallbackData) -> bool {
+    // iter_count is IPOPT's own counter (restoration iterations included); keep the largest.
+    a.iterations = a.iterations.max(d.iter_count.max(0) as usize);
+    true
+}
+
+/// Error before IPOPT could start (bad problem definition or option).
+#[derive(Debug, thiserror::Error)]
+pub enum SolverError {
+    #[error("IPOPT problem creation failed: {0}")]
+    Create(String),
+    #[error("IPOPT rejected option {name} = {value}")]
+    Option { name: String, value: String },
+    #[error("initial point has length {got}, the problem has {expected} variables")]
+    InitialPoint { got: usize, expected: usize },
+    #[error("exact Hessian requested but the problem provides none")]
+    NoHessian,
+}
+
+/// Serialises solves within one process: MUMPS keeps global state and crashes when two
+/// factorisations run concurrently (observed: SIGSEGV in `DMUMPS_LOAD_INIT`).
+static SOLVE_LOCK: Mutex<()> = Mutex::new(());
+
+/// Solve `nlp` with IPOPT from `x0`, optionally warm-starting the multipliers.
+///
+/// Solves in one process are serialised by a global lock (MUMPS is not thread-safe);
+/// run parallel solves in separate processes.
+pub fn solve<P: Nlp>(
+    nlp: &mut P,
+    x0: &[f64],
+    warm: Option<&Multipliers>,
+    opts: &SolverOptions,
+) -> Result<SolveReport, SolverError> {
+    let n = nlp.num_variables();
+    let m = nlp.num_constraints();
+    if x0.len() != n {
+        return Err(SolverError::InitialPoint { got: x0.len(), expected: n });
+    }
+    let exact = opts.hessian == HessianMode::Exact;
+    let nnz_hess = match (exact, nlp.hessian_structure()) {
+        (true, Some(s)) => s.len(),
+        (true, None) => return Err(SolverError::NoHessian),
+        (false, _) => 0,
+    };
+    let nnz_jac = nlp.jacobian_structure().len();
+    let adapter = Adapter {
+        nlp: RefCell::new(&mut *nlp),
+        n,
+        m,
+        nnz_jac,
+        nnz_hess,
+        exact_hessian: exact,
+        x0,
+        warm,
+        iterations: 0,
+    };
+    let _guard = SOLVE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let mut ip = Ipopt::new(adapter).map_err(|e| SolverError::Create(format!("{e:?}")))?;
+    let mut set = |name: &str, v: OptionValue| -> Result<(), SolverError> {
+        let ok = match &v {
+            OptionValue::Num(x) => ip.set_option(name, *x).is_some(),
+            OptionValue::Int(i) => ip.set_option(name, *i).is_some(),
+            OptionValue::Str(s) => ip.set_option(name, s.as_str()).is_some(),
+        };
+        if ok { Ok(()) } else { Err(SolverError::Option { name: name.into(), value: format!("{v:?}") }) }
+    };
+    use OptionValue::{Int, Num, Str};
+    set("tol", Num(opts.tol))?;
+    set("constr_viol_tol", Num(opts.constr_viol_tol))?;
+    set("compl_inf_tol", Num(opts.compl_inf_tol))?;
+    set("acceptable_tol", Num(opts.acceptable_tol))?;
+    set("max_iter", Int(opts.max_iter))?;
+    let hess = if exact { "exact" } else { "limited-memory" };
+    set("hessian_approximation", Str(hess.into()))?;
+    set("mu_strategy", Str(opts.mu_strategy.clone()))?;
+    if let Some(mu) = opts.mu_init {
+        set("mu_init", Num(mu))?;
+    }
+    set("bound_push", Num(opts.bound_push))?;
+    set("bound_frac", Num(opts.bound_frac))?;
+    set("print_level", Int(opts.print_level))?;
+    set("sb", Str("yes".into()))?; // suppress IPOPT's banner
+    if opts.user_scaling {
+        set("nlp_scaling_method", Str("user-scaling".into()))?;
+    }
+    if opts.warm_start && warm.is_some() {
+        set("warm_start_init_point", Str("yes".into()))?;
+    }
+    for (name, v) in &opts.extra {
+        set(name, v.clone())?;
+    }
+    ip.set_intermediate_callback(Some(count_iteration::<P>));
+
+    let wall0 = Instant::now();
+    let cpu0 = process_cpu_time();
+    let res = ip.solve();
+    let wall_time = wall0.elapsed().as_secs_f64();
+    let cpu_time = process_cpu_time() - cpu0;
+    let status = Status::from_ipopt(res.status);
+    let sol = res.solver_data.solution;
+    let x = sol.primal_variables.to_vec();
+    let multipliers = Multipliers {
+        lambda: sol.constraint_multipliers.to_vec(),
+        z_l: sol.lower_bound_multipliers.to_vec(),
+        z_u: sol.upper_bound_multipliers.to_vec(),
+    };
+    let iterations = res.solver_data.problem.iterations;
+    drop(ip);
+
+    let (objective, constraint_violation, bound_violation) = evaluate_at(nlp, &x);
+    Ok(SolveReport {
+        status,
+        iterations,
+        wall_time,
+        cpu_time,
+        objective,
+        constraint_violation,
+        bound_violation,
+        x,
+        multipliers,
+    })
+}
+
+/// f(x), the max constraint violation and the max bound violation at x, computed from
+/// our own evaluation of g(x) (not IPOPT's scaled measure).
+pub fn evaluate_at<P: Nlp>(nlp: &mut P, x: &[f64]) -> (f64, f64, f64) {
+    let n = nlp.num_variables();
+    let m = nlp.num_constraints();
+    let mut g = vec![0.0; m];
+    let (mut gl, mut gu) = (vec![0.0; m], vec![0.0; m]);
+    let (mut xl, mut xu) = (vec![0.0; n], vec![0.0; n]);
+    nlp.constraints(x, &mut g);
+    nlp.constraint_bounds(&mut gl, &mut gu);
+    nlp.bounds(&mut xl, &mut xu);
+    let viol = |v: f64, l: f64, u: f64| (l - v).max(v - u).max(0.0);
+    let cv = g.iter().zip(gl.iter().zip(&gu)).map(|(&v, (&l, &u))| viol(v, l, u)).fold(0.0, f64::max);
+    let bv = x.iter().zip(xl.iter().zip(&xu)).map(|(&v, (&l, &u))| viol(v, l, u)).fold(0.0, f64::max);
+    (nlp.objective(x), cv, bv)
+}
