@@ -529,3 +529,76 @@ pub fn evaluate_at<P: Nlp>(nlp: &mut P, x: &[f64]) -> (f64, f64, f64) {
     let bv = x.iter().zip(xl.iter().zip(&xu)).map(|(&v, (&l, &u))| viol(v, l, u)).fold(0.0, f64::max);
     (nlp.objective(x), cv, bv)
 }
+
+/// Result of [`check_derivatives`]: largest errors of the analytic derivatives
+/// against central finite differences, measured as |a − fd| / max(1, |fd|).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DerivativeCheck {
+    pub gradient_error: f64,
+    pub gradient_worst: usize,
+    pub jacobian_error: f64,
+    /// (row, column) of the worst Jacobian entry.
+    pub jacobian_worst: (usize, usize),
+    /// Largest |fd| at an entry outside the declared structure (should be ~0).
+    pub missing_structure: f64,
+}
+
+/// Compare [`Nlp::gradient`] and [`Nlp::jacobian_values`] with central differences
+/// of step `step` at `x` (column by column; costs 2n evaluations of f and g).
+pub fn check_derivatives<P: Nlp>(nlp: &mut P, x: &[f64], step: f64) -> DerivativeCheck {
+    let n = nlp.num_variables();
+    let m = nlp.num_constraints();
+    let mut grad = vec![0.0; n];
+    nlp.gradient(x, &mut grad);
+    let structure = nlp.jacobian_structure().to_vec();
+    let mut vals = vec![0.0; structure.len()];
+    nlp.jacobian_values(x, &mut vals);
+    let mut by_col: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+    for (&(r, c), &v) in structure.iter().zip(&vals) {
+        by_col[c].push((r, v));
+    }
+    let err = |a: f64, fd: f64| (a - fd).abs() / fd.abs().max(1.0);
+    let mut out = DerivativeCheck {
+        gradient_error: 0.0,
+        gradient_worst: 0,
+        jacobian_error: 0.0,
+        jacobian_worst: (0, 0),
+        missing_structure: 0.0,
+    };
+    let mut xp = x.to_vec();
+    let (mut gp, mut gm) = (vec![0.0; m], vec![0.0; m]);
+    let mut dense_col = vec![f64::NAN; m];
+    for j in 0..n {
+        xp[j] = x[j] + step;
+        let fp = nlp.objective(&xp);
+        nlp.constraints(&xp, &mut gp);
+        xp[j] = x[j] - step;
+        let fm = nlp.objective(&xp);
+        nlp.constraints(&xp, &mut gm);
+        xp[j] = x[j];
+        let e = err(grad[j], (fp - fm) / (2.0 * step));
+        if e > out.gradient_error {
+            out.gradient_error = e;
+            out.gradient_worst = j;
+        }
+        for &(r, v) in &by_col[j] {
+            dense_col[r] = v;
+        }
+        for r in 0..m {
+            let fd = (gp[r] - gm[r]) / (2.0 * step);
+            if dense_col[r].is_nan() {
+                out.missing_structure = out.missing_structure.max(fd.abs());
+            } else {
+                let e = err(dense_col[r], fd);
+                if e > out.jacobian_error {
+                    out.jacobian_error = e;
+                    out.jacobian_worst = (r, j);
+                }
+            }
+        }
+        for &(r, _) in &by_col[j] {
+            dense_col[r] = f64::NAN;
+        }
+    }
+    out
+}
