@@ -1,7 +1,210 @@
-//! Optimal control layer (MODEL.md 8): direct collocation of the running problem,
-//! initial guesses and the W continuation, and the IPOPT adapter.
+//! Optimal control layer (MODEL.md 8): direct collocation of the running
+//! problem, initial guesses, the W continuation and the IPOPT adapter.
+//!
+//! * [`solver`] — our NLP trait and the IPOPT adapter (options, result record).
+//! * [`layout`] — decision-vector layout and trajectories.
+//! * [`collocation`] — the discretised problem of MODEL.md 8.2–8.7.
+//! * [`tracking`] — tracked signals and tracking data (MODEL.md 8.4).
+//! * [`guess`] — standing problem and running guess (MODEL.md 8.9).
+//!
+//! The API is single-threaded per solve; MUMPS is not thread-safe, so parallel
+//! solves must run in separate processes.
 
 pub mod collocation;
+pub mod guess;
 pub mod layout;
 pub mod solver;
 pub mod tracking;
+
+use collocation::{Bounds, Collocation, ObjectiveTerms, ProblemSpec, Symmetry, gait_bounds};
+use guess::GRF_Y_OUTPUTS;
+use layout::Trajectory;
+use solver::{Multipliers, SolveReport, SolverOptions};
+use tracking::TrackingData;
+
+use crate::model::ImplicitDynamics;
+
+/// Initial point of a running solve: a trajectory and, for warm starts, the
+/// multipliers of the previous solve.
+#[derive(Debug, Clone)]
+pub struct InitialGuess {
+    pub trajectory: Trajectory,
+    pub multipliers: Option<Multipliers>,
+}
+
+impl InitialGuess {
+    pub fn cold(trajectory: Trajectory) -> Self {
+        Self { trajectory, multipliers: None }
+    }
+}
+
+/// Result of one running solve.
+#[derive(Debug, Clone)]
+pub struct RunningSolution {
+    /// Solver record (status, iterations, times, J, constraint violation, x*, multipliers).
+    pub report: SolveReport,
+    /// x_i, u_i at nodes 0…N and T.
+    pub trajectory: Trajectory,
+    /// W E_eff, E_eff, E_trk, w_reg E_reg at the solution.
+    pub terms: ObjectiveTerms,
+    /// Dynamics outputs at nodes 0…N−1 (for the gait model: GRF_x_r, GRF_y_r, GRF_x_l, GRF_y_l in BW).
+    pub outputs: Vec<Vec<f64>>,
+    /// max |periodicity residual| (MODEL.md 8.5).
+    pub periodicity_residual: f64,
+    pub spec: ProblemSpec,
+}
+
+impl RunningSolution {
+    /// Warm start for the next solve of a continuation.
+    pub fn as_guess(&self) -> InitialGuess {
+        InitialGuess { trajectory: self.trajectory.clone(), multipliers: Some(self.report.multipliers.clone()) }
+    }
+}
+
+/// Solve one running problem of the gait model (MODEL.md 8) with the default
+/// bounds (MODEL.md 8.6) and mirror symmetry (MODEL.md 3.7).
+pub fn solve_running<D: ImplicitDynamics>(
+    dynamics: &D,
+    tracking: &TrackingData,
+    spec: &ProblemSpec,
+    options: &SolverOptions,
+    guess: &InitialGuess,
+) -> anyhow::Result<RunningSolution> {
+    solve_running_with(dynamics, tracking, spec, &gait_bounds(), &Symmetry::gait(), options, guess)
+}
+
+/// [`solve_running`] with explicit bounds and symmetry (any dynamics).
+pub fn solve_running_with<D: ImplicitDynamics>(
+    dynamics: &D,
+    tracking: &TrackingData,
+    spec: &ProblemSpec,
+    bounds: &Bounds,
+    symmetry: &Symmetry,
+    options: &SolverOptions,
+    guess: &InitialGuess,
+) -> anyhow::Result<RunningSolution> {
+    let mut nlp = Collocation::new(dynamics, tracking, spec.clone(), bounds.clone(), symmetry.clone())?;
+    let layout = nlp.layout();
+    let tr = if guess.trajectory.n_intervals() == spec.n_intervals {
+        guess.trajectory.clone()
+    } else {
+        guess.trajectory.resample(spec.n_intervals)
+    };
+    let z0 = tr.pack(&layout);
+    // Multipliers only fit the same problem size.
+    let warm = guess.multipliers.as_ref().filter(|m| m.z_l.len() == z0.len());
+    let report = solver::solve(&mut nlp, &z0, warm, options)?;
+    let terms = nlp.objective_terms(&report.x);
+    let periodicity_residual = nlp.periodicity_residual(&report.x);
+    let trajectory = Trajectory::unpack(&layout, &report.x);
+    let mut outputs = Vec::with_capacity(spec.n_intervals);
+    for xi in trajectory.x.iter().take(spec.n_intervals) {
+        let mut y = vec![0.0; dynamics.n_outputs()];
+        dynamics.outputs_at(xi, &mut y, None);
+        outputs.push(y);
+    }
+    Ok(RunningSolution { report, trajectory, terms, outputs, periodicity_residual, spec: spec.clone() })
+}
+
+/// Options for a warm-started solve of the continuation (MODEL.md 8.9 (c)):
+/// start from the previous multipliers (`warm_start_init_point`), a small
+/// initial barrier parameter and small bound push/fraction so that IPOPT does
+/// not move the previous solution away from its bounds (which can make it hop
+/// to a neighbouring minimum, MODEL.md 8.9).
+pub fn warm_start_options(base: &SolverOptions) -> SolverOptions {
+    SolverOptions { warm_start: true, mu_init: Some(1e-4), bound_push: 1e-6, bound_frac: 1e-6, ..base.clone() }
+}
+
+/// The W continuation (MODEL.md 8.9 (c)): solve for each W in `weights` in turn,
+/// the first from `guess` with `first`, each further one warm-started from the
+/// previous solution with `warm`. Stops after the first solve that returns an
+/// error (not after a failed status: the record says what happened).
+pub fn continuation<D: ImplicitDynamics>(
+    dynamics: &D,
+    tracking: &TrackingData,
+    spec: &ProblemSpec,
+    weights: &[f64],
+    first: &SolverOptions,
+    warm: &SolverOptions,
+    guess: &InitialGuess,
+) -> anyhow::Result<Vec<RunningSolution>> {
+    let mut out: Vec<RunningSolution> = Vec::with_capacity(weights.len());
+    for &w in weights {
+        let s = ProblemSpec { effort_weight: w, ..spec.clone() };
+        let sol = match out.last() {
+            None => solve_running(dynamics, tracking, &s, first, guess)?,
+            Some(prev) => solve_running(dynamics, tracking, &s, warm, &prev.as_guess())?,
+        };
+        out.push(sol);
+    }
+    Ok(out)
+}
+
+/// Vertical GRF threshold for stance (MODEL.md 10.7 [PROPOSAL]): 0.05 BW.
+pub const STANCE_THRESHOLD_BW: f64 = 0.05;
+
+/// Outcome of [`check_solution`] (MODEL.md 8.9, "Optimal Solution Found is not enough").
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolutionCheck {
+    /// Nodes (of 0…N−1) with both feet below the stance threshold.
+    pub flight_nodes: usize,
+    /// Duty factor (n_R + n_L)/(2N) (MODEL.md 10.7).
+    pub duty_factor: f64,
+    /// Peak vertical GRF of either foot [BW].
+    pub peak_grf_y: f64,
+    /// Distance of T from its nearer bound [s].
+    pub t_margin: f64,
+    /// Human-readable reasons for failure; empty when the solution passes.
+    pub issues: Vec<String>,
+}
+
+impl SolutionCheck {
+    pub fn passed(&self) -> bool {
+        self.issues.is_empty()
+    }
+}
+
+/// Sanity checks of a gait solution (MODEL.md 8.9): solver success, T away from
+/// its bounds (more than 1 % of the range), a flight phase and DF < 0.5 with the
+/// 0.05 BW threshold (MODEL.md 10.7), peak vertical GRF in 2–3.5 BW, and J in a
+/// sane range for its W. The J range 0 < J < 2 + 0.1 W is our heuristic from
+/// MODEL.md 8.11 (J = 0.81, 1.58, 7.00 at W = 1, 10, 100; the known failure had J = 1771).
+pub fn check_solution(sol: &RunningSolution, bounds: &Bounds) -> SolutionCheck {
+    let mut issues = Vec::new();
+    if !sol.report.status.is_success() {
+        issues.push(format!("solver status {}", sol.report.status_str()));
+    }
+    let t = sol.trajectory.duration;
+    let t_margin = (t - bounds.t_lower).min(bounds.t_upper - t);
+    if t_margin < 0.01 * (bounds.t_upper - bounds.t_lower) {
+        issues.push(format!("T = {t:.4} s at its bound"));
+    }
+    let n = sol.outputs.len();
+    let (mut nr, mut nl, mut flight, mut peak) = (0usize, 0usize, 0usize, f64::NEG_INFINITY);
+    for y in &sol.outputs {
+        let (r, l) = (y[GRF_Y_OUTPUTS[0]], y[GRF_Y_OUTPUTS[1]]);
+        nr += usize::from(r > STANCE_THRESHOLD_BW);
+        nl += usize::from(l > STANCE_THRESHOLD_BW);
+        flight += usize::from(r <= STANCE_THRESHOLD_BW && l <= STANCE_THRESHOLD_BW);
+        peak = peak.max(r).max(l);
+    }
+    let duty_factor = (nr + nl) as f64 / (2.0 * n.max(1) as f64);
+    if flight == 0 {
+        issues.push("no flight phase".into());
+    }
+    if duty_factor >= 0.5 {
+        issues.push(format!("duty factor {duty_factor:.3} ≥ 0.5"));
+    }
+    if !(2.0..=3.5).contains(&peak) {
+        issues.push(format!("peak vertical GRF {peak:.3} BW outside 2–3.5"));
+    }
+    let j = sol.terms.total();
+    let w = sol.terms.effort_weight;
+    if !(j > 0.0 && j < 2.0 + 0.1 * w) {
+        issues.push(format!("J = {j:.4} outside (0, {:.1}) for W = {w}", 2.0 + 0.1 * w));
+    }
+    if sol.periodicity_residual > 1e-6 {
+        issues.push(format!("periodicity residual {:.2e}", sol.periodicity_residual));
+    }
+    SolutionCheck { flight_nodes: flight, duty_factor, peak_grf_y: peak, t_margin, issues }
+}
