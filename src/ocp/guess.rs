@@ -234,8 +234,32 @@ pub struct StandingSolution {
     pub attempts: usize,
 }
 
-/// The standing start point of one restart (MODEL.md 8.9, finding 2).
-pub fn standing_start<D: ImplicitDynamics>(dynamics: &D, seed: u64, opts: &StandingOptions) -> Vec<f64> {
+/// Model-specific callbacks of the standing solve (the trait [`ImplicitDynamics`]
+/// knows no contact geometry).
+#[derive(Default, Clone, Copy)]
+pub struct StandingHooks<'h> {
+    /// Height y_c of the lowest contact point at state x [m]. When given, the start
+    /// puts it 5 mm below ground (MODEL.md 8.9, finding 2); otherwise `pelvis_ty` is
+    /// chosen so that the vertical GRF equals body weight.
+    pub lowest_contact: Option<&'h dyn Fn(&[f64]) -> f64>,
+    /// Posture criterion on a converged (x, u), e.g. "not on its toes" (every contact
+    /// point carries ≥ 5 % of the largest point force). `None` accepts everything.
+    pub accept: Option<&'h dyn Fn(&[f64], &[f64]) -> bool>,
+}
+
+/// Depth of the lowest contact point below ground in the standing start [m].
+pub const STANDING_START_DEPTH: f64 = 0.005;
+
+/// The standing start point of one restart (MODEL.md 8.9, finding 2): near-neutral
+/// pose (exactly neutral for the first seed, joint angles perturbed by up to
+/// `opts.perturbation` for the others), lowest contact point 5 mm below ground,
+/// a = u = 0.05, CE lengths in static equilibrium.
+pub fn standing_start<D: ImplicitDynamics>(
+    dynamics: &D,
+    seed: u64,
+    opts: &StandingOptions,
+    hooks: &StandingHooks<'_>,
+) -> Vec<f64> {
     let mut z = vec![0.0; NX + NU];
     if seed != opts.seeds.first().copied().unwrap_or(0) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -252,7 +276,14 @@ pub fn standing_start<D: ImplicitDynamics>(dynamics: &D, seed: u64, opts: &Stand
         z[CE0 + m] = 1.0;
     }
     let (x, u) = z.split_at_mut(NX);
-    set_height_for_grf(dynamics, x, 1.0);
+    match hooks.lowest_contact {
+        Some(lowest) => {
+            x[PELVIS_TY] = 1.0;
+            // y_c moves one-to-one with pelvis_ty.
+            x[PELVIS_TY] -= lowest(x) + STANDING_START_DEPTH;
+        }
+        None => set_height_for_grf(dynamics, x, 1.0),
+    }
     equilibrate_ce_lengths(dynamics, x, u);
     z
 }
@@ -263,12 +294,12 @@ pub fn standing_start<D: ImplicitDynamics>(dynamics: &D, seed: u64, opts: &Stand
 pub fn solve_standing<D: ImplicitDynamics>(
     dynamics: &D,
     opts: &StandingOptions,
-    accept: &dyn Fn(&[f64], &[f64]) -> bool,
+    hooks: &StandingHooks<'_>,
 ) -> Result<StandingSolution, SolverError> {
     let mut best: Option<StandingSolution> = None;
     let mut attempts = 0;
     for &seed in &opts.seeds {
-        let z0 = standing_start(dynamics, seed, opts);
+        let z0 = standing_start(dynamics, seed, opts, hooks);
         let mut p = StandingProblem::new(dynamics);
         let r = solve(&mut p, &z0, None, &opts.solver)?;
         attempts += 1;
@@ -276,7 +307,7 @@ pub fn solve_standing<D: ImplicitDynamics>(
             continue;
         }
         let (x, u) = (r.x[..NX].to_vec(), r.x[NX..].to_vec());
-        let accepted = accept(&x, &u);
+        let accepted = hooks.accept.is_none_or(|f| f(&x, &u));
         let better = best.as_ref().is_none_or(|b| r.objective < b.report.objective);
         if accepted || better {
             best = Some(StandingSolution { x, u, report: r, accepted, seed, attempts });
@@ -292,7 +323,7 @@ pub fn solve_standing<D: ImplicitDynamics>(
         }
         None => {
             // No restart converged: return the last attempt so the caller can inspect it.
-            let z0 = standing_start(dynamics, opts.seeds.first().copied().unwrap_or(0), opts);
+            let z0 = standing_start(dynamics, opts.seeds.first().copied().unwrap_or(0), opts, hooks);
             let mut p = StandingProblem::new(dynamics);
             let r = solve(&mut p, &z0, None, &opts.solver)?;
             Ok(StandingSolution {

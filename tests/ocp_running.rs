@@ -1,0 +1,216 @@
+//! The running problem on the real gait model (MODEL.md 8): derivative checks,
+//! standing, and the W = 1 (cold) → W = 100 (warm) chain with timings.
+//! Slow solves are `#[ignore]`d; run them with `cargo test --release --test ocp_running -- --ignored --nocapture`.
+
+use std::path::PathBuf;
+
+use midsole::model::{Model, ModelDefaults, NU, NX};
+use midsole::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
+use midsole::ocp::guess::{
+    RunningGuessOptions, StandingHooks, StandingOptions, StandingProblem, running_guess, solve_standing,
+    standing_start, vertical_grf,
+};
+use midsole::ocp::layout::Trajectory;
+use midsole::ocp::solver::{SolverOptions, Status, check_derivatives};
+use midsole::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
+use midsole::ocp::{InitialGuess, RunningSolution, check_solution, solve_running, warm_start_options};
+
+fn reference_dir() -> PathBuf {
+    std::env::var_os("MIDSOLE_REFERENCE_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference")))
+}
+
+fn model() -> Model {
+    Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, "soft").expect("default model"))
+}
+
+fn tracking100() -> TrackingData {
+    let p = reference_dir().join("tracking_RBDS001runT35_N100_mirror_floored.csv");
+    TrackingData::from_csv(&p, gait_signal_kind).expect("tracking file")
+}
+
+/// Every `step`-th node of the N = 100 data (for small-N tests).
+fn subsample(t: &TrackingData, step: usize) -> TrackingData {
+    TrackingData {
+        signals: t
+            .signals
+            .iter()
+            .map(|s| TrackedSignal {
+                name: s.name.clone(),
+                kind: s.kind,
+                mean: s.mean.iter().step_by(step).copied().collect(),
+                var: s.var.iter().step_by(step).copied().collect(),
+            })
+            .collect(),
+    }
+}
+
+fn lowest_contact(m: &Model) -> impl Fn(&[f64]) -> f64 + '_ {
+    move |x: &[f64]| {
+        let o = m.outputs(x, &[0.0; NX], &[0.0; NU]);
+        o.y_c.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Flat-footed: every contact point carries ≥ 5 % of the largest point force (MODEL.md 8.9).
+fn flat_footed(m: &Model) -> impl Fn(&[f64], &[f64]) -> bool + '_ {
+    move |x: &[f64], u: &[f64]| {
+        let o = m.outputs(x, &[0.0; NX], u);
+        let fy: Vec<f64> = o.grf_points.iter().map(|f| f[1]).collect();
+        let max = fy.iter().copied().fold(0.0, f64::max);
+        fy.iter().all(|&f| f >= 0.05 * max)
+    }
+}
+
+fn standing(m: &Model) -> midsole::ocp::guess::StandingSolution {
+    let low = lowest_contact(m);
+    let flat = flat_footed(m);
+    let hooks = StandingHooks { lowest_contact: Some(&low), accept: Some(&flat) };
+    solve_standing(m, &StandingOptions::default(), &hooks).expect("standing solve")
+}
+
+#[test]
+fn real_model_derivatives_match_finite_differences() {
+    let m = model();
+    let trk = subsample(&tracking100(), 10);
+    let n = 10;
+    let spec = ProblemSpec { n_intervals: n, effort_weight: 10.0, ..ProblemSpec::default() };
+    let low = lowest_contact(&m);
+    let hooks = StandingHooks { lowest_contact: Some(&low), accept: None };
+    let z0 = standing_start(&m, 0, &StandingOptions::default(), &hooks);
+    let guess = running_guess(
+        &z0[..NX],
+        &z0[NX..],
+        &trk,
+        &Symmetry::gait(),
+        &gait_bounds(),
+        &spec,
+        &RunningGuessOptions::default(),
+    );
+    let mut nlp = Collocation::new(&m, &trk, spec, gait_bounds(), Symmetry::gait()).unwrap();
+    let mut z = guess.pack(&nlp.layout());
+    // Excitations away from 0 so the cubic effort has a gradient everywhere.
+    for i in 0..=n {
+        for k in 0..NU {
+            z[nlp.layout().u(i) + k] = 0.05 + 0.01 * ((i * NU + k) % 7) as f64;
+        }
+    }
+    let chk = check_derivatives(&mut nlp, &z, 1e-6);
+    eprintln!("real model collocation derivative check (N = {n}): {chk:?}");
+    assert!(chk.gradient_error < 1e-5, "{chk:?}");
+    assert!(chk.jacobian_error < 1e-5, "{chk:?}");
+    assert!(chk.missing_structure < 1e-5, "{chk:?}");
+
+    let mut sp = StandingProblem::new(&m);
+    let chk = check_derivatives(&mut sp, &z0, 1e-6);
+    eprintln!("standing derivative check: {chk:?}");
+    assert!(chk.jacobian_error < 1e-5 && chk.gradient_error < 1e-8, "{chk:?}");
+}
+
+#[test]
+fn standing_converges_with_body_weight() {
+    let m = model();
+    let s = standing(&m);
+    eprintln!(
+        "standing: {} after {} solves (seed {}), {} iters, {:.3}s, mean u² {:.3e}, flat {}, GRF_y {:.6} BW, ty {:.4}, ankles {:.3}/{:.3}",
+        s.report.status_str(),
+        s.attempts,
+        s.seed,
+        s.report.iterations,
+        s.report.wall_time,
+        s.report.objective,
+        s.accepted,
+        vertical_grf(&m, &s.x),
+        s.x[1],
+        s.x[5],
+        s.x[8]
+    );
+    assert_eq!(s.report.status, Status::SolveSucceeded);
+    // Rows 10 (vertical force balance) holds, so the feet carry exactly the body weight.
+    assert!((vertical_grf(&m, &s.x) - 1.0).abs() < 1e-3, "GRF_y = {}", vertical_grf(&m, &s.x));
+    assert!(s.report.constraint_violation < 1e-6);
+    // a = u in static equilibrium (activation rows with ȧ = 0).
+    for k in 0..NU {
+        assert!((s.x[34 + k] - s.u[k]).abs() < 1e-5);
+    }
+}
+
+fn report(label: &str, s: &RunningSolution) {
+    let c = check_solution(s, &gait_bounds());
+    let t = &s.terms;
+    eprintln!(
+        "{label}: {} {} iters, wall {:.1}s cpu {:.1}s, J {:.5} (W·E_eff {:.4}, E_eff {:.5}, E_trk {:.4}, w_reg·E_reg {:.4}), \
+         T {:.4}s, peak GRF_y {:.3} BW, DF {:.3}, flight nodes {}, periodicity {:.1e}, viol {:.1e}, issues {:?}",
+        s.report.status_str(),
+        s.report.iterations,
+        s.report.wall_time,
+        s.report.cpu_time,
+        t.total(),
+        t.weighted_effort(),
+        t.effort,
+        t.tracking,
+        t.weighted_reg(),
+        s.trajectory.duration,
+        c.peak_grf_y,
+        c.duty_factor,
+        c.flight_nodes,
+        s.periodicity_residual,
+        s.report.constraint_violation,
+        c.issues
+    );
+}
+
+fn chain(n: usize) -> (RunningSolution, RunningSolution) {
+    let m = model();
+    let full = tracking100();
+    let trk = if n == 100 { full } else { subsample(&full, 100 / n) };
+    let s = standing(&m);
+    let spec = ProblemSpec { n_intervals: n, effort_weight: 1.0, ..ProblemSpec::default() };
+    let guess: Trajectory = running_guess(
+        &s.x,
+        &s.u,
+        &trk,
+        &Symmetry::gait(),
+        &gait_bounds(),
+        &spec,
+        &RunningGuessOptions::default(),
+    );
+    let opts = SolverOptions { tol: 5e-4, max_iter: 5000, ..SolverOptions::default() };
+    let w1 = solve_running(&m, &trk, &spec, &opts, &InitialGuess::cold(guess)).unwrap();
+    report(&format!("N={n} W=1 cold"), &w1);
+    let spec100 = ProblemSpec { effort_weight: 100.0, ..spec };
+    let w100 = solve_running(&m, &trk, &spec100, &warm_start_options(&opts), &w1.as_guess()).unwrap();
+    report(&format!("N={n} W=100 warm from W=1"), &w100);
+    (w1, w100)
+}
+
+fn assert_running(s: &RunningSolution) {
+    let c = check_solution(s, &gait_bounds());
+    assert_eq!(s.report.status, Status::SolveSucceeded);
+    assert!(s.periodicity_residual < 1e-6);
+    assert!(c.flight_nodes > 0 && c.duty_factor < 0.5, "{c:?}");
+    assert!((2.0..=3.5).contains(&c.peak_grf_y), "{c:?}");
+    assert!(c.passed(), "{c:?}");
+}
+
+#[test]
+#[ignore = "slow: two N = 50 solves"]
+fn running_chain_n50() {
+    let (w1, w100) = chain(50);
+    assert_running(&w1);
+    assert_running(&w100);
+}
+
+#[test]
+#[ignore = "slow: two N = 100 solves"]
+fn running_chain_n100() {
+    let (w1, w100) = chain(100);
+    assert_running(&w1);
+    assert_running(&w100);
+    // MODEL.md 8.11: J ≈ 0.812 (W = 1) and 7.00 (W = 100); local minima allow a few %.
+    let (j1, j100) = (w1.terms.total(), w100.terms.total());
+    assert!((j1 / 0.81184 - 1.0).abs() < 0.1, "J(W=1) = {j1}");
+    assert!((j100 / 7.00390 - 1.0).abs() < 0.05, "J(W=100) = {j100}");
+}
+
