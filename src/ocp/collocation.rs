@@ -163,6 +163,8 @@ pub struct Collocation<'a, D: ImplicitDynamics> {
     sym: Symmetry,
     layout: Layout,
     initial: Vec<f64>,
+    /// Nominal magnitudes per node variable (x then u) and of T for user scaling.
+    nominal: Option<(Vec<f64>, f64)>,
     structure: Vec<(usize, usize)>,
     /// Slots (relative to the interval's first slot) of the dynamics pattern entries.
     slot_x: Vec<usize>,
@@ -267,6 +269,7 @@ impl<'a, D: ImplicitDynamics> Collocation<'a, D> {
             sym,
             layout,
             initial: vec![0.0; layout.num_variables()],
+            nominal: None,
             structure,
             slot_x,
             slot_xdot_next,
@@ -298,6 +301,14 @@ impl<'a, D: ImplicitDynamics> Collocation<'a, D> {
     /// Set the initial point reported by [`Nlp::initial_point`].
     pub fn set_initial(&mut self, z: &[f64]) {
         self.initial.copy_from_slice(z);
+    }
+    /// Nominal-range variable scaling (used with `SolverOptions::user_scaling`):
+    /// IPOPT then works with z_k / nominal_k. `node` has nx + nu entries (x then u).
+    /// Without it, [`Nlp::variable_scaling`] declines and IPOPT uses its default
+    /// gradient-based scaling.
+    pub fn set_nominal_scaling(&mut self, node: Vec<f64>, t_nominal: f64) {
+        assert_eq!(node.len(), self.layout.node_len());
+        self.nominal = Some((node, t_nominal));
     }
     /// Set the initial point from a trajectory.
     pub fn set_initial_trajectory(&mut self, tr: &Trajectory) {
@@ -472,6 +483,17 @@ impl<D: ImplicitDynamics> Nlp for Collocation<'_, D> {
     }
     fn jacobian_structure(&self) -> &[(usize, usize)] {
         &self.structure
+    }
+    fn variable_scaling(&self, s: &mut [f64]) -> bool {
+        let Some((node, t)) = &self.nominal else { return false };
+        let l = self.layout;
+        for i in 0..l.n_nodes() {
+            for (k, v) in node.iter().enumerate() {
+                s[l.x(i) + k] = 1.0 / v;
+            }
+        }
+        s[l.t()] = 1.0 / t;
+        true
     }
     fn jacobian_values(&mut self, z: &[f64], vals: &mut [f64]) {
         let l = self.layout;

@@ -234,6 +234,11 @@ pub struct StandingSolution {
     pub attempts: usize,
 }
 
+/// Height of the lowest contact point at a state [m].
+pub type ContactHeightFn<'h> = &'h dyn Fn(&[f64]) -> f64;
+/// Acceptance test of a standing posture (x, u).
+pub type PostureFn<'h> = &'h dyn Fn(&[f64], &[f64]) -> bool;
+
 /// Model-specific callbacks of the standing solve (the trait [`ImplicitDynamics`]
 /// knows no contact geometry).
 #[derive(Default, Clone, Copy)]
@@ -241,10 +246,10 @@ pub struct StandingHooks<'h> {
     /// Height y_c of the lowest contact point at state x [m]. When given, the start
     /// puts it 5 mm below ground (MODEL.md 8.9, finding 2); otherwise `pelvis_ty` is
     /// chosen so that the vertical GRF equals body weight.
-    pub lowest_contact: Option<&'h dyn Fn(&[f64]) -> f64>,
+    pub lowest_contact: Option<ContactHeightFn<'h>>,
     /// Posture criterion on a converged (x, u), e.g. "not on its toes" (every contact
     /// point carries ≥ 5 % of the largest point force). `None` accepts everything.
-    pub accept: Option<&'h dyn Fn(&[f64], &[f64]) -> bool>,
+    pub accept: Option<PostureFn<'h>>,
 }
 
 /// Depth of the lowest contact point below ground in the standing start [m].
@@ -263,8 +268,8 @@ pub fn standing_start<D: ImplicitDynamics>(
     let mut z = vec![0.0; NX + NU];
     if seed != opts.seeds.first().copied().unwrap_or(0) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        for k in 2..NQ {
-            z[k] = opts.perturbation * rng.random_range(-1.0..1.0);
+        for v in &mut z[2..NQ] {
+            *v = opts.perturbation * rng.random_range(-1.0..1.0);
         }
         // Knees extend at most to 0 in the running bounds; keep the start flexed.
         z[4] = -z[4].abs();

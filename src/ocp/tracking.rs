@@ -128,7 +128,7 @@ impl TrackingData {
             s.var.push(var);
         }
         let n = data.n_nodes();
-        data.validate(n).with_context(|| format!("{origin}"))?;
+        data.validate(n).with_context(|| origin.to_string())?;
         Ok(data)
     }
 }
