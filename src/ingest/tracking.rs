@@ -265,11 +265,15 @@ mod tests {
 
     #[test]
     fn floor_rule() {
-        // mean 0.5e-4 < 0.1 * 4e-4 → mean := 4e-4, floor 4e-5
-        let mut v = vec![1e-6, 1e-4, 4e-5, 5e-5];
+        // mean 2.525e-5 < 0.1 * 4e-4 → mean := 4e-4, floor 4e-5
+        let mut v = vec![1e-6, 2e-5, 3e-5, 5e-5];
         let raised = floor_variance(&mut v, 4e-4);
-        assert_eq!(raised, 1);
-        assert_eq!(v, vec![4e-5, 1e-4, 4e-5, 5e-5]);
+        assert_eq!(raised, 3);
+        assert_eq!(v, vec![4e-5, 4e-5, 4e-5, 5e-5]);
+        // mean 4.775e-5 ≥ 4e-5 is kept → floor 4.775e-6
+        let mut v = vec![1e-6, 1e-4, 4e-5, 5e-5];
+        assert_eq!(floor_variance(&mut v, 4e-4), 1);
+        assert!((v[0] - 4.775e-6).abs() < 1e-20 && v[1..] == [1e-4, 4e-5, 5e-5]);
         // mean 1.0 → floor 0.1
         let mut v = vec![0.05, 1.95, 1.0];
         floor_variance(&mut v, 4e-4);
