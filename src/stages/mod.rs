@@ -2,8 +2,11 @@
 //! study's stages in data-flow order. The science lives in the domain modules;
 //! the files here only move data between artifacts and those modules.
 
+pub mod contact;
+pub mod outcomes;
 pub mod runners;
 pub mod solution;
+pub mod solve;
 
 use crate::pipeline::{Registry, Stage, Study};
 use anyhow::Result;
@@ -89,6 +92,8 @@ pub struct StudyConfig {
     #[serde(default)]
     pub cohort: runners::CohortSection,
     #[serde(default)]
+    pub solve: solve::SolveSection,
+    #[serde(default)]
     pub metabolics: MetabolicsSection,
     #[serde(default)]
     pub statistics: StatisticsSection,
@@ -101,6 +106,12 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
 
 /// All stages of a study, in data-flow order.
 pub fn registry() -> Registry {
-    let stages: Vec<Box<dyn Stage>> = vec![Box::new(runners::Tracking), Box::new(runners::Cohort)];
+    let stages: Vec<Box<dyn Stage>> = vec![
+        Box::new(runners::Tracking),
+        Box::new(runners::Cohort),
+        Box::new(solve::Solve),
+        Box::new(outcomes::Metabolics),
+        Box::new(outcomes::Statistics),
+    ];
     Registry::new(stages).expect("stage registry is consistent")
 }

@@ -1,0 +1,663 @@
+//! Stage `solve`: one optimal control problem (P Eq. 6, MODEL.md 8) per
+//! runner × material × W, each cached as its own item artifact.
+//!
+//! Initial guesses (MODEL.md 8.9 proposal, no external solution file): per
+//! tracked subject, a standing solution of the subject's default model, then a
+//! running guess from it and the tracking data, solved once at the first W
+//! (the "generic" solution, item `guess/S00k`). Every chain (runner, material)
+//! starts its first W from that generic solution — SOFT and CONTROL of a runner
+//! start from the same point, so the material is the only difference — and
+//! each further W is warm-started from the previous one (primal and dual
+//! values, which are stored with every item so that a resumed chain continues
+//! exactly as an uninterrupted one would).
+//!
+//! Item keys chain: the key of (runner, material, W_k) includes the key of
+//! W_{k−1} (or of the generic guess), so all keys are known before solving, a
+//! change early in a chain re-solves what follows, and adding a W at the end
+//! solves only the new problem.
+//!
+//! Concurrency: chains run in worker processes (`midsole worker solve …`),
+//! because MUMPS is not thread-safe (coin-or/Ipopt#733).
+
+use super::runners::{RunnerRow, muscles_by_runner, runners};
+use super::solution::{Solution, SolveRecord, solution_table};
+use crate::contact::Eq1Params;
+use crate::ingest::fukuchi::TRACKING_VARIABLES;
+use crate::model::params::{CONTACT_NAMES, JOINT_NAMES, MUSCLE_NAMES, NU, NX};
+use crate::model::symmetry::{STATE_MIRROR, TRANSLATED_STATE};
+use crate::model::{Model, ModelDefaults, MuscleParams};
+use crate::ocp::collocation::{ProblemSpec, Symmetry, gait_bounds};
+use crate::ocp::guess::{RunningGuessOptions, StandingHooks, StandingOptions, running_guess, solve_standing};
+use crate::ocp::layout::Trajectory;
+use crate::ocp::solver::{Multipliers, SolverOptions};
+use crate::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
+use crate::ocp::{InitialGuess, RunningSolution, check_solution, solve_running, warm_start_options};
+use crate::pipeline::stage::{cached_item, item_key};
+use crate::pipeline::workers::{Job, default_workers, run_jobs};
+use crate::pipeline::{Artifact, Builder, RunCtx, Stage, Store, Table};
+use anyhow::{Context, Result, anyhow, bail};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Code version of the solve stage and its items: bump when results change.
+pub const VERSION: &str = "1";
+
+/// `[solve]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolveSection {
+    #[serde(default = "default_materials")]
+    pub materials: Vec<String>,
+    /// Effort weights W, solved in this order (continuation).
+    #[serde(default = "default_weights")]
+    pub weights: Vec<f64>,
+    /// Prescribed speed v [m/s].
+    #[serde(default = "default_speed")]
+    pub speed: f64,
+    /// Regularisation weight w_reg (MODEL.md 8.3).
+    #[serde(default = "default_wreg")]
+    pub w_reg: f64,
+    /// Contact parameters: "paper" (P Tab. 2) or "fitted" (the fit_contact stage).
+    #[serde(default = "default_contact")]
+    pub contact: String,
+    /// IPOPT tolerance (MODEL.md 8.10: running example 5e-4).
+    #[serde(default = "default_tol")]
+    pub tol: f64,
+    #[serde(default = "default_max_iter")]
+    pub max_iter: i32,
+    /// Duration T of the running guess [s].
+    #[serde(default = "default_guess_t")]
+    pub guess_duration: f64,
+    /// Material of the per-subject generic guess solution.
+    #[serde(default = "default_guess_material")]
+    pub guess_material: String,
+    /// Worker processes (execution only, not part of any key; 0 = number of cores).
+    #[serde(default)]
+    pub workers: usize,
+}
+
+fn default_materials() -> Vec<String> {
+    vec!["soft".into(), "control".into()]
+}
+fn default_weights() -> Vec<f64> {
+    vec![1.0, 10.0, 100.0, 1000.0]
+}
+fn default_speed() -> f64 {
+    3.5
+}
+fn default_wreg() -> f64 {
+    1e-4
+}
+fn default_contact() -> String {
+    "paper".into()
+}
+fn default_tol() -> f64 {
+    5e-4
+}
+fn default_max_iter() -> i32 {
+    5000
+}
+fn default_guess_t() -> f64 {
+    0.33
+}
+fn default_guess_material() -> String {
+    "soft".into()
+}
+
+impl Default for SolveSection {
+    fn default() -> Self {
+        SolveSection {
+            materials: default_materials(),
+            weights: default_weights(),
+            speed: default_speed(),
+            w_reg: default_wreg(),
+            contact: default_contact(),
+            tol: default_tol(),
+            max_iter: default_max_iter(),
+            guess_duration: default_guess_t(),
+            guess_material: default_guess_material(),
+            workers: 0,
+        }
+    }
+}
+
+impl SolveSection {
+    fn solver(&self) -> SolverOptions {
+        SolverOptions { tol: self.tol, max_iter: self.max_iter, ..SolverOptions::default() }
+    }
+    /// What of this section enters item keys (everything but `workers`).
+    fn key_part(&self) -> serde_json::Value {
+        serde_json::json!({
+            "speed": self.speed, "w_reg": self.w_reg, "tol": self.tol, "max_iter": self.max_iter,
+            "guess_duration": self.guess_duration, "guess_material": self.guess_material,
+        })
+    }
+}
+
+/// Everything a worker needs, loaded from the input artifacts.
+pub struct SolveInputs {
+    pub cfg: SolveSection,
+    pub runners: Vec<RunnerRow>,
+    pub muscles: BTreeMap<String, Vec<MuscleParams>>,
+    /// Per subject: tracking data in the OCP's form, and its content hash.
+    pub tracking: BTreeMap<i64, (TrackingData, String)>,
+    /// Per material: (RF, FF) Eq. 1 parameters.
+    pub contact: BTreeMap<String, (Eq1Params, Eq1Params)>,
+    pub n_intervals: usize,
+    /// Input artifact keys (recorded in item manifests).
+    pub input_keys: BTreeMap<String, String>,
+}
+
+fn model_file_hash() -> String {
+    crate::pipeline::hash::sha256_hex(include_str!("../../data/model/gait2d_paper.toml").as_bytes())
+}
+
+impl SolveInputs {
+    pub fn load(cfg: SolveSection, cohort: &Artifact, tracking: &Artifact, fit: Option<&Artifact>) -> Result<Self> {
+        let runners = runners(cohort)?;
+        let muscles = muscles_by_runner(cohort)?;
+        let t = tracking.table("tracking")?;
+        let (subj, var, node, mean, vv) = (t.i64("subject")?, t.str("variable")?, t.i64("node")?, t.f64("mean")?, t.f64("var")?);
+        let mut by: BTreeMap<i64, BTreeMap<String, Vec<(i64, f64, f64)>>> = BTreeMap::new();
+        for i in 0..t.n_rows() {
+            by.entry(subj[i]).or_default().entry(var[i].clone()).or_default().push((node[i], mean[i], vv[i]));
+        }
+        let mut tr = BTreeMap::new();
+        let mut n_intervals = 0;
+        for (s, vars) in by {
+            let mut signals = Vec::new();
+            for name in TRACKING_VARIABLES {
+                let mut rows = vars.get(name).cloned().ok_or_else(|| anyhow!("subject {s}: no tracked `{name}`"))?;
+                rows.sort_by_key(|r| r.0);
+                let kind = gait_signal_kind(name).ok_or_else(|| anyhow!("unknown tracked signal `{name}`"))?;
+                signals.push(TrackedSignal {
+                    name: name.to_string(),
+                    kind,
+                    mean: rows.iter().map(|r| r.1).collect(),
+                    var: rows.iter().map(|r| r.2).collect(),
+                });
+            }
+            n_intervals = signals[0].mean.len();
+            let hash = crate::pipeline::hash::content_key(
+                &signals.iter().map(|s| (&s.name, &s.mean, &s.var)).collect::<Vec<_>>(),
+            )?;
+            tr.insert(s, (TrackingData { signals }, hash));
+        }
+        let mut contact = BTreeMap::new();
+        for m in &cfg.materials {
+            let pair = match (cfg.contact.as_str(), m.as_str(), fit) {
+                ("paper", "soft", _) => (Eq1Params::PAPER_SOFT_RF, Eq1Params::PAPER_SOFT_FF),
+                ("paper", "control", _) => (Eq1Params::PAPER_CONTROL_RF, Eq1Params::PAPER_CONTROL_FF),
+                ("paper", o, _) => bail!("material `{o}` has no P Tab. 2 parameters (use contact = \"fitted\")"),
+                ("fitted", _, Some(f)) => super::contact::fitted_parameters(f, m)?,
+                ("fitted", _, None) => bail!("contact = \"fitted\" needs the fit_contact stage"),
+                (o, _, _) => bail!("[solve] contact = `{o}` (expected \"paper\" or \"fitted\")"),
+            };
+            contact.insert(m.clone(), pair);
+        }
+        let mut input_keys = BTreeMap::from([
+            ("cohort".to_string(), cohort.manifest.key.clone()),
+            ("tracking".to_string(), tracking.manifest.key.clone()),
+        ]);
+        if let Some(f) = fit {
+            input_keys.insert("fit_contact".into(), f.manifest.key.clone());
+        }
+        Ok(SolveInputs { cfg, runners, muscles, tracking: tr, contact, n_intervals, input_keys })
+    }
+
+    fn runner(&self, id: &str) -> Result<&RunnerRow> {
+        self.runners.iter().find(|r| r.runner == id).ok_or_else(|| anyhow!("runner `{id}` is not in the cohort"))
+    }
+
+    fn model(&self, r: &RunnerRow, material: &str) -> Result<Model> {
+        let (rf, ff) = self.contact.get(material).ok_or_else(|| anyhow!("material `{material}` not configured"))?;
+        let muscles = self.muscles.get(&r.runner).ok_or_else(|| anyhow!("no muscles for {}", r.runner))?.clone();
+        Ok(Model::new(ModelDefaults::builtin().instantiate(r.height_m, r.mass_kg, muscles, *rf, *ff)))
+    }
+
+    fn runner_desc(&self, r: &RunnerRow, material: &str) -> serde_json::Value {
+        serde_json::json!({
+            "runner": r, "muscles": self.muscles.get(&r.runner), "material": material,
+            "contact": self.contact.get(material), "tracking": self.tracking.get(&r.subject).map(|t| &t.1),
+            "n_intervals": self.n_intervals, "model_file": model_file_hash(), "solve": self.cfg.key_part(),
+        })
+    }
+
+    /// The default runner (model index 0) of a subject.
+    fn default_runner(&self, subject: i64) -> Result<&RunnerRow> {
+        self.runners
+            .iter()
+            .find(|r| r.subject == subject && r.model_index == 0)
+            .ok_or_else(|| anyhow!("subject {subject} has no default model in the cohort"))
+    }
+
+    /// Item id and description of a subject's generic guess.
+    pub fn guess_item(&self, subject: i64) -> Result<(String, serde_json::Value)> {
+        let r = self.default_runner(subject)?;
+        let w0 = *self.cfg.weights.first().ok_or_else(|| anyhow!("[solve] weights is empty"))?;
+        Ok((
+            format!("guess/S{subject:03}"),
+            serde_json::json!({"kind": "guess", "w": w0, "base": self.runner_desc(r, &self.cfg.guess_material)}),
+        ))
+    }
+
+    /// The chains (runner, material) in deterministic order.
+    pub fn chains(&self) -> Vec<(String, String)> {
+        let mut v = Vec::new();
+        for r in &self.runners {
+            for m in &self.cfg.materials {
+                v.push((r.runner.clone(), m.clone()));
+            }
+        }
+        v
+    }
+
+    /// Item ids, descriptions and keys of one chain, in W order.
+    pub fn chain_items(&self, runner: &str, material: &str) -> Result<Vec<(String, serde_json::Value, String)>> {
+        let r = self.runner(runner)?;
+        let (gid, gdesc) = self.guess_item(r.subject)?;
+        let mut prev = item_key("solve", VERSION, &gid, &gdesc)?;
+        let mut out = Vec::new();
+        for &w in &self.cfg.weights {
+            let id = format!("{runner}/{material}/W{w}");
+            let desc = serde_json::json!({"kind": "solve", "w": w, "start": prev, "base": self.runner_desc(r, material)});
+            let key = item_key("solve", VERSION, &id, &desc)?;
+            prev = key.clone();
+            out.push((id, desc, key));
+        }
+        Ok(out)
+    }
+}
+
+fn hooks_for(model: &Model) -> (impl Fn(&[f64]) -> f64 + '_, impl Fn(&[f64], &[f64]) -> bool + '_) {
+    let low = move |x: &[f64]| {
+        let o = model.outputs(x, &[0.0; NX], &[0.0; NU]);
+        o.y_c.iter().copied().fold(f64::INFINITY, f64::min)
+    };
+    // "Not on its toes": every contact point carries ≥ 5 % of the largest point force (MODEL.md 8.9).
+    let flat = move |x: &[f64], u: &[f64]| {
+        let o = model.outputs(x, &[0.0; NX], u);
+        let max = o.grf_points.iter().map(|f| f[1]).fold(0.0, f64::max);
+        o.grf_points.iter().all(|f| f[1] >= 0.05 * max)
+    };
+    (low, flat)
+}
+
+fn trajectory_table(tr: &Trajectory) -> Solution {
+    Solution {
+        duration: tr.duration,
+        x: tr.x.iter().map(|x| std::array::from_fn(|k| x[k])).collect(),
+        u: tr.u.iter().map(|u| std::array::from_fn(|k| u[k])).collect(),
+    }
+}
+
+fn write_multipliers(b: &mut Builder, m: &Multipliers) -> Result<()> {
+    b.write_table("multipliers_g", &Table::new().with("lambda", m.lambda.clone()))?;
+    b.write_table("multipliers_x", &Table::new().with("z_l", m.z_l.clone()).with("z_u", m.z_u.clone()))
+}
+
+/// Read the warm start (trajectory and multipliers) stored in an item.
+fn read_guess(a: &Artifact) -> Result<InitialGuess> {
+    let sol = super::solution::read_solution(&a.table("solution")?)?;
+    let trajectory = Trajectory {
+        x: sol.x.iter().map(|x| x.to_vec()).collect(),
+        u: sol.u.iter().map(|u| u.to_vec()).collect(),
+        duration: sol.duration,
+    };
+    let g = a.table("multipliers_g")?;
+    let x = a.table("multipliers_x")?;
+    let multipliers =
+        Multipliers { lambda: g.f64("lambda")?.to_vec(), z_l: x.f64("z_l")?.to_vec(), z_u: x.f64("z_u")?.to_vec() };
+    Ok(InitialGuess { trajectory, multipliers: Some(multipliers) })
+}
+
+/// `outputs.parquet`: model outputs at every node with the backward differences
+/// of the collocation (node 0: periodic predecessor Π_x x_{N−1} − vT e_x).
+pub fn outputs_table(model: &Model, sol: &Solution, speed: f64) -> Table {
+    let n = sol.n_intervals();
+    let h = sol.h();
+    let outs: Vec<_> = (0..=n)
+        .map(|i| {
+            let prev: [f64; NX] = if i == 0 {
+                let mut p: [f64; NX] = std::array::from_fn(|k| sol.x[n - 1][STATE_MIRROR[k]]);
+                p[TRANSLATED_STATE] -= speed * sol.duration;
+                p
+            } else {
+                sol.x[i - 1]
+            };
+            let xdot: [f64; NX] = std::array::from_fn(|k| (sol.x[i][k] - prev[k]) / h);
+            model.outputs(&sol.x[i], &xdot, &sol.u[i])
+        })
+        .collect();
+    let mut t = Table::new().with("node", (0..=n as i64).collect::<Vec<_>>());
+    let col = |f: &dyn Fn(&crate::model::dynamics::Outputs) -> f64| outs.iter().map(f).collect::<Vec<f64>>();
+    for (c, name) in CONTACT_NAMES.iter().enumerate() {
+        t.push(&format!("fx_{name}"), col(&|o| o.grf_points[c][0]));
+        t.push(&format!("fy_{name}"), col(&|o| o.grf_points[c][1]));
+        t.push(&format!("d_{name}"), col(&|o| o.d[c]));
+        t.push(&format!("d_dot_{name}"), col(&|o| o.d_dot[c]));
+        t.push(&format!("yc_{name}"), col(&|o| o.y_c[c]));
+    }
+    for (f, side) in ["r", "l"].iter().enumerate() {
+        t.push(&format!("grf_x_{side}"), col(&|o| o.grf_feet[f][0]));
+        t.push(&format!("grf_y_{side}"), col(&|o| o.grf_feet[f][1]));
+        t.push(&format!("cop_x_{side}"), col(&|o| o.cop_x[f]));
+    }
+    for (j, name) in JOINT_NAMES.iter().enumerate() {
+        t.push(&format!("moment_{name}"), col(&|o| o.joint_moments[j]));
+        t.push(&format!("moment_muscle_{name}"), col(&|o| o.joint_moments_muscle[j]));
+        t.push(&format!("moment_passive_{name}"), col(&|o| o.joint_moments_passive[j]));
+    }
+    for (m, name) in MUSCLE_NAMES.iter().enumerate() {
+        t.push(&format!("f_see_{name}"), col(&|o| o.f_see[m]));
+        t.push(&format!("f_ce_{name}"), col(&|o| o.f_ce[m]));
+        t.push(&format!("v_ce_{name}"), col(&|o| o.v_ce[m]));
+        t.push(&format!("p_ce_{name}"), col(&|o| o.p_ce[m]));
+    }
+    t.with_meta("units", "N, m, m/s, N m, W; node 0 uses the periodic predecessor for ẋ")
+}
+
+fn record_for(
+    sol: &RunningSolution,
+    runner: &RunnerRow,
+    material: &str,
+    w: f64,
+    contact: (Eq1Params, Eq1Params),
+    attempts: usize,
+    started_from: &str,
+) -> SolveRecord {
+    let chk = check_solution(sol, &gait_bounds());
+    let t = &sol.terms;
+    SolveRecord {
+        runner: runner.runner.clone(),
+        subject: runner.subject,
+        model_index: runner.model_index,
+        material: material.to_string(),
+        w,
+        n_intervals: sol.spec.n_intervals,
+        status: sol.report.status_str().to_string(),
+        success: chk.passed(),
+        iterations: sol.report.iterations,
+        wall_s: sol.report.wall_time,
+        cpu_s: sol.report.cpu_time,
+        objective: t.total(),
+        effort_term: t.weighted_effort(),
+        effort: t.effort,
+        tracking_term: t.tracking,
+        reg_term: t.weighted_reg(),
+        constraint_violation: sol.report.constraint_violation,
+        periodicity_residual: sol.periodicity_residual,
+        duration: sol.trajectory.duration,
+        speed: sol.spec.speed,
+        duty_factor: chk.duty_factor,
+        flight_nodes: chk.flight_nodes,
+        peak_grf_y_bw: chk.peak_grf_y,
+        check_issues: chk.issues.clone(),
+        attempts,
+        started_from: started_from.to_string(),
+        height: runner.height_m,
+        body_mass: runner.mass_kg,
+        contact_rf: contact.0,
+        contact_ff: contact.1,
+    }
+}
+
+fn write_solution_item(
+    b: &mut Builder,
+    model: &Model,
+    sol: &RunningSolution,
+    rec: &SolveRecord,
+) -> Result<BTreeMap<String, serde_json::Value>> {
+    let s = trajectory_table(&sol.trajectory);
+    b.write_table("solution", &solution_table(&s))?;
+    b.write_table("outputs", &outputs_table(model, &s, sol.spec.speed))?;
+    write_multipliers(b, &sol.report.multipliers)?;
+    b.write_json("record", rec)?;
+    Ok(BTreeMap::from([
+        ("status".to_string(), serde_json::json!(rec.status)),
+        ("success".to_string(), serde_json::json!(rec.success)),
+        ("iterations".to_string(), serde_json::json!(rec.iterations)),
+        ("objective".to_string(), serde_json::json!(rec.objective)),
+    ]))
+}
+
+/// Solve (or reuse) the generic guess of a subject. Returns the artifact.
+pub fn ensure_guess(store: &Store, inp: &SolveInputs, subject: i64) -> Result<Artifact> {
+    let (id, desc) = inp.guess_item(subject)?;
+    let r = inp.default_runner(subject)?.clone();
+    let material = inp.cfg.guess_material.clone();
+    let (a, _) = cached_item(store, "solve", VERSION, &id, &desc, inp.input_keys.clone(), |b| {
+        let model = inp.model(&r, &material)?;
+        let (low, flat) = hooks_for(&model);
+        let hooks = StandingHooks { lowest_contact: Some(&low), accept: Some(&flat) };
+        let standing = solve_standing(&model, &StandingOptions::default(), &hooks)?;
+        let tracking = &inp.tracking.get(&subject).ok_or_else(|| anyhow!("no tracking for subject {subject}"))?.0;
+        let spec = ProblemSpec {
+            n_intervals: inp.n_intervals,
+            speed: inp.cfg.speed,
+            effort_weight: inp.cfg.weights[0],
+            w_reg: inp.cfg.w_reg,
+        };
+        let g = running_guess(
+            &standing.x,
+            &standing.u,
+            tracking,
+            &Symmetry::gait(),
+            &gait_bounds(),
+            &spec,
+            &RunningGuessOptions { duration: inp.cfg.guess_duration, ..RunningGuessOptions::default() },
+        );
+        let sol = solve_running(&model, tracking, &spec, &inp.cfg.solver(), &InitialGuess::cold(g))?;
+        let contact = inp.contact[&material];
+        let rec = record_for(&sol, &r, &material, spec.effort_weight, contact, 1, "standing + tracked angles");
+        let mut notes = write_solution_item(b, &model, &sol, &rec)?;
+        notes.insert("standing_status".into(), serde_json::json!(standing.report.status_str()));
+        notes.insert("standing_flat_footed".into(), serde_json::json!(standing.accepted));
+        notes.insert("standing_objective".into(), serde_json::json!(standing.report.objective));
+        Ok(notes)
+    })?;
+    Ok(a)
+}
+
+/// Solve (or reuse) every item of one chain, in W order. Returns the item artifacts.
+pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str) -> Result<Vec<Artifact>> {
+    let r = inp.runner(runner)?.clone();
+    let guess_art = ensure_guess(store, inp, r.subject)?;
+    let items = inp.chain_items(runner, material)?;
+    let model = inp.model(&r, material)?;
+    let tracking = &inp.tracking[&r.subject].0;
+    let contact = inp.contact[material];
+    let base = inp.cfg.solver();
+    let mut out: Vec<Artifact> = Vec::new();
+    // Start of the next solve: (guess, is_warm, description)
+    let mut start: (InitialGuess, bool, String) = {
+        let mut g = read_guess(&guess_art)?;
+        g.multipliers = None; // a new problem (other runner/material): primal start only
+        (g, false, format!("generic guess {}", guess_art.manifest.key))
+    };
+    for (k, (id, desc, key)) in items.iter().enumerate() {
+        let w = inp.cfg.weights[k];
+        let spec = ProblemSpec { n_intervals: inp.n_intervals, speed: inp.cfg.speed, effort_weight: w, w_reg: inp.cfg.w_reg };
+        let (a, _) = cached_item(store, "solve", VERSION, id, desc, inp.input_keys.clone(), |b| {
+            let opts = if start.1 { warm_start_options(&base) } else { base.clone() };
+            let first = solve_running(&model, tracking, &spec, &opts, &start.0)?;
+            let rec1 = record_for(&first, &r, material, w, contact, 1, &start.2);
+            let (sol, rec) = if rec1.success {
+                (first, rec1)
+            } else {
+                // One retry from an alternative start (MODEL.md 8.9): a cold solve from the
+                // same primal point without multipliers; for the first W, from the generic guess.
+                let alt = InitialGuess::cold(start.0.trajectory.clone());
+                let second = solve_running(&model, tracking, &spec, &base, &alt)?;
+                let mut rec2 = record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
+                rec2.check_issues.insert(0, format!("first attempt: {} {:?}", rec1.status, rec1.check_issues));
+                if rec2.success || !rec1.success && rec2.objective < rec1.objective { (second, rec2) } else { (first, rec1) }
+            };
+            if !rec.success {
+                eprintln!("warning: {id}: {} {:?} (recorded)", rec.status, rec.check_issues);
+            }
+            write_solution_item(b, &model, &sol, &rec)
+        })?;
+        let rec: SolveRecord = a.json("record").with_context(|| format!("item {key}"))?;
+        // Continue the chain from the last successful solution.
+        if rec.success {
+            start = (read_guess(&a)?, true, format!("{id} ({})", a.manifest.key));
+        }
+        out.push(a);
+    }
+    Ok(out)
+}
+
+/// Stage `solve`.
+pub struct Solve;
+
+/// Load the solve inputs from the stage's input artifacts.
+pub fn inputs_from(ctx: &RunCtx<'_>) -> Result<SolveInputs> {
+    let cfg: SolveSection = ctx.config()?;
+    SolveInputs::load(cfg, ctx.input("cohort")?, ctx.input("tracking")?, ctx.input("fit_contact").ok())
+}
+
+impl Stage for Solve {
+    fn name(&self) -> &'static str {
+        "solve"
+    }
+    fn version(&self) -> &'static str {
+        VERSION
+    }
+    fn inputs(&self) -> &'static [&'static str] {
+        &["tracking", "cohort"]
+    }
+    fn location_keys(&self) -> &'static [&'static str] {
+        &["workers"]
+    }
+    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
+        let inp = inputs_from(ctx)?;
+        let chains = inp.chains();
+        // What is missing? (all keys are known before solving)
+        let mut pending_guess = Vec::new();
+        for s in inp.tracking.keys() {
+            let (id, desc) = inp.guess_item(*s)?;
+            if ctx.store.lookup("solve", true, &item_key("solve", VERSION, &id, &desc)?)?.is_none() {
+                pending_guess.push(*s);
+            }
+        }
+        let mut pending_chains = Vec::new();
+        for (r, m) in &chains {
+            let items = inp.chain_items(r, m)?;
+            let mut missing = false;
+            for (_, _, key) in &items {
+                if ctx.store.lookup("solve", true, key)?.is_none() {
+                    missing = true;
+                }
+            }
+            if missing {
+                pending_chains.push((r.clone(), m.clone()));
+            }
+        }
+        let workers = if inp.cfg.workers == 0 { default_workers() } else { inp.cfg.workers };
+        let study = ctx.study.file.display().to_string();
+        let store = ctx.store.root().display().to_string();
+        let keys = inp.input_keys.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(",");
+        let base_args = |what: &str, arg: String| {
+            vec!["worker".into(), "solve".into(), "--study".into(), study.clone(), "--store".into(), store.clone(),
+                 "--inputs".into(), keys.clone(), format!("--{what}"), arg]
+        };
+        let total = pending_guess.len() + pending_chains.len();
+        let pb = crate::pipeline::progress(total as u64, "solve");
+        let mut failures = Vec::new();
+        for (what, jobs) in [
+            ("guess", pending_guess.iter().map(|s| Job { label: format!("guess S{s:03}"), args: base_args("subject", s.to_string()) }).collect::<Vec<_>>()),
+            ("chain", pending_chains.iter().map(|(r, m)| Job { label: format!("{r}/{m}"), args: base_args("chain", format!("{r}/{m}")) }).collect()),
+        ] {
+            let _ = what;
+            let res = run_jobs(&jobs, workers, |o| {
+                pb.inc(1);
+                if !o.ok {
+                    pb.println(format!("worker {} failed: {}", o.label, o.message));
+                }
+            })?;
+            failures.extend(res.into_iter().filter(|o| !o.ok).map(|o| format!("{}: {}", o.label, o.message)));
+        }
+        pb.finish_and_clear();
+        if !failures.is_empty() {
+            bail!("{} solve workers failed (finished problems are kept; rerun to resume):\n{}", failures.len(), failures.join("\n"));
+        }
+        // Assemble the solves table from the (now complete) items.
+        let mut recs: Vec<(SolveRecord, String, String)> = Vec::new();
+        for (r, m) in &chains {
+            for (id, _, key) in inp.chain_items(r, m)? {
+                let a = ctx.store.lookup("solve", true, &key)?.ok_or_else(|| anyhow!("item {id} missing after solving"))?;
+                let rec: SolveRecord = a.json("record")?;
+                ctx.record_item(&id, &key);
+                recs.push((rec, id, key));
+            }
+        }
+        for s in inp.tracking.keys() {
+            let (id, desc) = inp.guess_item(*s)?;
+            ctx.record_item(&id, &item_key("solve", VERSION, &id, &desc)?);
+        }
+        ctx.items_ran += total;
+        let f = |g: &dyn Fn(&SolveRecord) -> f64| recs.iter().map(|(r, _, _)| g(r)).collect::<Vec<f64>>();
+        let t = Table::new()
+            .with("runner", recs.iter().map(|x| x.0.runner.clone()).collect::<Vec<_>>())
+            .with("subject", recs.iter().map(|x| x.0.subject).collect::<Vec<_>>())
+            .with("model_index", recs.iter().map(|x| x.0.model_index).collect::<Vec<_>>())
+            .with("material", recs.iter().map(|x| x.0.material.clone()).collect::<Vec<_>>())
+            .with("w", f(&|r| r.w))
+            .with("status", recs.iter().map(|x| x.0.status.clone()).collect::<Vec<_>>())
+            .with("success", recs.iter().map(|x| x.0.success).collect::<Vec<_>>())
+            .with("iterations", recs.iter().map(|x| x.0.iterations as i64).collect::<Vec<_>>())
+            .with("wall_s", f(&|r| r.wall_s))
+            .with("cpu_s", f(&|r| r.cpu_s))
+            .with("objective", f(&|r| r.objective))
+            .with("effort_term", f(&|r| r.effort_term))
+            .with("tracking_term", f(&|r| r.tracking_term))
+            .with("reg_term", f(&|r| r.reg_term))
+            .with("constraint_violation", f(&|r| r.constraint_violation))
+            .with("periodicity_residual", f(&|r| r.periodicity_residual))
+            .with("duration_s", f(&|r| r.duration))
+            .with("duty_factor", f(&|r| r.duty_factor))
+            .with("peak_grf_y_bw", f(&|r| r.peak_grf_y_bw))
+            .with("attempts", recs.iter().map(|x| x.0.attempts as i64).collect::<Vec<_>>())
+            .with("issues", recs.iter().map(|x| x.0.check_issues.join("; ")).collect::<Vec<_>>())
+            .with("item", recs.iter().map(|x| x.1.clone()).collect::<Vec<_>>())
+            .with("item_key", recs.iter().map(|x| x.2.clone()).collect::<Vec<_>>());
+        ctx.out.write_table("solves", &t)?;
+        ctx.note("problems", recs.len());
+        ctx.note("failed", recs.iter().filter(|x| !x.0.success).count());
+        ctx.note("solved_now", total);
+        Ok(())
+    }
+}
+
+/// Entry point of `midsole worker solve`: one subject's guess or one chain.
+pub fn worker(study_file: &std::path::Path, store_dir: &std::path::Path, inputs: &str, subject: Option<i64>, chain: Option<&str>) -> Result<()> {
+    let (study, _) = super::load_study(study_file)?;
+    let store = Store::open(store_dir)?;
+    let mut keys = BTreeMap::new();
+    for kv in inputs.split(',').filter(|s| !s.is_empty()) {
+        let (k, v) = kv.split_once('=').ok_or_else(|| anyhow!("bad --inputs entry `{kv}`"))?;
+        keys.insert(k.to_string(), v.to_string());
+    }
+    let get = |stage: &str| -> Result<Option<Artifact>> {
+        match keys.get(stage) {
+            Some(k) => Ok(Some(store.lookup(stage, false, k)?.ok_or_else(|| anyhow!("input {stage}/{k} not in the store"))?)),
+            None => Ok(None),
+        }
+    };
+    let cfg: SolveSection = crate::pipeline::study::parse_section(&study, "solve")?;
+    let inp = SolveInputs::load(
+        cfg,
+        &get("cohort")?.ok_or_else(|| anyhow!("--inputs lacks cohort"))?,
+        &get("tracking")?.ok_or_else(|| anyhow!("--inputs lacks tracking"))?,
+        get("fit_contact")?.as_ref(),
+    )?;
+    match (subject, chain) {
+        (Some(s), None) => ensure_guess(&store, &inp, s).map(|_| ()),
+        (None, Some(c)) => {
+            let (r, m) = c.split_once('/').ok_or_else(|| anyhow!("--chain must be RUNNER/MATERIAL"))?;
+            run_chain(&store, &inp, r, m).map(|_| ())
+        }
+        _ => bail!("worker solve needs exactly one of --subject or --chain"),
+    }
+}
