@@ -32,8 +32,14 @@
 //! generate, fit Eq. 1 with [`crate::contact::fit`], compare with P Tab. 2 and
 //! the energy losses of MODEL.md 11, adjust, repeat.
 
-use crate::contact::protocol::{LoadSetup, Material, Region};
+use crate::contact::law::Eq1Params;
+use crate::contact::protocol::{LoadSetup, Material, N_REPETITIONS, Region};
+use crate::ingest::instron::{InstronCurve, InstronFormat, Manifest, ManifestEntry, write_bluehill, write_wavematrix};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
 
 /// Parameters of the virtual midsole of one material and region (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -210,15 +216,10 @@ pub fn simulate(
     out
 }
 
-/// Which virtual material stands for a material and region.
-pub fn virtual_material(material: Material, region: Region) -> VirtualMaterial {
-    VirtualMaterial::calibrated(material, region)
-}
-
 impl VirtualMaterial {
     /// A virtual material that is exactly P Eq. 1 with parameters `p` (no
     /// densification, no rate-independent hysteresis, no Prony branch).
-    pub fn from_eq1(p: &crate::contact::Eq1Params) -> Self {
+    pub fn from_eq1(p: &Eq1Params) -> Self {
         VirtualMaterial {
             k1: p.alpha1,
             k2: p.alpha2,
@@ -234,41 +235,361 @@ impl VirtualMaterial {
 
     /// The calibrated virtual materials (module docs, "Calibration").
     pub fn calibrated(material: Material, region: Region) -> Self {
-        use crate::contact::Eq1Params as P;
-        let p = match (material, region) {
-            (Material::Soft, Region::Rf) => P::PAPER_SOFT_RF,
-            (Material::Soft, Region::Ff) => P::PAPER_SOFT_FF,
-            (Material::Control, Region::Rf) => P::PAPER_CONTROL_RF,
-            (Material::Control, Region::Ff) => P::PAPER_CONTROL_FF,
+        let [k1, k2, k3, k5, mu, c, k_m] = match (material, region) {
+            (Material::Soft, Region::Rf) => CAL_SOFT_RF,
+            (Material::Soft, Region::Ff) => CAL_SOFT_FF,
+            (Material::Control, Region::Rf) => CAL_CONTROL_RF,
+            (Material::Control, Region::Ff) => CAL_CONTROL_FF,
         };
-        Self::from_eq1(&p)
+        VirtualMaterial { k1, k2, k3, k5, mu, v_h: V_H, c, k_m, tau: TAU }
     }
+}
+
+/// Smoothing rate of the rate-independent hysteresis [mm/s].
+pub const V_H: f64 = 5.0;
+/// Relaxation time of the Prony branch [s].
+pub const TAU: f64 = 0.015;
+/// Calibrated [k1, k2, k3, k5, μ, c, k_m] per material and region.
+///
+/// How they were chosen: start from P Tab. 2 for (k1, k2, k3); k5 so that the
+/// densification adds ≈ 1 % of the force at the elastic deformation of 2000 N
+/// (≈ 3 % at 200 % load); μ = 0.06 (foam quasi-static hysteresis of a few % of
+/// the force); the Eq. 1 damping β split 60/40 between the Kelvin–Voigt term c
+/// and the Prony branch (k_m τ), τ = 15 ms (between the rearfoot and forefoot
+/// load times, so the branch is neither a pure spring nor a pure dashpot). Then
+/// four rounds of `tests/instron_calibration.rs` (seed 20190): elastic
+/// coefficients moved by (Tab. 2 − fitted), c and k_m scaled by β_Tab.2/β_fit.
+/// Measured outcome: fitted parameters within ≈ 1–3 % of P Tab. 2 (α2 of the
+/// forefoot within 0.05 N/mm²), R² ≈ 0.996, full-test energy loss 5.3 J SOFT vs
+/// 6.7 J CONTROL per step (≈ 20 % lower; P: 6.2 vs 7.5 J, 15 % lower).
+pub const CAL_SOFT_RF: [f64; 7] = [27.8908, 3.3669, 0.08615, 4.2e-5, 0.06, 0.01223, 0.5437];
+pub const CAL_SOFT_FF: [f64; 7] = [113.1854, -6.0995, 1.52565, 6.0e-4, 0.06, 0.05018, 2.2301];
+pub const CAL_CONTROL_RF: [f64; 7] = [48.6727, 3.8595, 0.17759, 1.2e-4, 0.06, 0.03629, 1.6158];
+pub const CAL_CONTROL_FF: [f64; 7] = [120.0102, -4.3618, 1.94142, 9.0e-4, 0.06, 0.12727, 5.6541];
+
+/// Output sample interval per region [s]: 2 kHz for the fast rearfoot pulses,
+/// 1 kHz for the forefoot (≥ 35 samples over the shortest rise either way).
+pub fn sample_interval(region: Region) -> f64 {
+    match region {
+        Region::Rf => 5e-4,
+        Region::Ff => 1e-3,
+    }
+}
+/// Quiet time recorded before the programmed onset [s] (plus up to
+/// [`TRIGGER_JITTER_S`]) and after the end of the pulse.
+pub const PRE_S: f64 = 0.015;
+pub const POST_S: f64 = 0.025;
+pub const TRIGGER_JITTER_S: f64 = 0.005;
+/// Per-repetition stiffness scatter (SD) and damping scatter (SD).
+pub const KAPPA_SD: f64 = 0.01;
+pub const DAMP_SD: f64 = 0.02;
+/// Settling: first-repetition stiffness excess at the default load, and its decay (repetitions).
+pub const SETTLE_AMP: f64 = 0.03;
+pub const SETTLE_REPS: f64 = 4.0;
+
+/// Stiffness factor of repetition `rep` (from 1) of `setup` before scatter:
+/// 1 + SETTLE_AMP·(F_max/F_default)·e^{−(rep−1)/SETTLE_REPS}.
+pub fn settling(setup: &LoadSetup, rep: u32) -> f64 {
+    let f_default = LoadSetup::get(setup.region, 1).map(|s| s.f_max_n).unwrap_or(setup.f_max_n);
+    1.0 + SETTLE_AMP * setup.f_max_n / f_default * (-(f64::from(rep) - 1.0) / SETTLE_REPS).exp()
+}
+
+/// One synthetic measurement: the recorded curve (as the machine reports it,
+/// before any format's sign convention) and its time offset within the test.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SyntheticRecord {
+    /// Time from the start of the record [s], deformation incl. frame compliance
+    /// and drift [mm], load-cell force [N].
+    pub curve: InstronCurve,
+    /// Programmed onset, relative to the record start [s].
+    pub onset_s: f64,
+}
+
+/// Generates repetition `rep` of `setup` for `material` with the RNG `rng`
+/// (module docs).
+pub fn synthesize<R: Rng>(
+    material: Material,
+    setup: &LoadSetup,
+    rep: u32,
+    machine: &Machine,
+    rng: &mut R,
+) -> SyntheticRecord {
+    synthesize_with(&VirtualMaterial::calibrated(material, setup.region), setup, rep, machine, rng)
+}
+
+/// [`synthesize`] for an explicit virtual material `vm` (used by the calibration).
+pub fn synthesize_with<R: Rng>(
+    vm: &VirtualMaterial,
+    setup: &LoadSetup,
+    rep: u32,
+    machine: &Machine,
+    rng: &mut R,
+) -> SyntheticRecord {
+    let gauss = |rng: &mut R| -> f64 { StandardNormal.sample(rng) };
+    let kappa = settling(setup, rep) * (1.0 + KAPPA_SD * gauss(rng));
+    let damp = 1.0 + DAMP_SD * gauss(rng);
+    let drift = machine.drift_d * gauss(rng);
+    let offset = machine.offset_f * gauss(rng);
+    let pre = PRE_S + TRIGGER_JITTER_S * rng.random::<f64>();
+    let phase = std::f64::consts::TAU * rng.random::<f64>();
+    let dt = sample_interval(setup.region);
+    let resp = simulate(vm, machine, setup, kappa, damp, dt, pre, POST_S);
+    let n = resp.t_s.len();
+    let mut curve =
+        InstronCurve { t_s: Vec::with_capacity(n), d_mm: Vec::with_capacity(n), f_n: Vec::with_capacity(n) };
+    for i in 0..n {
+        let t = resp.t_s[i] + pre;
+        let f = resp.f_n[i];
+        let d = resp.x_mm[i] + f / machine.k_frame + drift * t + machine.noise_d * gauss(rng);
+        let fm = f
+            + offset
+            + machine.hum_f * (std::f64::consts::TAU * 50.0 * t + phase).sin()
+            + machine.noise_f * gauss(rng);
+        curve.t_s.push(t);
+        curve.d_mm.push(d);
+        curve.f_n.push(fm);
+    }
+    SyntheticRecord { curve, onset_s: pre }
+}
+
+/// Result of [`generate_instron`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub out_dir: PathBuf,
+    pub seed: u64,
+    pub n_files: usize,
+    pub n_bluehill: usize,
+    pub n_wavematrix: usize,
+    pub n_samples: usize,
+    pub bytes: u64,
+}
+
+/// Errors of the generator.
+#[derive(Debug, thiserror::Error)]
+pub enum GenError {
+    #[error("{}: {err}", path.display())]
+    Io { path: PathBuf, err: std::io::Error },
+    #[error("manifest: {0}")]
+    Toml(#[from] toml::ser::Error),
+}
+
+/// The file format of a setup: odd setups Bluehill (units in a row of their own
+/// for setups 3 and 7), even setups WaveMatrix, so every material and region has
+/// both formats.
+pub fn format_of(setup: u32) -> (InstronFormat, bool) {
+    if setup % 2 == 1 {
+        (InstronFormat::Bluehill, setup == 3 || setup == 7)
+    } else {
+        (InstronFormat::WaveMatrix, false)
+    }
+}
+
+/// Generates the full synthetic test (2 materials × 2 regions × 10 setups × 20
+/// repetitions) into `out_dir`: the CSV files under `soft/` and `control/`,
+/// `manifest.toml` and `README.md`. Deterministic for a given `seed`: every file
+/// has its own ChaCha8 stream (stream id = file index).
+pub fn generate_instron(out_dir: &Path, seed: u64) -> Result<Summary, GenError> {
+    let machine = Machine::default();
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |err| GenError::Io { path, err }
+    };
+    let mut manifest = Manifest {
+        description: format!(
+            "Synthetic stand-ins for the Instron midsole tests of Dorschky et al. (2019), generated by `midsole gen-instron --seed {seed}`."
+        ),
+        recordings: Vec::new(),
+    };
+    let mut summary = Summary {
+        out_dir: out_dir.to_path_buf(),
+        seed,
+        n_files: 0,
+        n_bluehill: 0,
+        n_wavematrix: 0,
+        n_samples: 0,
+        bytes: 0,
+    };
+    let mut stream = 0u64;
+    for material in Material::ALL {
+        let dir = out_dir.join(material.as_str());
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        for region in Region::ALL {
+            for setup in LoadSetup::all(region) {
+                for rep in 1..=N_REPETITIONS {
+                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                    rng.set_stream(stream);
+                    stream += 1;
+                    let rec = synthesize(material, &setup, rep, &machine, &mut rng);
+                    let name = format!("{}_{}{:02}_r{:02}.csv", material.as_str(), region.as_str(), setup.id, rep);
+                    let rel = format!("{}/{}", material.as_str(), name);
+                    let meta = vec![
+                        ("Test name", format!("midsole {} {} repetition {rep}", material.label(), setup.name())),
+                        ("Specimen", format!("{} shoe, {}", material.label(), region_name(region))),
+                        ("Sample rate", format!("{:.0} Hz", 1.0 / sample_interval(region))),
+                        (
+                            "Programme",
+                            format!(
+                                "haversine {:.0} N peak at {:.0} ms, zero at {:.0} ms",
+                                setup.f_max_n,
+                                setup.t_load_s * 1e3,
+                                setup.t_unload_s * 1e3
+                            ),
+                        ),
+                        ("Note", format!("synthetic, midsole gen-instron --seed {seed}")),
+                    ];
+                    let (format, units_row) = format_of(setup.id);
+                    let text = match format {
+                        InstronFormat::Bluehill => {
+                            summary.n_bluehill += 1;
+                            write_bluehill(&meta, &rec.curve, units_row)
+                        }
+                        InstronFormat::WaveMatrix => {
+                            summary.n_wavematrix += 1;
+                            // WaveMatrix counts time over the whole test: 2 s per cycle
+                            let mut c = rec.curve.clone();
+                            let t0 = 0.5 + 2.0 * f64::from(rep - 1);
+                            c.t_s.iter_mut().for_each(|t| *t += t0);
+                            write_wavematrix(&meta, &c, -12.5, rep)
+                        }
+                    };
+                    let path = dir.join(&name);
+                    std::fs::write(&path, &text).map_err(io(&path))?;
+                    summary.n_files += 1;
+                    summary.n_samples += rec.curve.t_s.len();
+                    summary.bytes += text.len() as u64;
+                    manifest.recordings.push(ManifestEntry {
+                        file: rel,
+                        material,
+                        region,
+                        setup: setup.id,
+                        repetition: rep,
+                    });
+                }
+            }
+        }
+    }
+    let mpath = out_dir.join("manifest.toml");
+    let mtext = format!(
+        "# Instron recordings: one [[recording]] per CSV file (path relative to this folder).\n{}",
+        toml::to_string(&manifest)?
+    );
+    std::fs::write(&mpath, &mtext).map_err(io(&mpath))?;
+    let rpath = out_dir.join("README.md");
+    std::fs::write(&rpath, readme(seed, &summary)).map_err(io(&rpath))?;
+    summary.bytes += (mtext.len()) as u64;
+    Ok(summary)
+}
+
+/// The same synthetic test as [`generate_instron`] (same seed, same streams),
+/// kept in memory and without the file formats' rounding and sign conventions.
+pub fn generate_in_memory(seed: u64) -> Vec<(ManifestEntry, InstronCurve)> {
+    generate_in_memory_with(seed, &VirtualMaterial::calibrated)
+}
+
+/// [`generate_in_memory`] with the virtual materials given by `materials` (for the calibration).
+pub fn generate_in_memory_with(
+    seed: u64,
+    materials: &dyn Fn(Material, Region) -> VirtualMaterial,
+) -> Vec<(ManifestEntry, InstronCurve)> {
+    let machine = Machine::default();
+    let mut out = Vec::new();
+    let mut stream = 0u64;
+    for material in Material::ALL {
+        for region in Region::ALL {
+            for setup in LoadSetup::all(region) {
+                for rep in 1..=N_REPETITIONS {
+                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                    rng.set_stream(stream);
+                    stream += 1;
+                    let rec = synthesize_with(&materials(material, region), &setup, rep, &machine, &mut rng);
+                    let file = format!(
+                        "{}/{}_{}{:02}_r{:02}.csv",
+                        material.as_str(),
+                        material.as_str(),
+                        region.as_str(),
+                        setup.id,
+                        rep
+                    );
+                    out.push((ManifestEntry { file, material, region, setup: setup.id, repetition: rep }, rec.curve));
+                }
+            }
+        }
+    }
+    out
+}
+
+fn region_name(r: Region) -> &'static str {
+    match r {
+        Region::Rf => "rearfoot",
+        Region::Ff => "forefoot",
+    }
+}
+
+fn readme(seed: u64, s: &Summary) -> String {
+    let mut t = String::new();
+    t.push_str("# Instron midsole recordings\n\n");
+    t.push_str(&format!(
+        "**These files are synthetic stand-ins, not measurements.** They were generated by\n`midsole gen-instron --seed {seed}` (`midsole::contact::generator::generate_instron`) because the\nInstron data of Dorschky et al. (2019) are not available. Real exports drop into the same place:\nput the CSV files here (Bluehill or WaveMatrix layout) and list each one in `manifest.toml` with its\nmaterial (`soft`/`control`), region (`rf`/`ff`), setup (1–10, P Tab. 1) and repetition.\n\n"
+    ));
+    t.push_str(&format!(
+        "Contents: {} files ({} Bluehill-style, odd setups; {} WaveMatrix-style, even setups), {} samples;\n2 materials × 2 regions × 10 setups × 20 repetitions; 2 kHz (rearfoot) and 1 kHz (forefoot),\n15–20 ms before the programmed onset and 25 ms after the pulse.\n\n",
+        s.n_files, s.n_bluehill, s.n_wavematrix, s.n_samples
+    ));
+    t.push_str("How they were made (details and calibration in `src/contact/generator.rs`): the P Tab. 1 haversine\nload (MODEL.md 12.3) drives, through a 150 Hz force servo, a virtual midsole richer than P Eq. 1\n(nonlinear elasticity with densification, rate-independent hysteresis, Kelvin–Voigt damping and a\nrelaxing Prony branch), integrated by implicit Euler; recorded with frame compliance, drift, noise,\n50 Hz hum, trigger jitter, repetition scatter and amplitude-dependent settling.\n\nVirtual-material parameters [k1 N/mm, k2 N/mm², k3 N/mm³, k5 N/mm⁵, μ, c N·s/mm², k_m N/mm²]\n(v_h = 5 mm/s, τ = 15 ms):\n\n");
+    for m in Material::ALL {
+        for r in Region::ALL {
+            let v = VirtualMaterial::calibrated(m, r);
+            t.push_str(&format!(
+                "- {}-{}: [{}, {}, {}, {:e}, {}, {}, {}]\n",
+                m.label(),
+                r.label(),
+                v.k1,
+                v.k2,
+                v.k3,
+                v.k5,
+                v.mu,
+                v.c,
+                v.k_m
+            ));
+        }
+    }
+    t
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::contact::energy::loop_area_trapezoid_j;
+
+    /// With a virtual material that is exactly Eq. 1 and an ideal servo, the
+    /// integrated response satisfies Eq. 1 along the path (checks the implicit
+    /// Euler solve; the residual is the O(h) time-discretisation error).
+    #[test]
+    fn eq1_material_follows_eq1() {
+        let p = Eq1Params::PAPER_CONTROL_FF;
+        let vm = VirtualMaterial::from_eq1(&p);
+        let machine = Machine { servo_hz: 5e3, servo_zeta: 1.0, ..Machine::default() };
+        let setup = LoadSetup::get(Region::Ff, 1).unwrap();
+        let dt = 1e-3;
+        let r = simulate(&vm, &machine, &setup, 1.0, 1.0, dt, 0.01, 0.02);
+        let mut worst: f64 = 0.0;
+        for i in 1..r.t_s.len() - 1 {
+            let v = (r.x_mm[i + 1] - r.x_mm[i - 1]) / (2.0 * dt);
+            if r.f_n[i] > 100.0 {
+                worst = worst.max((p.force(r.x_mm[i], v) - r.f_n[i]).abs() / setup.f_max_n);
+            }
+        }
+        assert!(worst < 5e-3, "worst relative Eq. 1 residual {worst}");
+        let peak = r.x_mm.iter().copied().fold(0.0, f64::max);
+        // quasi-static elastic deformation at 2000 N is 8.595 mm (MODEL.md 6.6); damping delays, not deepens
+        assert!(peak > 8.0 && peak < 8.7, "{peak}");
+    }
 
     #[test]
-    fn eq1_material_energy_probe() {
-        let machine = Machine { servo_hz: 1e4, ..Machine::default() };
-        for m in Material::ALL {
-            let mut tot = 0.0;
-            for id in 1..=10 {
-                let mut e = 0.0;
-                for r in Region::ALL {
-                    let vm = VirtualMaterial::calibrated(m, r);
-                    let setup = LoadSetup::get(r, id).unwrap();
-                    let resp = simulate(&vm, &machine, &setup, 1.0, 1.0, 5e-4, 0.01, 0.05);
-                    let el = loop_area_trapezoid_j(&resp.x_mm, &resp.f_n);
-                    let xmax = resp.x_mm.iter().cloned().fold(0.0, f64::max);
-                    eprintln!("{m} {} E={el:.3} J xmax={xmax:.2}", setup.name());
-                    e += el;
-                }
-                tot += e;
-            }
-            eprintln!("{m} mean RF+FF = {:.3} J", tot / 10.0);
-        }
+    fn settling_decays_with_amplitude() {
+        let s1 = LoadSetup::get(Region::Rf, 1).unwrap();
+        let s7 = LoadSetup::get(Region::Rf, 7).unwrap();
+        assert!((settling(&s1, 1) - 1.03).abs() < 1e-12);
+        assert!((settling(&s7, 1) - 1.06).abs() < 1e-12);
+        assert!(settling(&s1, 20) < 1.001);
     }
 }

@@ -1,1 +1,4 @@
-//! ingest (see docs/ARCHITECTURE.md).
+//! ingest (see docs/ARCHITECTURE.md): Instron exports; Fukuchi participant table
+//! and tracking files.
+
+pub mod instron;
