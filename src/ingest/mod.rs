@@ -1,4 +1,6 @@
-//! ingest (see docs/ARCHITECTURE.md): readers of the study's input data.
+//! Readers of the study's input data: Instron force–deformation exports, the
+//! Fukuchi et al. (2017) participant table and tracking files.
 
 pub mod fukuchi;
+pub mod instron;
 pub mod tracking;
