@@ -562,56 +562,116 @@ fn energy_is_conserved_without_dissipation() {
     assert!(q[1] < Q_STAR[1] - 4.0);
 }
 
-/// Standing: solve f = 0 for posture (q1..q8) and CE lengths with q̇ = 0, ẋ = 0,
-/// fixed activations and u = a; the vertical GRF must equal body weight.
+/// Standing: solve f = 0 with q̇ = 0, ẋ = 0 and u = a for the height and trunk tilt
+/// (q1, q2), one net activation per joint (agonist b + s, antagonist b − s with a
+/// baseline co-contraction b: hip Iliopsoas/Glutei, knee Vasti, ankle
+/// TibialisAnt/Soleus) and the 16 CE lengths, at a fixed slightly flexed posture.
+/// The vertical GRF must then equal body weight.
 #[test]
 fn standing_equilibrium_carries_body_weight() {
     let m = model("soft");
-    let act = 0.05;
+    let base = 0.1;
     let mut q = [0.0; NQ];
     q[1] = 0.9538 - 0.008;
-    q[4] = -0.1;
-    q[7] = -0.1;
-    q[3] = 0.05;
-    q[6] = 0.05;
+    for s in 0..2 {
+        // hip slightly flexed, knee flexed, ankle dorsiflexed: foot flat with the ankle
+        // about 4 cm behind the CoM, so the plantarflexors carry the body
+        q[3 + 3 * s] = 0.05;
+        q[4 + 3 * s] = -0.2;
+        q[5 + 3 * s] = 0.15;
+    }
+    // (agonist, antagonist) muscle of each joint's net activation; None: baseline only
+    let pairs: [(usize, Option<usize>); 3] = [(0, Some(1)), (4, None), (7, Some(6))];
+    let activations = |sv: &[f64; 6]| {
+        let mut a = [base; NU];
+        for side in 0..2 {
+            for (j, &(ag, an)) in pairs.iter().enumerate() {
+                a[8 * side + ag] = base + sv[3 * side + j];
+                if let Some(an) = an {
+                    a[8 * side + an] = base - sv[3 * side + j];
+                }
+            }
+        }
+        a
+    };
+    let mut sv = [0.0; 6];
     let mut l = [1.0; NU];
     for mm in 0..NU {
         let o = 3 + 3 * (mm / 8);
-        l[mm] = m.muscle_equilibrium(mm, &[q[o], q[o + 1], q[o + 2]], act, 0.0).unwrap();
+        l[mm] = m.muscle_equilibrium(mm, &[q[o], q[o + 1], q[o + 2]], base, 0.0).unwrap();
     }
-    let mut x = state(&q, &[0.0; NQ], &l, &[act; NU]);
     let xdot = [0.0; NX];
-    let u = [act; NU];
-    // unknowns: x[1..9] and x[18..34]; equations: rows 10..18 and 18..34
-    let unknowns: Vec<usize> = (1..9).chain(18..34).collect();
+    let build = |q: &[f64; NQ], l: &[f64; NU], sv: &[f64; 6]| state(q, &[0.0; NQ], l, &activations(sv));
+    // equations: EoM rows 1..9 and the contraction rows; unknowns q1, q2, s (6), L̃ (16)
     let rows: Vec<usize> = (10..18).chain(18..34).collect();
-    let n = unknowns.len();
-    let mut converged = false;
-    for _ in 0..100 {
+    let n = rows.len();
+    let residual = |x: &[f64; NX]| {
         let mut f = [0.0; NX];
-        m.eval(&x, &xdot, &u, &mut f, None);
-        let r = DVector::from_fn(n, |i, _| f[rows[i]]);
+        let u: [f64; NU] = std::array::from_fn(|k| x[34 + k]);
+        m.eval(x, &xdot, &u, &mut f, None);
+        DVector::from_fn(n, |i, _| f[rows[i]])
+    };
+    let mut converged = false;
+    for _ in 0..50 {
+        let x = build(&q, &l, &sv);
+        let r = residual(&x);
         if r.amax() < 1e-10 {
             converged = true;
             break;
         }
+        let u: [f64; NU] = std::array::from_fn(|k| x[34 + k]);
         let jac = dense_jacobian(&m, &x, &xdot, &u);
-        let jm = DMatrix::from_fn(n, n, |i, k| jac[0][(rows[i], unknowns[k])]);
+        let jm = DMatrix::from_fn(n, n, |i, k| {
+            let row = rows[i];
+            match k {
+                0 => jac[0][(row, 1)],
+                1 => jac[0][(row, 2)],
+                2..=7 => {
+                    // ∂/∂s = ∂/∂a_agonist − ∂/∂a_antagonist
+                    let (side, j) = ((k - 2) / 3, (k - 2) % 3);
+                    let (ag, an) = pairs[j];
+                    let mut v = jac[0][(row, 34 + 8 * side + ag)];
+                    if let Some(an) = an {
+                        v -= jac[0][(row, 34 + 8 * side + an)];
+                    }
+                    v
+                }
+                _ => jac[0][(row, 18 + k - 8)],
+            }
+        });
         let dz = jm.lu().solve(&r).expect("regular Jacobian");
-        // damped step: limit angle and length changes per iteration
-        let scale = (0.1 / dz.amax()).min(1.0);
-        for k in 0..n {
-            x[unknowns[k]] -= scale * dz[k];
+        // backtracking line search on the residual norm
+        let mut step = 1.0;
+        loop {
+            let (mut q2, mut l2, mut s2) = (q, l, sv);
+            q2[1] -= step * dz[0];
+            q2[2] -= step * dz[1];
+            for k in 0..6 {
+                s2[k] -= step * dz[2 + k];
+            }
+            for k in 0..NU {
+                l2[k] -= step * dz[8 + k];
+            }
+            if residual(&build(&q2, &l2, &s2)).norm() < (1.0 - 1e-4 * step) * r.norm() || step < 1e-6 {
+                (q, l, sv) = (q2, l2, s2);
+                break;
+            }
+            step *= 0.5;
         }
     }
-    assert!(converged, "standing posture not found");
+    assert!(converged, "standing equilibrium not found");
+    let x = build(&q, &l, &sv);
+    let u: [f64; NU] = std::array::from_fn(|k| x[34 + k]);
     let o = m.outputs(&x, &xdot, &u);
     let fy: f64 = o.grf_feet.iter().map(|g| g[1]).sum();
     let bw = 75.0 * 9.81;
-    eprintln!("standing: q = {:?}, total F_y = {fy} N, BW = {bw} N", &x[..NQ]);
+    eprintln!(
+        "standing: q1 = {:.5} m, q2 = {:.5} rad, net activations {sv:.4?}, F_y = {fy:.6} N (BW {bw} N)",
+        q[1], q[2]
+    );
     assert!((fy - bw).abs() < 1e-3 * bw, "vertical GRF {fy} vs body weight {bw}");
-    assert!(o.grf_feet.iter().all(|g| g[0].abs() < 1e-6), "no friction at rest");
-    for k in 3..9 {
-        assert!(x[k].abs() < 1.5, "plausible joint angle {}", x[k]);
-    }
+    assert!(o.grf_feet.iter().all(|g| g[0].abs() < 1e-9), "no friction at rest");
+    // a plausible solution: activations stay in 0..1, trunk nearly upright
+    assert!(activations(&sv).iter().all(|&a| (0.0..=1.0).contains(&a)), "activations {sv:?}");
+    assert!(q[2].abs() < 0.5);
 }
