@@ -2,6 +2,9 @@
 //! 5.4, 5.7, 6.9), mechanical invariants, finite differences of the Jacobians,
 //! energy conservation, standing equilibrium and left/right symmetry.
 
+// State vectors are assembled index by index, mirroring MODEL.md 3.4.
+#![allow(clippy::needless_range_loop)]
+
 use midsole::contact::Eq1Params;
 use midsole::model::symmetry::{mirror_controls, mirror_state};
 use midsole::model::{DynJacobian, Effects, ImplicitDynamics, Model, ModelDefaults, NQ, NU, NX};
@@ -382,6 +385,8 @@ fn richardson(f: impl Fn(f64) -> [f64; NX], h: f64) -> [f64; NX] {
 fn jacobian_matches_finite_differences() {
     let m = model("soft");
     let p = m.pattern();
+    // sizes documented in docs/model.md
+    assert_eq!((p.x.len(), p.xdot.len(), p.u.len()), (270, 102, 16));
     for pat in [&p.x, &p.xdot, &p.u] {
         let mut s = pat.clone();
         s.dedup();

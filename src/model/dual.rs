@@ -6,6 +6,10 @@
 //! exact first derivatives with respect to N seeded inputs). This keeps residual,
 //! outputs and Jacobian on one code path. Everything lives on the stack.
 
+// Index loops over the fixed-size gradient arrays are the clearest form here and
+// vectorise well.
+#![allow(clippy::needless_range_loop)]
+
 use std::ops::{Add, AddAssign, Mul, Neg, Sub, SubAssign};
 
 /// Scalar type the multibody code is generic over.

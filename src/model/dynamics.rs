@@ -40,7 +40,7 @@ const BX_KIN: usize = BX_ACT + NU;
 const NBX: usize = BX_KIN + NQ;
 /// ∂f/∂ẋ: EoM rows × q̈ (M/100).
 const BXD_EOM: usize = 0;
-/// ∂f/∂ẋ: rows 0–8 × q̇_state... i.e. −1 on ẋ_q.
+/// ∂f/∂ẋ: rows 0–8 × ẋ_q (value −1).
 const BXD_KIN: usize = BXD_EOM + NQ * NQ;
 /// ∂f/∂ẋ: contraction rows × L̃̇.
 const BXD_MUS: usize = BXD_KIN + NQ;
@@ -122,6 +122,10 @@ struct MuscleBlock {
 
 impl Model {
     /// Build the model and its Jacobian pattern (MODEL.md 7).
+    ///
+    /// # Panics
+    /// If `params.muscles` does not hold the 8 right-leg muscles (the parameter
+    /// loader [`super::ModelDefaults`] guarantees this for parameter files).
     pub fn new(params: ModelParams) -> Model {
         assert_eq!(params.muscles.len(), NMUS_LEG, "ModelParams must hold the {NMUS_LEG} right-leg muscles");
         let mut muscles = params.muscles.clone();
@@ -347,6 +351,7 @@ impl Model {
         let qdd: [f64; NQ] = std::array::from_fn(|k| xdot[NQ + k]);
         let tau = |j: usize| mb.tau_muscle[j] + mb.tau_passive[j];
         let Some(jac) = jac else {
+            // residual only: the same multibody code in f64
             let (r, contacts) = self.mb.residual(&q, &qd, &qdd, Effects::ALL);
             for j in 0..NQ {
                 let t = if j >= 3 { tau(j - 3) } else { 0.0 };
@@ -354,7 +359,12 @@ impl Model {
             }
             return (mb, contacts);
         };
-        // dual path: seeds 0..9 = q, 9..18 = q̇; q̈ enters as constants
+        assert!(
+            jac.x.len() == self.src_x.len() && jac.xdot.len() == self.src_xdot.len() && jac.u.len() == self.src_u.len(),
+            "model eval: Jacobian value arrays must match the pattern lengths"
+        );
+        // dual path: seeds 0..9 = q, 9..18 = q̇; q̈ enters as constants (its
+        // coefficient is M(q), filled in below)
         let qv: [D18; NQ] = std::array::from_fn(|k| D18::var(q[k], k));
         let qdv: [D18; NQ] = std::array::from_fn(|k| D18::var(qd[k], NQ + k));
         let qddv: [D18; NQ] = std::array::from_fn(|k| D18::cst(qdd[k]));

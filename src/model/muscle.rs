@@ -168,7 +168,6 @@ impl JointParams {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use crate::model::ModelDefaults;
 
     fn close(a: f64, b: f64, tol: f64, what: &str) {
@@ -241,8 +240,8 @@ mod tests {
             close(e.g, 0.0, 1e-12, "residual");
             close(l, lt[i], 6e-6, &m.name);
             close(m.f_max * e.f_see, fsee[i], 6e-3, &m.name);
-            for j in 0..3 {
-                close(m.arms[j] * m.f_max * e.f_see, moments[i][j], 6e-4, &m.name);
+            for (arm, want) in m.arms.iter().zip(moments[i]) {
+                close(arm * m.f_max * e.f_see, want, 6e-4, &m.name);
             }
             let l0 = m.static_equilibrium(&[0.0; 3], 0.0, 0.0).unwrap();
             close(l0, lt0[i], 6e-6, &m.name);
