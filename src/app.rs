@@ -66,3 +66,49 @@ pub fn clean_unreferenced(studies_dir: &Path, store_override: Option<&Path>, dry
     let verb = if dry_run { "would remove" } else { "removed" };
     Ok(format!("{verb} {} unreferenced artifacts from {}", removed.len(), store_dir.display()))
 }
+
+/// Runner description accepted by `midsole model eval --runner`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RunnerFile {
+    height_m: f64,
+    mass_kg: f64,
+    #[serde(default)]
+    muscles: Option<Vec<crate::model::MuscleParams>>,
+}
+
+/// State file of `midsole model eval --state`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StateFile {
+    x: Vec<f64>,
+    xdot: Vec<f64>,
+    u: Vec<f64>,
+}
+
+/// `midsole model eval`: residuals and every output at one state, as JSON.
+pub fn model_eval(runner: Option<&Path>, material: &str, state: &Path) -> Result<String> {
+    use crate::model::{Model, ModelDefaults, NU, NX};
+    let defaults = ModelDefaults::builtin();
+    let params = match runner {
+        None => defaults.default_model(1.80, 75.0, material)?,
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            let r: RunnerFile = serde_json::from_str(&text).with_context(|| format!("{}: invalid runner file", p.display()))?;
+            let mut m = defaults.default_model(r.height_m, r.mass_kg, material)?;
+            if let Some(ms) = r.muscles {
+                anyhow::ensure!(ms.len() == 8, "{}: `muscles` must list the 8 right-leg muscles", p.display());
+                m.muscles = ms;
+            }
+            m
+        }
+    };
+    let text = std::fs::read_to_string(state).with_context(|| format!("cannot read {}", state.display()))?;
+    let s: StateFile = serde_json::from_str(&text).with_context(|| format!("{}: invalid state file", state.display()))?;
+    for (name, v, n) in [("x", &s.x, NX), ("xdot", &s.xdot, NX), ("u", &s.u, NU)] {
+        anyhow::ensure!(v.len() == n, "{}: `{name}` has {} numbers, expected {n}", state.display(), v.len());
+        anyhow::ensure!(v.iter().all(|x| x.is_finite()), "{}: `{name}` contains a non-finite number", state.display());
+    }
+    let model = Model::new(params);
+    Ok(serde_json::to_string_pretty(&model.eval_json(&s.x, &s.xdot, &s.u))?)
+}

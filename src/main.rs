@@ -43,6 +43,17 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Evaluate the model: `midsole model eval --state STATE.json`.
+    Model {
+        #[command(subcommand)]
+        cmd: ModelCmd,
+    },
+    /// Internal: one unit of work in a worker process (used by the solve stage).
+    #[command(hide = true)]
+    Worker {
+        #[command(subcommand)]
+        cmd: WorkerCmd,
+    },
     /// Remove artifacts that no study in pipeline/ refers to.
     Clean {
         #[arg(long, required = true)]
@@ -56,12 +67,50 @@ enum Cmd {
     },
 }
 
+#[derive(Subcommand)]
+enum ModelCmd {
+    /// Residuals and outputs at one state, as JSON (MODEL.md state order, SI units).
+    Eval {
+        /// Runner JSON: {"height_m", "mass_kg", optional "muscles": [8 MuscleParams]}; default 1.80 m / 75 kg.
+        #[arg(long)]
+        runner: Option<PathBuf>,
+        #[arg(long, default_value = "soft")]
+        material: String,
+        /// {"x": [50], "xdot": [50], "u": [16]}
+        #[arg(long)]
+        state: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum WorkerCmd {
+    /// Solve one subject's generic guess (--subject) or one chain (--chain RUNNER/MATERIAL).
+    Solve {
+        #[arg(long)]
+        study: PathBuf,
+        #[arg(long)]
+        store: PathBuf,
+        #[arg(long)]
+        inputs: String,
+        #[arg(long)]
+        subject: Option<i64>,
+        #[arg(long)]
+        chain: Option<String>,
+    },
+}
+
 fn main() {
     let cli = Cli::parse();
     let out = match cli.cmd {
         Cmd::Run { study, stage, force } => midsole::app::run(&study, stage.as_deref(), force),
         Cmd::Status { study, json } => midsole::app::status(&study, json),
         Cmd::Audit { key_or_path, store, json } => midsole::app::audit(&store, &key_or_path, json),
+        Cmd::Model { cmd: ModelCmd::Eval { runner, material, state } } => {
+            midsole::app::model_eval(runner.as_deref(), &material, &state)
+        }
+        Cmd::Worker { cmd: WorkerCmd::Solve { study, store, inputs, subject, chain } } => {
+            midsole::stages::solve::worker(&study, &store, &inputs, subject, chain.as_deref()).map(|_| String::new())
+        }
         Cmd::Clean { unreferenced: _, studies, store, dry_run } => {
             midsole::app::clean_unreferenced(&studies, store.as_deref(), dry_run)
         }
