@@ -21,15 +21,7 @@ fn bench(c: &mut Criterion) {
     let m = Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, "soft").expect("model"));
     let spec = ProblemSpec { n_intervals: 100, ..ProblemSpec::default() };
     let z0 = standing_start(&m, 0, &StandingOptions::default(), &StandingHooks::default());
-    let g = running_guess(
-        &z0[..NX],
-        &z0[NX..],
-        &trk,
-        &Symmetry::gait(),
-        &gait_bounds(),
-        &spec,
-        &RunningGuessOptions::default(),
-    );
+    let g = running_guess(&m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());
     let mut nlp = Collocation::new(&m, &trk, spec, gait_bounds(), Symmetry::gait()).expect("nlp");
     let z = g.pack(&nlp.layout());
     let mut grad = vec![0.0; nlp.num_variables()];

@@ -10,7 +10,7 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::collocation::{Bounds, ProblemSpec, Symmetry};
+use super::collocation::{ProblemSpec, Symmetry};
 use super::layout::Trajectory;
 use super::solver::{Nlp, SolveReport, SolverError, SolverOptions, solve};
 use super::tracking::{SignalKind, TrackingData};
@@ -359,21 +359,30 @@ impl Default for RunningGuessOptions {
     }
 }
 
-/// Running guess: standing state and controls at every node, `pelvis_tx` = v·t_i,
-/// optionally the tracked joint angles, velocities by backward differences
-/// (consistent with the backward Euler rows 0–8), and x_N = Π_x x_0 + vT e_x,
-/// u_N = Π_u u_0 so that the guess satisfies the periodicity rows exactly.
-pub fn running_guess(
+/// Vertical GRF [BW] at which a flight node of the running guess is placed at the latest.
+const FLIGHT_GRF_BW: f64 = 0.02;
+
+/// Running guess for the gait model (MODEL.md 8.9 (b)): standing state and
+/// controls at every node, `pelvis_tx` = v·t_i, optionally the tracked joint
+/// angles; `pelvis_ty` per node such that the vertical GRF equals the tracked
+/// one at nodes where the data show stance (> 0.05 BW), linearly interpolated
+/// (periodically) across the flight nodes, so the feet neither float nor sink
+/// deep into the ground (the cubic law gives ~1e8 N at 0.45 m, MODEL.md 8.9);
+/// velocities by backward differences (consistent with the backward Euler rows
+/// 0–8); and x_N = Π_x x_0 + vT e_x, u_N = Π_u u_0, so that the guess satisfies
+/// the periodicity rows exactly. Uses the default bounds and mirror symmetry.
+pub fn running_guess<D: ImplicitDynamics>(
+    dynamics: &D,
     standing_x: &[f64],
     standing_u: &[f64],
     tracking: &TrackingData,
-    sym: &Symmetry,
-    bounds: &Bounds,
     spec: &ProblemSpec,
     opts: &RunningGuessOptions,
 ) -> Trajectory {
+    let sym = Symmetry::gait();
+    let bounds = super::collocation::gait_bounds();
     let (n, speed) = (spec.n_intervals, spec.speed);
-    let t = opts.duration;
+    let t = opts.duration.clamp(bounds.t_lower, bounds.t_upper);
     let h = t / n as f64;
     let mut x: Vec<Vec<f64>> = (0..=n).map(|_| standing_x.to_vec()).collect();
     let u: Vec<Vec<f64>> = (0..=n)
@@ -388,6 +397,44 @@ pub fn running_guess(
             }
         }
     }
+    // Pelvis height from the tracked vertical GRF.
+    let grf_target: Vec<f64> = (0..n)
+        .map(|i| {
+            tracking
+                .signals
+                .iter()
+                .filter(|s| matches!(s.kind, SignalKind::Output(k) if GRF_Y_OUTPUTS.contains(&k)))
+                .map(|s| s.mean[i])
+                .sum()
+        })
+        .collect();
+    let stance: Vec<usize> = (0..n).filter(|&i| grf_target[i] > 0.05).collect();
+    if !stance.is_empty() {
+        let mut probe = vec![0.0; NX];
+        for &i in &stance {
+            probe.copy_from_slice(&x[i]);
+            probe[NQ..2 * NQ].fill(0.0);
+            set_height_for_grf(dynamics, &mut probe, grf_target[i]);
+            x[i][PELVIS_TY] = probe[PELVIS_TY];
+        }
+        // Periodic linear interpolation between consecutive stance nodes
+        // (pelvis_ty is unchanged by the mirror, so node i + n continues node i),
+        // but never so low that a foot presses into the ground at a flight node:
+        // there the height at which the feet carry 0.02 BW is a lower limit.
+        for (k, &a) in stance.iter().enumerate() {
+            let b = stance[(k + 1) % stance.len()];
+            let gap = if b > a { b - a } else { b + n - a };
+            let (ya, yb) = (x[a][PELVIS_TY], x[b][PELVIS_TY]);
+            for j in 1..gap {
+                let i = (a + j) % n;
+                let w = j as f64 / gap as f64;
+                probe.copy_from_slice(&x[i]);
+                probe[NQ..2 * NQ].fill(0.0);
+                set_height_for_grf(dynamics, &mut probe, FLIGHT_GRF_BW);
+                x[i][PELVIS_TY] = (ya + w * (yb - ya)).max(probe[PELVIS_TY]);
+            }
+        }
+    }
     for (i, xi) in x.iter_mut().enumerate().take(n) {
         if let Some(tr) = sym.translated {
             xi[tr] = speed * h * i as f64;
@@ -399,7 +446,7 @@ pub fn running_guess(
     if let Some(tr) = sym.translated {
         x[n][tr] = x[0][tr] + speed * t;
     }
-    // q̇_i = (q_i − q_{i−1})/h for i ≥ 1; q̇_0 = Π q̇_N.
+    // q̇_i = (q_i − q_{i−1})/h for i ≥ 1.
     for i in (1..=n).rev() {
         for k in 0..NQ {
             x[i][NQ + k] = (x[i][k] - x[i - 1][k]) / h;
@@ -415,5 +462,5 @@ pub fn running_guess(
             *v = v.clamp(bounds.x_lower[k], bounds.x_upper[k]);
         }
     }
-    Trajectory { x, u, duration: t.clamp(bounds.t_lower, bounds.t_upper) }
+    Trajectory { x, u, duration: t }
 }
