@@ -122,8 +122,8 @@ fn check(r: &midsole::ocp::solver::SolveReport, xtol: f64) {
     // IPOPT relaxes bounds by bound_relax_factor (1e-8 relative), so allow a few 1e-8.
     assert!(r.constraint_violation < 1e-7, "viol {}", r.constraint_violation);
     assert!(r.bound_violation < 1e-8);
-    for k in 0..4 {
-        assert!((r.x[k] - X_STAR[k]).abs() < xtol, "x[{k}] = {}", r.x[k]);
+    for (k, (x, xs)) in r.x.iter().zip(X_STAR).enumerate() {
+        assert!((x - xs).abs() < xtol, "x[{k}] = {x}");
     }
     assert!(r.iterations > 0);
     assert!(r.wall_time >= 0.0 && r.cpu_time >= 0.0);
