@@ -285,7 +285,7 @@ pub fn savgol_derivative(y: &[f64], dt: f64, half: usize, order: usize) -> Vec<f
     let mut out = vec![0.0; n];
     // interior weights are the same everywhere: compute once
     let centre = sg_weights(width, half_eff, order);
-    for i in 0..n {
+    for (i, o) in out.iter_mut().enumerate() {
         let (start, pos) = if i < half_eff {
             (0, i)
         } else if i + half_eff >= n {
@@ -298,7 +298,7 @@ pub fn savgol_derivative(y: &[f64], dt: f64, half: usize, order: usize) -> Vec<f
         } else {
             sg_weights(width, pos, order).iter().zip(&y[start..start + width]).map(|(w, v)| w * v).sum()
         };
-        out[i] = acc / dt;
+        *o = acc / dt;
     }
     out
 }
@@ -358,7 +358,8 @@ pub fn least_squares_eq1(
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();
     let ratio = if smax > 0.0 { smin / smax } else { 0.0 };
-    if !(ratio > 1e-12) {
+    // NaN-safe: a NaN ratio (non-finite data) is rejected as well
+    if ratio.is_nan() || ratio <= 1e-12 {
         return Err(FitError::RankDeficient { what: what.to_string(), ratio });
     }
     let (u, vt) = (svd.u.as_ref().expect("u computed"), svd.v_t.as_ref().expect("v computed"));

@@ -76,6 +76,7 @@ impl VirtualMaterial {
     /// Solves g(x) = κE(x)(1 + μ tanh r) + c x (x − x_n)/h + (s_n + k_m x (x − x_n))/(1 + h/τ) − f = 0,
     /// r = (x − x_n)/(h v_h), by Newton's method safeguarded with bisection on a
     /// bracket; x ≥ 0 (the stamp cannot pull the midsole).
+    #[allow(clippy::too_many_arguments)]
     fn step(&self, kappa: f64, damp: f64, xn: f64, sn: f64, f: f64, h: f64, guess: f64) -> (f64, f64) {
         let relax = 1.0 / (1.0 + h / self.tau);
         let c_h = damp * self.c / h;
@@ -111,7 +112,7 @@ impl VirtualMaterial {
                 hi = x;
             }
             let mut xn1 = x - v / d;
-            if !(d > 0.0) || xn1 <= lo || xn1 >= hi {
+            if d.is_nan() || d <= 0.0 || xn1 <= lo || xn1 >= hi {
                 xn1 = 0.5 * (lo + hi);
             }
             if (xn1 - x).abs() < 1e-13 * (1.0 + x) || hi - lo < 1e-13 {

@@ -5,6 +5,7 @@ pub mod energy;
 pub mod fit;
 pub mod generator;
 pub mod law;
+pub mod plot;
 pub mod protocol;
 
 pub use law::Eq1Params;

@@ -1,0 +1,187 @@
+//! Eq. 1 identification: exact recovery, standard errors, the whole pipeline on
+//! Eq. 1 data, and the shipped synthetic data set.
+
+use midsole::contact::fit::{FitOptions, Repetition, fit_contact, least_squares_eq1};
+use midsole::contact::generator::{Machine, VirtualMaterial, simulate};
+use midsole::contact::plot::{FitCurve, plot_fit_svg};
+use midsole::contact::{Eq1Params, LoadSetup, Material, Region};
+use midsole::ingest::instron::read_dataset;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use std::f64::consts::PI;
+use std::path::Path;
+
+/// δ(t), δ̇(t) of a smooth loading/unloading loop (two haversines).
+fn loop_path(n: usize, amp: f64, t_load: f64, t_end: f64) -> (Vec<f64>, Vec<f64>) {
+    let mut d = Vec::with_capacity(n);
+    let mut v = Vec::with_capacity(n);
+    for i in 0..n {
+        let t = t_end * i as f64 / (n - 1) as f64;
+        let (x, dx) = if t <= t_load {
+            let th = PI * t / t_load;
+            (amp * 0.5 * (1.0 - th.cos()), amp * 0.5 * th.sin() * PI / t_load)
+        } else {
+            let th = PI * (t - t_load) / (t_end - t_load);
+            (amp * 0.5 * (1.0 + th.cos()), -amp * 0.5 * th.sin() * PI / (t_end - t_load))
+        };
+        d.push(x);
+        v.push(dx);
+    }
+    (d, v)
+}
+
+fn pooled(p: &Eq1Params) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (mut d, mut v) = (Vec::new(), Vec::new());
+    for (amp, tl, te) in [(9.0, 0.035, 0.095), (14.0, 0.035, 0.095), (16.0, 0.1, 0.2), (20.0, 0.026, 0.071)] {
+        let (a, b) = loop_path(200, amp, tl, te);
+        d.extend(a);
+        v.extend(b);
+    }
+    let f = d.iter().zip(&v).map(|(&x, &y)| p.force(x, y)).collect();
+    (d, v, f)
+}
+
+#[test]
+fn exact_recovery_without_noise() {
+    for p in
+        [Eq1Params::PAPER_SOFT_RF, Eq1Params::PAPER_SOFT_FF, Eq1Params::PAPER_CONTROL_RF, Eq1Params::PAPER_CONTROL_FF]
+    {
+        let (d, v, f) = pooled(&p);
+        let fit = least_squares_eq1("exact", &d, &v, &f, None).unwrap();
+        for (got, want) in fit.params.as_array().iter().zip(p.as_array()) {
+            assert!(((got - want) / want).abs() < 1e-6, "{got} vs {want}");
+        }
+        assert!(fit.r2_pearson > 1.0 - 1e-12 && fit.r2_cod > 1.0 - 1e-12);
+        assert!(fit.rms_n < 1e-8 * 1000.0);
+    }
+}
+
+#[test]
+fn noisy_recovery_within_standard_errors() {
+    let p = Eq1Params::PAPER_CONTROL_RF;
+    let (d, v, f0) = pooled(&p);
+    let noise = Normal::new(0.0, 25.0).unwrap();
+    let mut inside2 = 0;
+    let trials = 200;
+    for seed in 0..trials {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let f: Vec<f64> = f0.iter().map(|x| x + noise.sample(&mut rng)).collect();
+        let fit = least_squares_eq1("noisy", &d, &v, &f, None).unwrap();
+        let z: Vec<f64> = fit
+            .params
+            .as_array()
+            .iter()
+            .zip(p.as_array())
+            .zip(fit.std_errors)
+            .map(|((g, w), se)| (g - w) / se)
+            .collect();
+        assert!(z.iter().all(|z| z.abs() < 4.0), "seed {seed}: z = {z:?}");
+        if seed == 0 {
+            assert!(z.iter().all(|z| z.abs() < 3.0), "z = {z:?}");
+            assert!((fit.rms_n - 25.0).abs() < 2.0, "rms {}", fit.rms_n);
+        }
+        inside2 += usize::from(z[3].abs() < 2.0);
+    }
+    // the standard errors are right: about 95 % of the β estimates within 2 SE
+    let frac = inside2 as f64 / trials as f64;
+    assert!((0.90..=0.99).contains(&frac), "coverage {frac}");
+}
+
+/// The whole pipeline (onset alignment, averaging, Savitzky–Golay rate, pooled
+/// fit) on force-controlled Eq. 1 material: recovers the law to the
+/// discretisation bias (< 1 %).
+#[test]
+fn pipeline_recovers_eq1_material() {
+    let p = Eq1Params::PAPER_SOFT_RF;
+    let vm = VirtualMaterial::from_eq1(&p);
+    let machine = Machine { servo_hz: 5e3, servo_zeta: 1.0, ..Machine::default() };
+    let mut curves = Vec::new();
+    for setup in LoadSetup::all(Region::Rf) {
+        for rep in 0..3u32 {
+            let pre = 0.012 + 0.001 * f64::from(rep) + 0.00013;
+            let r = simulate(&vm, &machine, &setup, 1.0, 1.0, 5e-4, pre, 0.02);
+            let t: Vec<f64> = r.t_s.iter().map(|t| t + pre + 3.0).collect();
+            curves.push((setup.id, rep + 1, t, r.x_mm, r.f_n));
+        }
+    }
+    let reps: Vec<Repetition<'_>> = curves
+        .iter()
+        .map(|(s, r, t, d, f)| Repetition {
+            material: Material::Soft,
+            region: Region::Rf,
+            setup: *s,
+            repetition: *r,
+            source: "mem",
+            t_s: t,
+            d_mm: d,
+            f_n: f,
+        })
+        .collect();
+    let (rep, avg) = fit_contact(&reps, &FitOptions::default()).unwrap();
+    let got = rep.params(Material::Soft, Region::Rf).unwrap();
+    for (g, w) in got.as_array().iter().zip(p.as_array()) {
+        assert!(((g - w) / w).abs() < 0.01, "{got:?}");
+    }
+    assert!(rep.fits[0].fit.r2_pearson > 0.9999);
+    assert_eq!(avg.len(), 10);
+    assert!(avg.iter().all(|a| a.n_repetitions == 3 && a.onset_sd_s > 5e-4));
+}
+
+fn data_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/instron")
+}
+
+/// The shipped synthetic files, read in both formats and fitted, give a Table
+/// 2-like result near P Tab. 2 with R² ≥ 0.98 and SOFT losing less energy.
+#[test]
+fn shipped_files_fit_like_table2() {
+    let t0 = std::time::Instant::now();
+    let recs = read_dataset(&data_dir()).unwrap();
+    assert_eq!(recs.len(), 800);
+    let t_read = t0.elapsed();
+    let reps: Vec<Repetition<'_>> = recs.iter().map(|r| r.repetition()).collect();
+    let (rep, avg) = fit_contact(&reps, &FitOptions::default()).unwrap();
+    eprintln!("read {:.2?}, fit {:.2?}\n{}", t_read, t0.elapsed() - t_read, rep.table2_markdown());
+    for e in &rep.energy {
+        eprintln!(
+            "{}: measured {:.2} ± {:.2} J, fitted {:.2} ± {:.2} J (n = {})",
+            e.material, e.measured_mean_j, e.measured_sd_j, e.fitted_mean_j, e.fitted_sd_j, e.n
+        );
+    }
+    eprintln!("{:?}", rep.soft_vs_control);
+    let paper = |m, r| match (m, r) {
+        (Material::Soft, Region::Rf) => Eq1Params::PAPER_SOFT_RF,
+        (Material::Soft, Region::Ff) => Eq1Params::PAPER_SOFT_FF,
+        (Material::Control, Region::Rf) => Eq1Params::PAPER_CONTROL_RF,
+        (Material::Control, Region::Ff) => Eq1Params::PAPER_CONTROL_FF,
+    };
+    assert_eq!(rep.fits.len(), 4);
+    for f in &rep.fits {
+        assert!(f.fit.r2_pearson >= 0.98 && f.fit.r2_cod >= 0.98, "{f:?}");
+        let (g, w) = (f.fit.params, paper(f.material, f.region));
+        assert!((g.alpha1 / w.alpha1 - 1.0).abs() < 0.1, "{f:?}");
+        assert!((g.alpha2 - w.alpha2).abs() < 0.1 * w.alpha2.abs().max(3.0), "{f:?}");
+        assert!((g.alpha3 / w.alpha3 - 1.0).abs() < 0.1, "{f:?}");
+        assert!((g.beta / w.beta - 1.0).abs() < 0.1, "{f:?}");
+    }
+    assert!(rep.setups.iter().all(|s| s.n_repetitions == 20 && s.r2_pearson > 0.95));
+    let e = |m| rep.energy.iter().find(|e| e.material == m).unwrap();
+    assert!(e(Material::Soft).measured_mean_j < e(Material::Control).measured_mean_j);
+    assert!(e(Material::Soft).fitted_mean_j < e(Material::Control).fitted_mean_j);
+    let pc = rep.soft_vs_control.as_ref().unwrap();
+    assert!(pc.n == 10 && pc.measured_mean_pct < -5.0);
+    // Fig. 5: RF-1 of both materials
+    let curves: Vec<FitCurve> = avg
+        .iter()
+        .filter(|a| a.region == Region::Rf && a.setup == 1)
+        .map(|a| FitCurve::from_averaged(a, &rep.params(a.material, a.region).unwrap()))
+        .collect();
+    assert_eq!(curves.len(), 2);
+    let out = std::env::var_os("MIDSOLE_FIG5_OUT").map(std::path::PathBuf::from);
+    let dir = tempfile::tempdir().unwrap();
+    let path = out.unwrap_or_else(|| dir.path().join("fig5.svg"));
+    plot_fit_svg(&path, "RF-1: measured vs fitted (P Eq. 1)", &curves, (800, 560)).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("SOFT-RF-1 fitted") && svg.contains("<polyline"));
+}
