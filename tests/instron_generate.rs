@@ -2,7 +2,7 @@
 //! `MIDSOLE_GEN_INSTRON=1 cargo test --release --test instron_generate -- --ignored`
 //! (the same as `midsole gen-instron --seed 20190` once the CLI wires it).
 
-use midsole::contact::generator::generate_instron;
+use midsole::contact::generator::{generate_in_memory, generate_instron};
 use std::path::Path;
 
 /// Seed of the shipped files in data/instron.
@@ -35,10 +35,8 @@ fn generator_is_deterministic() {
     for f in ["manifest.toml", "soft/soft_rf01_r01.csv", "control/control_ff10_r20.csv"] {
         assert_eq!(std::fs::read(a.path().join(f)).unwrap(), std::fs::read(b.path().join(f)).unwrap(), "{f}");
     }
-    let c = tempfile::tempdir().unwrap();
-    generate_instron(c.path(), 8).unwrap();
-    assert_ne!(
-        std::fs::read(a.path().join("soft/soft_rf01_r01.csv")).unwrap(),
-        std::fs::read(c.path().join("soft/soft_rf01_r01.csv")).unwrap()
-    );
+    // another seed gives other noise (in memory: same streams as the files)
+    let (m7, m8) = (generate_in_memory(7), generate_in_memory(8));
+    assert_eq!(m7[0].0, m8[0].0);
+    assert_ne!(m7[0].1, m8[0].1);
 }
