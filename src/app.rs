@@ -94,7 +94,8 @@ pub fn model_eval(runner: Option<&Path>, material: &str, state: &Path) -> Result
         None => defaults.default_model(1.80, 75.0, material)?,
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
-            let r: RunnerFile = serde_json::from_str(&text).with_context(|| format!("{}: invalid runner file", p.display()))?;
+            let r: RunnerFile =
+                serde_json::from_str(&text).with_context(|| format!("{}: invalid runner file", p.display()))?;
             let mut m = defaults.default_model(r.height_m, r.mass_kg, material)?;
             if let Some(ms) = r.muscles {
                 anyhow::ensure!(ms.len() == 8, "{}: `muscles` must list the 8 right-leg muscles", p.display());
@@ -104,11 +105,53 @@ pub fn model_eval(runner: Option<&Path>, material: &str, state: &Path) -> Result
         }
     };
     let text = std::fs::read_to_string(state).with_context(|| format!("cannot read {}", state.display()))?;
-    let s: StateFile = serde_json::from_str(&text).with_context(|| format!("{}: invalid state file", state.display()))?;
+    let s: StateFile =
+        serde_json::from_str(&text).with_context(|| format!("{}: invalid state file", state.display()))?;
     for (name, v, n) in [("x", &s.x, NX), ("xdot", &s.xdot, NX), ("u", &s.u, NU)] {
         anyhow::ensure!(v.len() == n, "{}: `{name}` has {} numbers, expected {n}", state.display(), v.len());
         anyhow::ensure!(v.iter().all(|x| x.is_finite()), "{}: `{name}` contains a non-finite number", state.display());
     }
     let model = Model::new(params);
     Ok(serde_json::to_string_pretty(&model.eval_json(&s.x, &s.xdot, &s.u))?)
+}
+
+/// `midsole show FILE.parquet`: print a table as CSV (first `limit` rows), with its metadata.
+pub fn show(path: &Path, limit: Option<usize>, columns: Option<&str>) -> Result<String> {
+    use crate::pipeline::{Column, Table};
+    let t = Table::read_parquet(path)?;
+    let names: Vec<String> = match columns {
+        Some(c) => c.split(',').map(|s| s.trim().to_string()).collect(),
+        None => t.names().to_vec(),
+    };
+    let cols: Vec<&Column> = names.iter().map(|n| t.column(n)).collect::<Result<_>>()?;
+    let mut s = String::new();
+    for (k, v) in &t.meta {
+        s += &format!("# {k}: {v}\n");
+    }
+    s += &names.join(",");
+    s.push('\n');
+    let n = limit.unwrap_or(usize::MAX).min(t.n_rows());
+    for i in 0..n {
+        let row: Vec<String> = cols
+            .iter()
+            .map(|c| match c {
+                Column::F64(v) => format!("{}", v[i]),
+                Column::I64(v) => v[i].to_string(),
+                Column::Str(v) => {
+                    if v[i].contains(',') || v[i].contains('"') {
+                        format!("\"{}\"", v[i].replace('"', "\"\""))
+                    } else {
+                        v[i].clone()
+                    }
+                }
+                Column::Bool(v) => v[i].to_string(),
+            })
+            .collect();
+        s += &row.join(",");
+        s.push('\n');
+    }
+    if n < t.n_rows() {
+        s += &format!("# ... {} more rows\n", t.n_rows() - n);
+    }
+    Ok(s.trim_end().to_string())
 }

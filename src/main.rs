@@ -43,6 +43,16 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Print a Parquet table of an artifact as CSV.
+    Show {
+        file: PathBuf,
+        /// Print at most this many rows.
+        #[arg(long)]
+        rows: Option<usize>,
+        /// Comma-separated column names (default: all).
+        #[arg(long)]
+        columns: Option<String>,
+    },
     /// Evaluate the model: `midsole model eval --state STATE.json`.
     Model {
         #[command(subcommand)]
@@ -105,6 +115,7 @@ fn main() {
         Cmd::Run { study, stage, force } => midsole::app::run(&study, stage.as_deref(), force),
         Cmd::Status { study, json } => midsole::app::status(&study, json),
         Cmd::Audit { key_or_path, store, json } => midsole::app::audit(&store, &key_or_path, json),
+        Cmd::Show { file, rows, columns } => midsole::app::show(&file, rows, columns.as_deref()),
         Cmd::Model { cmd: ModelCmd::Eval { runner, material, state } } => {
             midsole::app::model_eval(runner.as_deref(), &material, &state)
         }

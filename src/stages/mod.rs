@@ -88,6 +88,10 @@ impl Default for StatisticsSection {
 pub struct StudyConfig {
     pub study: StudySection,
     #[serde(default)]
+    pub ingest_instron: contact::IngestInstronSection,
+    #[serde(default)]
+    pub fit_contact: contact::FitContactSection,
+    #[serde(default)]
     pub tracking: runners::TrackingSection,
     #[serde(default)]
     pub cohort: runners::CohortSection,
@@ -107,6 +111,8 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
 /// All stages of a study, in data-flow order.
 pub fn registry() -> Registry {
     let stages: Vec<Box<dyn Stage>> = vec![
+        Box::new(contact::IngestInstron),
+        Box::new(contact::FitContact),
         Box::new(runners::Tracking),
         Box::new(runners::Cohort),
         Box::new(solve::Solve),

@@ -131,7 +131,12 @@ pub fn curve_labels() -> BTreeMap<&'static str, &'static str> {
 
 /// Right-leg curves over a full gait cycle (2N points): the right side over the
 /// simulated half cycle followed by the left side (its mirror image).
-fn gait_cycle_curves(sol: &Solution, solution: &Table, outputs: &Table, body_weight: f64) -> Result<Vec<(String, Vec<f64>)>> {
+fn gait_cycle_curves(
+    sol: &Solution,
+    solution: &Table,
+    outputs: &Table,
+    body_weight: f64,
+) -> Result<Vec<(String, Vec<f64>)>> {
     let n = sol.n_intervals();
     let mut out = Vec::new();
     for (var, _) in CURVES {
@@ -244,7 +249,8 @@ impl Stage for Metabolics {
             .with_meta("stance_threshold_bw", format!("{:?}", cfg.stance_threshold_bw));
         ctx.out.write_table("measures", &t)?;
         // muscles.parquet (per single muscle, left/right averaged)
-        let mut mt: (Vec<String>, Vec<String>, Vec<f64>, Vec<String>, Vec<f64>, Vec<f64>, Vec<f64>) = Default::default();
+        let mut mt: (Vec<String>, Vec<String>, Vec<f64>, Vec<String>, Vec<f64>, Vec<f64>, Vec<f64>) =
+            Default::default();
         for (it, (_, per, _)) in &m_rows {
             for p in per {
                 mt.0.push(it.record.runner.clone());
@@ -326,12 +332,8 @@ impl Stage for Statistics {
     fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
         let cfg: StatisticsSection = ctx.config()?;
         let runners = ctx.input("cohort")?.table("runners")?;
-        let strike: BTreeMap<String, String> = runners
-            .str("runner")?
-            .iter()
-            .cloned()
-            .zip(runners.str("foot_strike_right")?.iter().cloned())
-            .collect();
+        let strike: BTreeMap<String, String> =
+            runners.str("runner")?.iter().cloned().zip(runners.str("foot_strike_right")?.iter().cloned()).collect();
         let m = ctx.input("metabolics")?.table("measures")?;
         let (runner, material, w, ok, subject) =
             (m.str("runner")?, m.str("material")?, m.f64("w")?, m.bool("success")?, m.i64("subject")?);
@@ -429,7 +431,8 @@ impl Stage for Statistics {
         let ok_pair: std::collections::BTreeSet<(u64, String)> =
             dt.str("runner")?.iter().zip(&d_w).map(|(r, w)| (w.to_bits(), r.clone())).collect();
         let mut rows: BTreeMap<(u64, usize, &str), (Vec<(String, f64)>, Vec<(String, f64)>)> = BTreeMap::new();
-        let order: BTreeMap<&str, usize> = MUSCLE_NAMES[..8].iter().enumerate().map(|(i, n)| (n.trim_end_matches("_r"), i)).collect();
+        let order: BTreeMap<&str, usize> =
+            MUSCLE_NAMES[..8].iter().enumerate().map(|(i, n)| (n.trim_end_matches("_r"), i)).collect();
         for (qi, q) in ["mean_activation", "e_mech_w", "e_met_j_per_kg_m"].iter().enumerate() {
             let v = mt.f64(q)?;
             for i in 0..mt.n_rows() {

@@ -26,7 +26,7 @@ use crate::ingest::fukuchi::TRACKING_VARIABLES;
 use crate::model::params::{CONTACT_NAMES, JOINT_NAMES, MUSCLE_NAMES, NU, NX};
 use crate::model::symmetry::{STATE_MIRROR, TRANSLATED_STATE};
 use crate::model::{Model, ModelDefaults, MuscleParams};
-use crate::ocp::collocation::{ProblemSpec, Symmetry, gait_bounds};
+use crate::ocp::collocation::{ProblemSpec, gait_bounds};
 use crate::ocp::guess::{RunningGuessOptions, StandingHooks, StandingOptions, running_guess, solve_standing};
 use crate::ocp::layout::Trajectory;
 use crate::ocp::solver::{Multipliers, SolverOptions};
@@ -157,7 +157,8 @@ impl SolveInputs {
         let runners = runners(cohort)?;
         let muscles = muscles_by_runner(cohort)?;
         let t = tracking.table("tracking")?;
-        let (subj, var, node, mean, vv) = (t.i64("subject")?, t.str("variable")?, t.i64("node")?, t.f64("mean")?, t.f64("var")?);
+        let (subj, var, node, mean, vv) =
+            (t.i64("subject")?, t.str("variable")?, t.i64("node")?, t.f64("mean")?, t.f64("var")?);
         let mut by: BTreeMap<i64, BTreeMap<String, Vec<(i64, f64, f64)>>> = BTreeMap::new();
         for i in 0..t.n_rows() {
             by.entry(subj[i]).or_default().entry(var[i].clone()).or_default().push((node[i], mean[i], vv[i]));
@@ -260,7 +261,8 @@ impl SolveInputs {
         let mut out = Vec::new();
         for &w in &self.cfg.weights {
             let id = format!("{runner}/{material}/W{w}");
-            let desc = serde_json::json!({"kind": "solve", "w": w, "start": prev, "base": self.runner_desc(r, material)});
+            let desc =
+                serde_json::json!({"kind": "solve", "w": w, "start": prev, "base": self.runner_desc(r, material)});
             let key = item_key("solve", VERSION, &id, &desc)?;
             prev = key.clone();
             out.push((id, desc, key));
@@ -439,11 +441,10 @@ pub fn ensure_guess(store: &Store, inp: &SolveInputs, subject: i64) -> Result<Ar
             w_reg: inp.cfg.w_reg,
         };
         let g = running_guess(
+            &model,
             &standing.x,
             &standing.u,
             tracking,
-            &Symmetry::gait(),
-            &gait_bounds(),
             &spec,
             &RunningGuessOptions { duration: inp.cfg.guess_duration, ..RunningGuessOptions::default() },
         );
@@ -477,7 +478,8 @@ pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str)
     };
     for (k, (id, desc, key)) in items.iter().enumerate() {
         let w = inp.cfg.weights[k];
-        let spec = ProblemSpec { n_intervals: inp.n_intervals, speed: inp.cfg.speed, effort_weight: w, w_reg: inp.cfg.w_reg };
+        let spec =
+            ProblemSpec { n_intervals: inp.n_intervals, speed: inp.cfg.speed, effort_weight: w, w_reg: inp.cfg.w_reg };
         let (a, _) = cached_item(store, "solve", VERSION, id, desc, inp.input_keys.clone(), |b| {
             let opts = if start.1 { warm_start_options(&base) } else { base.clone() };
             let first = solve_running(&model, tracking, &spec, &opts, &start.0)?;
@@ -489,9 +491,14 @@ pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str)
                 // same primal point without multipliers; for the first W, from the generic guess.
                 let alt = InitialGuess::cold(start.0.trajectory.clone());
                 let second = solve_running(&model, tracking, &spec, &base, &alt)?;
-                let mut rec2 = record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
+                let mut rec2 =
+                    record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
                 rec2.check_issues.insert(0, format!("first attempt: {} {:?}", rec1.status, rec1.check_issues));
-                if rec2.success || !rec1.success && rec2.objective < rec1.objective { (second, rec2) } else { (first, rec1) }
+                if rec2.success || !rec1.success && rec2.objective < rec1.objective {
+                    (second, rec2)
+                } else {
+                    (first, rec1)
+                }
             };
             if !rec.success {
                 eprintln!("warning: {id}: {} {:?} (recorded)", rec.status, rec.check_issues);
@@ -514,7 +521,8 @@ pub struct Solve;
 /// Load the solve inputs from the stage's input artifacts.
 pub fn inputs_from(ctx: &RunCtx<'_>) -> Result<SolveInputs> {
     let cfg: SolveSection = ctx.config()?;
-    SolveInputs::load(cfg, ctx.input("cohort")?, ctx.input("tracking")?, ctx.input("fit_contact").ok())
+    let fit = if cfg.contact == "fitted" { Some(ctx.input("fit_contact")?) } else { None };
+    SolveInputs::load(cfg, ctx.input("cohort")?, ctx.input("tracking")?, fit)
 }
 
 impl Stage for Solve {
@@ -525,7 +533,9 @@ impl Stage for Solve {
         VERSION
     }
     fn inputs(&self) -> &'static [&'static str] {
-        &["tracking", "cohort"]
+        // fit_contact is read only with contact = "fitted"; item keys depend on the
+        // parameter values actually used, so with "paper" a new fit re-solves nothing.
+        &["fit_contact", "tracking", "cohort"]
     }
     fn location_keys(&self) -> &'static [&'static str] {
         &["workers"]
@@ -559,15 +569,37 @@ impl Stage for Solve {
         let store = ctx.store.root().display().to_string();
         let keys = inp.input_keys.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(",");
         let base_args = |what: &str, arg: String| {
-            vec!["worker".into(), "solve".into(), "--study".into(), study.clone(), "--store".into(), store.clone(),
-                 "--inputs".into(), keys.clone(), format!("--{what}"), arg]
+            vec![
+                "worker".into(),
+                "solve".into(),
+                "--study".into(),
+                study.clone(),
+                "--store".into(),
+                store.clone(),
+                "--inputs".into(),
+                keys.clone(),
+                format!("--{what}"),
+                arg,
+            ]
         };
         let total = pending_guess.len() + pending_chains.len();
         let pb = crate::pipeline::progress(total as u64, "solve");
         let mut failures = Vec::new();
         for (what, jobs) in [
-            ("guess", pending_guess.iter().map(|s| Job { label: format!("guess S{s:03}"), args: base_args("subject", s.to_string()) }).collect::<Vec<_>>()),
-            ("chain", pending_chains.iter().map(|(r, m)| Job { label: format!("{r}/{m}"), args: base_args("chain", format!("{r}/{m}")) }).collect()),
+            (
+                "guess",
+                pending_guess
+                    .iter()
+                    .map(|s| Job { label: format!("guess S{s:03}"), args: base_args("subject", s.to_string()) })
+                    .collect::<Vec<_>>(),
+            ),
+            (
+                "chain",
+                pending_chains
+                    .iter()
+                    .map(|(r, m)| Job { label: format!("{r}/{m}"), args: base_args("chain", format!("{r}/{m}")) })
+                    .collect(),
+            ),
         ] {
             let _ = what;
             let res = run_jobs(&jobs, workers, |o| {
@@ -580,13 +612,18 @@ impl Stage for Solve {
         }
         pb.finish_and_clear();
         if !failures.is_empty() {
-            bail!("{} solve workers failed (finished problems are kept; rerun to resume):\n{}", failures.len(), failures.join("\n"));
+            bail!(
+                "{} solve workers failed (finished problems are kept; rerun to resume):\n{}",
+                failures.len(),
+                failures.join("\n")
+            );
         }
         // Assemble the solves table from the (now complete) items.
         let mut recs: Vec<(SolveRecord, String, String)> = Vec::new();
         for (r, m) in &chains {
             for (id, _, key) in inp.chain_items(r, m)? {
-                let a = ctx.store.lookup("solve", true, &key)?.ok_or_else(|| anyhow!("item {id} missing after solving"))?;
+                let a =
+                    ctx.store.lookup("solve", true, &key)?.ok_or_else(|| anyhow!("item {id} missing after solving"))?;
                 let rec: SolveRecord = a.json("record")?;
                 ctx.record_item(&id, &key);
                 recs.push((rec, id, key));
@@ -631,7 +668,13 @@ impl Stage for Solve {
 }
 
 /// Entry point of `midsole worker solve`: one subject's guess or one chain.
-pub fn worker(study_file: &std::path::Path, store_dir: &std::path::Path, inputs: &str, subject: Option<i64>, chain: Option<&str>) -> Result<()> {
+pub fn worker(
+    study_file: &std::path::Path,
+    store_dir: &std::path::Path,
+    inputs: &str,
+    subject: Option<i64>,
+    chain: Option<&str>,
+) -> Result<()> {
     let (study, _) = super::load_study(study_file)?;
     let store = Store::open(store_dir)?;
     let mut keys = BTreeMap::new();
@@ -641,7 +684,9 @@ pub fn worker(study_file: &std::path::Path, store_dir: &std::path::Path, inputs:
     }
     let get = |stage: &str| -> Result<Option<Artifact>> {
         match keys.get(stage) {
-            Some(k) => Ok(Some(store.lookup(stage, false, k)?.ok_or_else(|| anyhow!("input {stage}/{k} not in the store"))?)),
+            Some(k) => {
+                Ok(Some(store.lookup(stage, false, k)?.ok_or_else(|| anyhow!("input {stage}/{k} not in the store"))?))
+            }
             None => Ok(None),
         }
     };
