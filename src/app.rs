@@ -15,7 +15,22 @@ pub fn run(study_file: &Path, stage: Option<&str>, force: bool) -> Result<String
         reg.get(s)?;
     }
     let summary = reg.run(&study, stage, force)?;
-    Ok(summary.line())
+    let mut out = summary.line();
+    // A run that includes the report ends with its path and the headline numbers.
+    if reg.closure(stage)?.contains(&"report") {
+        let plan = reg.plan(&study)?;
+        let key = &plan.iter().find(|p| p.stage == "report").expect("report is planned").key;
+        let store = Store::open(&study.store_dir)?;
+        if let Some(a) = store.lookup("report", false, key)? {
+            out += &format!("\nreport: {}", a.path("report.html").display());
+            if let Some(lines) = a.manifest.notes.get("headline").and_then(|v| v.as_array()) {
+                for l in lines {
+                    out += &format!("\n{}", l.as_str().unwrap_or_default());
+                }
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// `midsole status`.

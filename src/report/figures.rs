@@ -43,67 +43,93 @@ fn bounds(series: &[BandSeries]) -> (f64, f64, f64, f64) {
     (x0, x1, y0 - pad, y1 + pad)
 }
 
+/// One panel of a band figure.
+#[derive(Debug, Clone)]
+pub struct Panel {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub series: Vec<BandSeries>,
+}
+
 /// Line plot with shaded bands; returns the SVG document.
-pub fn line_band_svg(
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    series: &[BandSeries],
-    size: (u32, u32),
-) -> Result<String> {
+pub fn line_band_svg(title: &str, x_label: &str, y_label: &str, series: &[BandSeries], size: (u32, u32)) -> Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-        let (x0, x1, y0, y1) = bounds(series);
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(32)
-            .y_label_area_size(48)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| anyhow!("{e}"))?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label)
-            .y_desc(y_label)
-            .light_line_style(WHITE.mix(0.0))
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
-        for s in series {
-            if let Some(b) = &s.band {
-                let mut poly: Vec<(f64, f64)> = s.x.iter().zip(&s.y).zip(b).map(|((&x, &y), &b)| (x, y + b)).collect();
-                poly.extend(s.x.iter().zip(&s.y).zip(b).rev().map(|((&x, &y), &b)| (x, y - b)));
-                chart
-                    .draw_series(std::iter::once(Polygon::new(poly, s.color.mix(0.18))))
-                    .map_err(|e| anyhow!("{e}"))?;
-            }
-            let pts: Vec<(f64, f64)> = s.x.iter().copied().zip(s.y.iter().copied()).collect();
-            let style = ShapeStyle::from(&s.color).stroke_width(2);
-            let color = s.color;
-            if s.dashed {
-                chart
-                    .draw_series(DashedLineSeries::new(pts, 6, 4, style))
-                    .map_err(|e| anyhow!("{e}"))?
-                    .label(s.name.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
-            } else {
-                chart
-                    .draw_series(LineSeries::new(pts, style))
-                    .map_err(|e| anyhow!("{e}"))?
-                    .label(s.name.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
-            }
+        draw_bands(&root, title, x_label, y_label, series, true)?;
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    Ok(svg)
+}
+
+/// Several band panels in a grid of `cols` columns (legend in the first panel).
+pub fn panel_grid_svg(panels: &[Panel], cols: usize, panel_size: (u32, u32)) -> Result<String> {
+    let cols = cols.max(1);
+    let rows = panels.len().div_ceil(cols).max(1);
+    let mut svg = String::new();
+    {
+        let size = (panel_size.0 * cols as u32, panel_size.1 * rows as u32);
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let areas = root.split_evenly((rows, cols));
+        for (i, (p, area)) in panels.iter().zip(areas.iter()).enumerate() {
+            draw_bands(area, &p.title, &p.x_label, &p.y_label, &p.series, i == 0)?;
         }
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    Ok(svg)
+}
+
+fn draw_bands<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[BandSeries],
+    legend: bool,
+) -> Result<()> {
+    let (x0, x1, y0, y1) = bounds(series);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(32)
+        .y_label_area_size(48)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| anyhow!("{e:?}"))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(|e| anyhow!("{e:?}"))?;
+    for s in series {
+        if let Some(b) = &s.band {
+            let mut poly: Vec<(f64, f64)> = s.x.iter().zip(&s.y).zip(b).map(|((&x, &y), &b)| (x, y + b)).collect();
+            poly.extend(s.x.iter().zip(&s.y).zip(b).rev().map(|((&x, &y), &b)| (x, y - b)));
+            chart.draw_series(std::iter::once(Polygon::new(poly, s.color.mix(0.18)))).map_err(|e| anyhow!("{e:?}"))?;
+        }
+        let pts: Vec<(f64, f64)> = s.x.iter().copied().zip(s.y.iter().copied()).collect();
+        let style = ShapeStyle::from(&s.color).stroke_width(2);
+        let color = s.color;
+        let anno = if s.dashed {
+            chart.draw_series(DashedLineSeries::new(pts, 6, 4, style)).map_err(|e| anyhow!("{e:?}"))?
+        } else {
+            chart.draw_series(LineSeries::new(pts, style)).map_err(|e| anyhow!("{e:?}"))?
+        };
+        anno.label(s.name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+    }
+    if legend {
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK.mix(0.3))
             .draw()
-            .map_err(|e| anyhow!("{e}"))?;
-        root.present().map_err(|e| anyhow!("{e}"))?;
+            .map_err(|e| anyhow!("{e:?}"))?;
     }
-    Ok(svg)
+    Ok(())
 }
 
 /// Five-number summary used for box plots (quartiles by linear interpolation).

@@ -4,6 +4,7 @@
 
 pub mod contact;
 pub mod outcomes;
+pub mod report;
 pub mod runners;
 pub mod solution;
 pub mod solve;
@@ -101,6 +102,8 @@ pub struct StudyConfig {
     pub metabolics: MetabolicsSection,
     #[serde(default)]
     pub statistics: StatisticsSection,
+    #[serde(default)]
+    pub report: report::ReportSection,
 }
 
 /// Load and validate a study file.
@@ -118,6 +121,7 @@ pub fn registry() -> Registry {
         Box::new(solve::Solve),
         Box::new(outcomes::Metabolics),
         Box::new(outcomes::Statistics),
+        Box::new(report::Report),
     ];
     Registry::new(stages).expect("stage registry is consistent")
 }
