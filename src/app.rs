@@ -170,3 +170,155 @@ pub fn show(path: &Path, limit: Option<usize>, columns: Option<&str>) -> Result<
     }
     Ok(s.trim_end().to_string())
 }
+
+/// Build the solve stage's inputs (running the cheap upstream stages if needed).
+fn solve_inputs(study: &crate::pipeline::Study) -> Result<(Store, crate::stages::solve::SolveInputs)> {
+    use crate::stages::solve::{SolveInputs, SolveSection};
+    let reg = stages::registry();
+    let solve = reg.get("solve")?;
+    for s in solve.inputs() {
+        reg.run(study, Some(s), false)?;
+    }
+    let plan = reg.plan(study)?;
+    let store = Store::open(&study.store_dir)?;
+    let art = |stage: &str| -> Result<crate::pipeline::Artifact> {
+        let key = &plan.iter().find(|p| p.stage == stage).expect("planned").key;
+        store.lookup(stage, false, key)?.ok_or_else(|| anyhow::anyhow!("{stage} artifact missing"))
+    };
+    let cfg: SolveSection = crate::pipeline::study::parse_section(study, "solve")?;
+    let fit = if cfg.contact == "fitted" { Some(art("fit_contact")?) } else { None };
+    let inp = SolveInputs::load(cfg, &art("cohort")?, &art("tracking")?, fit.as_ref())?;
+    Ok((store, inp))
+}
+
+/// Parse `I/N`.
+pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let (i, n) = s.split_once('/').ok_or_else(|| anyhow::anyhow!("--shard must be I/N, got `{s}`"))?;
+    let (i, n): (usize, usize) = (i.trim().parse()?, n.trim().parse()?);
+    anyhow::ensure!(n > 0 && i < n, "--shard {i}/{n}: need 0 ≤ I < N");
+    Ok((i, n))
+}
+
+/// `midsole plan`: the solve chains (runner × material) with their keys and what is pending.
+pub fn plan(study_file: &Path, json: bool, shards: Option<usize>) -> Result<String> {
+    let (study, _) = stages::load_study(study_file)?;
+    let (store, inp) = solve_inputs(&study)?;
+    let chains = crate::stages::solve::plan_chains(&store, &inp, shards)?;
+    if json {
+        return Ok(serde_json::to_string_pretty(&chains)?);
+    }
+    let mut s = format!("{:<12} {:<9} {:>6} {:>8} {:>6}  key\n", "runner", "material", "items", "pending", "shard");
+    for c in &chains {
+        let shard = c.shard.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
+        s += &format!("{:<12} {:<9} {:>6} {:>8} {:>6}  {}\n", c.runner, c.material, c.items, c.pending, shard, c.key);
+    }
+    let pending: usize = chains.iter().map(|c| c.pending).sum();
+    s += &format!(
+        "{} chains, {} of {} problems pending",
+        chains.len(),
+        pending,
+        chains.iter().map(|c| c.items).sum::<usize>()
+    );
+    Ok(s)
+}
+
+/// `midsole run --stage solve --shard I/N`: solve shard I's chains only (no stage artifact).
+pub fn run_shard(study_file: &Path, shard: (usize, usize)) -> Result<String> {
+    let (study, _) = stages::load_study(study_file)?;
+    let (store, inp) = solve_inputs(&study)?;
+    let ran = crate::stages::solve::solve_pending(&store, &study.file, &inp, Some(shard))?;
+    Ok(format!("shard {}/{}: ran {ran} solve jobs", shard.0, shard.1))
+}
+
+/// Options of `midsole slurm submit`.
+#[derive(Debug, Clone)]
+pub struct SlurmOptions {
+    pub tasks: usize,
+    pub partition: Option<String>,
+    pub time: Option<String>,
+    pub cpus_per_task: usize,
+    /// Write the scripts but do not call sbatch.
+    pub dry_run: bool,
+}
+
+/// `midsole slurm submit`: an sbatch array (one task per shard of the solve
+/// stage) plus a dependent job (afterok) that runs the whole study, which then
+/// finds every problem solved and runs the downstream stages.
+pub fn slurm_submit(study_file: &Path, o: &SlurmOptions) -> Result<String> {
+    let (study, _) = stages::load_study(study_file)?;
+    // Validate everything (and build the cheap upstream stages) before submitting.
+    stages::registry().plan(&study)?;
+    let exe = crate::pipeline::workers::worker_exe()?;
+    let cwd = std::env::current_dir()?;
+    let store = std::fs::canonicalize({
+        std::fs::create_dir_all(&study.store_dir)?;
+        &study.store_dir
+    })?;
+    let study_abs = std::fs::canonicalize(&study.file)?;
+    let stamp = chrono::Utc::now().format("%Y%m%dT%H%M%S");
+    let dir = store.join("slurm").join(format!("{}-{stamp}-{}", study.name, std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let mut opts = String::new();
+    if let Some(p) = &o.partition {
+        opts += &format!("#SBATCH --partition={p}\n");
+    }
+    if let Some(t) = &o.time {
+        opts += &format!("#SBATCH --time={t}\n");
+    }
+    let common = format!(
+        "cd {cwd}\nexport MIDSOLE_ARTIFACTS={store}\nexport MIDSOLE_BIN={exe}\n",
+        cwd = shell_quote(&cwd.display().to_string()),
+        store = shell_quote(&store.display().to_string()),
+        exe = shell_quote(&exe.display().to_string()),
+    );
+    let array = format!(
+        "#!/bin/bash\n#SBATCH --job-name=midsole-solve\n#SBATCH --cpus-per-task={cpus}\n#SBATCH --output={dir}/solve-%a.out\n{opts}set -euo pipefail\n{common}export MIDSOLE_WORKERS=\"${{SLURM_CPUS_PER_TASK:-{cpus}}}\"\n{exe} run --study {study} --stage solve --shard \"$SLURM_ARRAY_TASK_ID/{n}\"\n",
+        cpus = o.cpus_per_task,
+        dir = dir.display(),
+        exe = shell_quote(&exe.display().to_string()),
+        study = shell_quote(&study_abs.display().to_string()),
+        n = o.tasks,
+    );
+    let downstream = format!(
+        "#!/bin/bash\n#SBATCH --job-name=midsole-study\n#SBATCH --output={dir}/study.out\n{opts}set -euo pipefail\n{common}{exe} run --study {study}\n",
+        dir = dir.display(),
+        exe = shell_quote(&exe.display().to_string()),
+        study = shell_quote(&study_abs.display().to_string()),
+    );
+    std::fs::write(dir.join("solve_array.sbatch"), array)?;
+    std::fs::write(dir.join("study.sbatch"), downstream)?;
+    if o.dry_run {
+        return Ok(format!("wrote {} (not submitted)", dir.display()));
+    }
+    let sbatch = |args: &[String]| -> Result<String> {
+        let out = std::process::Command::new("sbatch")
+            .args(args)
+            .output()
+            .context("cannot run sbatch (is SLURM installed?)")?;
+        anyhow::ensure!(out.status.success(), "sbatch failed: {}", String::from_utf8_lossy(&out.stderr).trim());
+        Ok(String::from_utf8_lossy(&out.stdout).trim().split(';').next().unwrap_or_default().to_string())
+    };
+    let array_id = sbatch(&[
+        "--parsable".into(),
+        format!("--array=0-{}", o.tasks.saturating_sub(1)),
+        dir.join("solve_array.sbatch").display().to_string(),
+    ])?;
+    let study_id = sbatch(&[
+        "--parsable".into(),
+        format!("--dependency=afterok:{array_id}"),
+        dir.join("study.sbatch").display().to_string(),
+    ])?;
+    std::fs::write(
+        dir.join("jobs.json"),
+        serde_json::to_vec_pretty(&serde_json::json!({"array": array_id, "study": study_id}))?,
+    )?;
+    Ok(format!(
+        "submitted solve array {array_id} ({} tasks) and study job {study_id} (afterok); scripts and logs in {}",
+        o.tasks,
+        dir.display()
+    ))
+}
+
+fn shell_quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', "'\\''"))
+}

@@ -25,6 +25,24 @@ enum Cmd {
         /// Rebuild the named stage (all stages without --stage) even if cached.
         #[arg(long)]
         force: bool,
+        /// With --stage solve: solve only shard I of N (chains assigned by key); no stage artifact.
+        #[arg(long)]
+        shard: Option<String>,
+    },
+    /// The solve chains (runner × material) with their content keys and pending problems.
+    Plan {
+        #[arg(long, default_value = "pipeline/study.toml")]
+        study: PathBuf,
+        #[arg(long)]
+        json: bool,
+        /// Also show each chain's shard for N shards.
+        #[arg(long)]
+        shards: Option<usize>,
+    },
+    /// Run the solve stage on a SLURM cluster.
+    Slurm {
+        #[command(subcommand)]
+        cmd: SlurmCmd,
     },
     /// Show each stage's key and whether its artifact is fresh, stale or missing.
     Status {
@@ -42,6 +60,13 @@ enum Cmd {
         store: PathBuf,
         #[arg(long)]
         json: bool,
+    },
+    /// Write synthetic Instron exports (both formats) and their manifest.
+    GenInstron {
+        #[arg(long, default_value = "data/instron")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 20190)]
+        seed: u64,
     },
     /// Print a Parquet table of an artifact as CSV.
     Show {
@@ -93,6 +118,26 @@ enum ModelCmd {
 }
 
 #[derive(Subcommand)]
+enum SlurmCmd {
+    /// Submit an sbatch array (one task per shard) and a dependent job for the downstream stages.
+    Submit {
+        #[arg(long, default_value = "pipeline/study.toml")]
+        study: PathBuf,
+        #[arg(long, default_value_t = 4)]
+        tasks: usize,
+        #[arg(long)]
+        partition: Option<String>,
+        #[arg(long)]
+        time: Option<String>,
+        #[arg(long, default_value_t = 1)]
+        cpus_per_task: usize,
+        /// Write the sbatch scripts without submitting them.
+        #[arg(long)]
+        dry_run: bool,
+    },
+}
+
+#[derive(Subcommand)]
 enum WorkerCmd {
     /// Solve one subject's generic guess (--subject) or one chain (--chain RUNNER/MATERIAL).
     Solve {
@@ -112,9 +157,34 @@ enum WorkerCmd {
 fn main() {
     let cli = Cli::parse();
     let out = match cli.cmd {
-        Cmd::Run { study, stage, force } => midsole::app::run(&study, stage.as_deref(), force),
+        Cmd::Run { study, stage, force, shard: None } => midsole::app::run(&study, stage.as_deref(), force),
+        Cmd::Run { study, stage, force: _, shard: Some(shard) } => {
+            if stage.as_deref() != Some("solve") {
+                Err(anyhow::anyhow!("--shard needs --stage solve"))
+            } else {
+                midsole::app::parse_shard(&shard).and_then(|s| midsole::app::run_shard(&study, s))
+            }
+        }
+        Cmd::Plan { study, json, shards } => midsole::app::plan(&study, json, shards),
+        Cmd::Slurm { cmd: SlurmCmd::Submit { study, tasks, partition, time, cpus_per_task, dry_run } } => {
+            let o = midsole::app::SlurmOptions { tasks, partition, time, cpus_per_task, dry_run };
+            midsole::app::slurm_submit(&study, &o)
+        }
         Cmd::Status { study, json } => midsole::app::status(&study, json),
         Cmd::Audit { key_or_path, store, json } => midsole::app::audit(&store, &key_or_path, json),
+        Cmd::GenInstron { out, seed } => midsole::contact::generator::generate_instron(&out, seed)
+            .map(|s| {
+                format!(
+                    "wrote {} files ({} Bluehill, {} WaveMatrix, {} bytes) to {} with seed {}",
+                    s.n_files,
+                    s.n_bluehill,
+                    s.n_wavematrix,
+                    s.bytes,
+                    s.out_dir.display(),
+                    s.seed
+                )
+            })
+            .map_err(anyhow::Error::from),
         Cmd::Show { file, rows, columns } => midsole::app::show(&file, rows, columns.as_deref()),
         Cmd::Model { cmd: ModelCmd::Eval { runner, material, state } } => {
             midsole::app::model_eval(runner.as_deref(), &material, &state)

@@ -53,7 +53,13 @@ pub struct Panel {
 }
 
 /// Line plot with shaded bands; returns the SVG document.
-pub fn line_band_svg(title: &str, x_label: &str, y_label: &str, series: &[BandSeries], size: (u32, u32)) -> Result<String> {
+pub fn line_band_svg(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[BandSeries],
+    size: (u32, u32),
+) -> Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();

@@ -45,7 +45,10 @@ fn p_fmt(p: f64) -> String {
 }
 
 fn source(a: &Artifact, file: &str) -> String {
-    format!("Source: {}/{}/{file} (stage {}, key {})", a.manifest.stage, a.manifest.key, a.manifest.stage, a.manifest.key)
+    format!(
+        "Source: {}/{}/{file} (stage {}, key {})",
+        a.manifest.stage, a.manifest.key, a.manifest.stage, a.manifest.key
+    )
 }
 
 /// The headline lines printed at the end of `make study`.
@@ -97,7 +100,11 @@ impl Stage for Report {
             v.dedup();
             v
         };
-        let main_w = ws.iter().copied().min_by(|a, b| (a - cfg.main_w).abs().total_cmp(&(b - cfg.main_w).abs())).unwrap_or(cfg.main_w);
+        let main_w = ws
+            .iter()
+            .copied()
+            .min_by(|a, b| (a - cfg.main_w).abs().total_cmp(&(b - cfg.main_w).abs()))
+            .unwrap_or(cfg.main_w);
         let mut d = Document::new(&format!("midsole study report: {}", ctx.study.name));
         let head = headline(&tests)?;
         d.h(2, "Headline");
@@ -126,9 +133,20 @@ impl Stage for Report {
             })
             .collect::<Result<_>>()?;
         d.table(
-            ["W", "measure", "pairs", "excluded", "Δ [%] mean ± SD", "t", "p (SOFT < CONTROL)", "SOFT lower", "SOFT mean", "CONTROL mean"]
-                .map(String::from)
-                .to_vec(),
+            [
+                "W",
+                "measure",
+                "pairs",
+                "excluded",
+                "Δ [%] mean ± SD",
+                "t",
+                "p (SOFT < CONTROL)",
+                "SOFT lower",
+                "SOFT mean",
+                "CONTROL mean",
+            ]
+            .map(String::from)
+            .to_vec(),
             rows,
         );
         d.p("Δ = (SOFT/CONTROL − 1)·100 % per runner; one-tailed paired t-test on SOFT − CONTROL (MODEL.md 10.4–10.5). E_met in J/(kg m) including the basal 1 W/kg; E_mech in W; energy loss in J (right foot, dissipation form, MODEL.md 6.8). Paper (W = 100, 280 runners): ΔE_mus −1.7 ± 1.8 %, ΔE_mech −0.6 ± 1.9 %, ΔE_met −0.7 ± 1.5 %, 218 of 280 benefit.");
@@ -140,8 +158,10 @@ impl Stage for Report {
         let mut fig8 = Vec::new();
         for q in ["E_mus", "E_mech", "E_met"] {
             let col = deltas.f64(&format!("delta_{q}_pct"))?;
-            let groups: Vec<(String, Vec<f64>)> =
-                ws.iter().map(|&wv| (format!("W={wv}"), (0..deltas.n_rows()).filter(|&i| dw[i] == wv).map(|i| col[i]).collect())).collect();
+            let groups: Vec<(String, Vec<f64>)> = ws
+                .iter()
+                .map(|&wv| (format!("W={wv}"), (0..deltas.n_rows()).filter(|&i| dw[i] == wv).map(|i| col[i]).collect()))
+                .collect();
             let svg = box_plot_svg(&format!("Δ{q} per W"), "Δ [%]", &groups, (420, 320))?;
             let name = format!("fig8_{}.svg", q.to_lowercase());
             ctx.out.write_bytes(&name, svg.as_bytes(), None)?;
@@ -170,7 +190,11 @@ impl Stage for Report {
                     groups_t.str("group_by")?[i].clone(),
                     groups_t.str("group")?[i].clone(),
                     groups_t.i64("n")?[i].to_string(),
-                    format!("{} ± {}", f(groups_t.f64("mean_delta_E_met_pct")?[i], 2), f(groups_t.f64("sd_delta_E_met_pct")?[i], 2)),
+                    format!(
+                        "{} ± {}",
+                        f(groups_t.f64("mean_delta_E_met_pct")?[i], 2),
+                        f(groups_t.f64("sd_delta_E_met_pct")?[i], 2)
+                    ),
                     groups_t.i64("n_soft_lower")?[i].to_string(),
                 ])
             })
@@ -202,7 +226,8 @@ impl Stage for Report {
                 f(scale * mt.f64("control_sd")?[i], dec),
                 sig(mt.f64("p_control_lower")?[i])
             );
-            let order = crate::model::params::MUSCLE_NAMES.iter().position(|n| n.trim_end_matches("_r") == mm[i]).unwrap_or(99);
+            let order =
+                crate::model::params::MUSCLE_NAMES.iter().position(|n| n.trim_end_matches("_r") == mm[i]).unwrap_or(99);
             let e = t3.entry(order).or_insert_with(|| (mm[i].clone(), BTreeMap::new()));
             e.1.insert(format!("{}_soft", mq[i]), cell_s);
             e.1.insert(format!("{}_control", mq[i]), cell_c);
@@ -222,9 +247,17 @@ impl Stage for Report {
             .collect();
         d.h(2, &format!("Table 3: per muscle (W = {main_w}, mean ± SD over runners, one muscle)"));
         d.table(
-            ["muscle", "a [%] SOFT", "a [%] CONTROL", "E_mech [W] SOFT", "E_mech [W] CONTROL", "E_met [J/kg/m] SOFT", "E_met [J/kg/m] CONTROL"]
-                .map(String::from)
-                .to_vec(),
+            [
+                "muscle",
+                "a [%] SOFT",
+                "a [%] CONTROL",
+                "E_mech [W] SOFT",
+                "E_mech [W] CONTROL",
+                "E_met [J/kg/m] SOFT",
+                "E_met [J/kg/m] CONTROL",
+            ]
+            .map(String::from)
+            .to_vec(),
             rows,
         );
         d.p("* significantly lower than the other material (one-tailed paired t-test, p < 0.05).");
@@ -331,7 +364,11 @@ impl Stage for Report {
             .map(|i| -> Result<Vec<String>> {
                 let g = |c: &str| params.f64(c).map(|v| v[i]);
                 Ok(vec![
-                    format!("{}-{}", params.str("material")?[i].to_uppercase(), params.str("region")?[i].to_uppercase()),
+                    format!(
+                        "{}-{}",
+                        params.str("material")?[i].to_uppercase(),
+                        params.str("region")?[i].to_uppercase()
+                    ),
                     f(g("r2")?, 4),
                     format!("{} ± {}", f(g("alpha1")?, 2), f(g("se_alpha1")?, 2)),
                     format!("{} ± {}", f(g("alpha2")?, 3), f(g("se_alpha2")?, 3)),
@@ -347,8 +384,12 @@ impl Stage for Report {
             rows,
         );
         d.p("Paper (P Tab. 2): SOFT-RF 27.48 / 2.80 / 0.14 / 0.03, SOFT-FF 111.50 / −6.63 / 1.67 / 0.15, CONTROL-RF 42.28 / 4.01 / 0.24 / 0.07, CONTROL-FF 111.30 / −3.24 / 2.02 / 0.29. The Instron files shipped in data/instron are synthetic stand-ins (see data/instron/README.md).");
-        let solve_cfg: super::solve::SolveSection = serde_json::from_value(ctx.study.section("solve").clone()).unwrap_or_default();
-        d.p(&format!("Contact parameters used by the simulations: {}.", if solve_cfg.contact == "fitted" { "this fit" } else { "P Tab. 2" }));
+        let solve_cfg: super::solve::SolveSection =
+            serde_json::from_value(ctx.study.section("solve").clone()).unwrap_or_default();
+        d.p(&format!(
+            "Contact parameters used by the simulations: {}.",
+            if solve_cfg.contact == "fitted" { "this fit" } else { "P Tab. 2" }
+        ));
         d.p(&source(&fit, "parameters.parquet"));
         ctx.out.write_bytes("fig5.svg", &std::fs::read(fit.path("fig5.svg")).context("fit_contact fig5.svg")?, None)?;
         d.figure("fig5.svg", "Fig. 5: measured vs fitted force–deformation, RF-1, both materials");
@@ -374,7 +415,7 @@ impl Stage for Report {
             solves.str("status")?,
             solves.bool("success")?,
             solves.i64("iterations")?,
-            solves.f64("wall_s")?,
+            solve.table("timings")?.f64("wall_s")?.to_vec(),
             solves.i64("attempts")?,
         );
         let mut conv: BTreeMap<(u64, String), Vec<usize>> = BTreeMap::new();
@@ -402,14 +443,31 @@ impl Stage for Report {
             .collect();
         d.h(2, "Convergence");
         d.table(
-            ["W", "material", "problems", "passed checks", "Solve_Succeeded", "retried", "median iterations", "median wall [s]"]
-                .map(String::from)
-                .to_vec(),
+            [
+                "W",
+                "material",
+                "problems",
+                "passed checks",
+                "Solve_Succeeded",
+                "retried",
+                "median iterations",
+                "median wall [s]",
+            ]
+            .map(String::from)
+            .to_vec(),
             rows,
         );
         let failed: Vec<String> = (0..solves.n_rows())
             .filter(|&i| !sok[i])
-            .map(|i| format!("{} {}: {} ({})", solves.str("item").map(|v| v[i].clone()).unwrap_or_default(), sst[i], solves.str("issues").map(|v| v[i].clone()).unwrap_or_default(), solves.str("item_key").map(|v| v[i].clone()).unwrap_or_default()))
+            .map(|i| {
+                format!(
+                    "{} {}: {} ({})",
+                    solves.str("item").map(|v| v[i].clone()).unwrap_or_default(),
+                    sst[i],
+                    solves.str("issues").map(|v| v[i].clone()).unwrap_or_default(),
+                    solves.str("item_key").map(|v| v[i].clone()).unwrap_or_default()
+                )
+            })
             .collect();
         if failed.is_empty() {
             d.p("Every solve passed the sanity checks of MODEL.md 8.9 (IPOPT success, T away from its bounds, a flight phase, duty factor < 0.5, peak vertical GRF 2–3.5 BW).");

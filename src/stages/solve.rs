@@ -39,8 +39,11 @@ use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-/// Code version of the solve stage and its items: bump when results change.
+/// Code version of the solve items (one solved problem): bump when a solution
+/// for the same description would change. Bumping it re-solves everything.
 pub const VERSION: &str = "1";
+/// Version of the stage artifact (the solves and timings tables).
+pub const STAGE_VERSION: &str = "2";
 
 /// `[solve]`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -515,6 +518,122 @@ pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str)
     Ok(out)
 }
 
+/// One chain (runner × material) of the solve stage and what is missing of it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ChainPlan {
+    pub runner: String,
+    pub material: String,
+    /// Key of the chain's last item: it depends on every earlier item, so it
+    /// identifies the whole chain.
+    pub key: String,
+    pub items: usize,
+    pub pending: usize,
+    /// Shard of this chain for `--shard I/N` (filled by [`plan_chains`] when N is given).
+    pub shard: Option<usize>,
+}
+
+/// Deterministic shard of a chain: the first 64 bits of its key modulo `n`.
+pub fn shard_of(key: &str, n: usize) -> usize {
+    (u64::from_str_radix(&key[..16], 16).unwrap_or(0) % n.max(1) as u64) as usize
+}
+
+/// All chains with their keys and pending item counts.
+pub fn plan_chains(store: &Store, inp: &SolveInputs, shards: Option<usize>) -> Result<Vec<ChainPlan>> {
+    let mut v = Vec::new();
+    for (r, m) in inp.chains() {
+        let items = inp.chain_items(&r, &m)?;
+        let mut pending = 0;
+        for (_, _, key) in &items {
+            if store.lookup("solve", true, key)?.is_none() {
+                pending += 1;
+            }
+        }
+        let key = items.last().map(|x| x.2.clone()).unwrap_or_default();
+        let shard = shards.map(|n| shard_of(&key, n));
+        v.push(ChainPlan { runner: r, material: m, key, items: items.len(), pending, shard });
+    }
+    Ok(v)
+}
+
+/// Solve every missing guess and chain item (only the chains of `shard = (i, n)`
+/// when given), in worker processes. Returns the number of jobs run.
+pub fn solve_pending(
+    store: &Store,
+    study_file: &std::path::Path,
+    inp: &SolveInputs,
+    shard: Option<(usize, usize)>,
+) -> Result<usize> {
+    let chains: Vec<ChainPlan> = plan_chains(store, inp, shard.map(|s| s.1))?
+        .into_iter()
+        .filter(|c| c.pending > 0 && shard.is_none_or(|(i, _)| c.shard == Some(i)))
+        .collect();
+    // Guesses needed by the pending chains (all keys are known before solving).
+    let mut pending_guess = std::collections::BTreeSet::new();
+    for c in &chains {
+        let s = inp.runner(&c.runner)?.subject;
+        let (id, desc) = inp.guess_item(s)?;
+        if store.lookup("solve", true, &item_key("solve", VERSION, &id, &desc)?)?.is_none() {
+            pending_guess.insert(s);
+        }
+    }
+    // MIDSOLE_WORKERS (e.g. set from SLURM_CPUS_PER_TASK by the sbatch script) overrides the study.
+    let workers = match std::env::var("MIDSOLE_WORKERS").ok().and_then(|v| v.parse::<usize>().ok()) {
+        Some(w) if w > 0 => w,
+        _ if inp.cfg.workers == 0 => default_workers(),
+        _ => inp.cfg.workers,
+    };
+    let study = study_file.display().to_string();
+    let store_s = store.root().display().to_string();
+    let keys = inp.input_keys.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(",");
+    let base_args = |what: &str, arg: String| {
+        vec![
+            "worker".into(),
+            "solve".into(),
+            "--study".into(),
+            study.clone(),
+            "--store".into(),
+            store_s.clone(),
+            "--inputs".into(),
+            keys.clone(),
+            format!("--{what}"),
+            arg,
+        ]
+    };
+    let total = pending_guess.len() + chains.len();
+    let pb = crate::pipeline::progress(total as u64, "solve");
+    let mut failures = Vec::new();
+    // Guesses first (each chain of a subject starts from its guess), then the chains.
+    let guess_jobs: Vec<Job> = pending_guess
+        .iter()
+        .map(|s| Job { label: format!("guess S{s:03}"), args: base_args("subject", s.to_string()) })
+        .collect();
+    let chain_jobs: Vec<Job> = chains
+        .iter()
+        .map(|c| Job {
+            label: format!("{}/{}", c.runner, c.material),
+            args: base_args("chain", format!("{}/{}", c.runner, c.material)),
+        })
+        .collect();
+    for jobs in [guess_jobs, chain_jobs] {
+        let res = run_jobs(&jobs, workers, |o| {
+            pb.inc(1);
+            if !o.ok {
+                pb.println(format!("worker {} failed: {}", o.label, o.message));
+            }
+        })?;
+        failures.extend(res.into_iter().filter(|o| !o.ok).map(|o| format!("{}: {}", o.label, o.message)));
+    }
+    pb.finish_and_clear();
+    if !failures.is_empty() {
+        bail!(
+            "{} solve workers failed (finished problems are kept; rerun to resume):\n{}",
+            failures.len(),
+            failures.join("\n")
+        );
+    }
+    Ok(total)
+}
+
 /// Stage `solve`.
 pub struct Solve;
 
@@ -530,7 +649,7 @@ impl Stage for Solve {
         "solve"
     }
     fn version(&self) -> &'static str {
-        VERSION
+        STAGE_VERSION
     }
     fn inputs(&self) -> &'static [&'static str] {
         // fit_contact is read only with contact = "fitted"; item keys depend on the
@@ -543,81 +662,7 @@ impl Stage for Solve {
     fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
         let inp = inputs_from(ctx)?;
         let chains = inp.chains();
-        // What is missing? (all keys are known before solving)
-        let mut pending_guess = Vec::new();
-        for s in inp.tracking.keys() {
-            let (id, desc) = inp.guess_item(*s)?;
-            if ctx.store.lookup("solve", true, &item_key("solve", VERSION, &id, &desc)?)?.is_none() {
-                pending_guess.push(*s);
-            }
-        }
-        let mut pending_chains = Vec::new();
-        for (r, m) in &chains {
-            let items = inp.chain_items(r, m)?;
-            let mut missing = false;
-            for (_, _, key) in &items {
-                if ctx.store.lookup("solve", true, key)?.is_none() {
-                    missing = true;
-                }
-            }
-            if missing {
-                pending_chains.push((r.clone(), m.clone()));
-            }
-        }
-        let workers = if inp.cfg.workers == 0 { default_workers() } else { inp.cfg.workers };
-        let study = ctx.study.file.display().to_string();
-        let store = ctx.store.root().display().to_string();
-        let keys = inp.input_keys.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(",");
-        let base_args = |what: &str, arg: String| {
-            vec![
-                "worker".into(),
-                "solve".into(),
-                "--study".into(),
-                study.clone(),
-                "--store".into(),
-                store.clone(),
-                "--inputs".into(),
-                keys.clone(),
-                format!("--{what}"),
-                arg,
-            ]
-        };
-        let total = pending_guess.len() + pending_chains.len();
-        let pb = crate::pipeline::progress(total as u64, "solve");
-        let mut failures = Vec::new();
-        for (what, jobs) in [
-            (
-                "guess",
-                pending_guess
-                    .iter()
-                    .map(|s| Job { label: format!("guess S{s:03}"), args: base_args("subject", s.to_string()) })
-                    .collect::<Vec<_>>(),
-            ),
-            (
-                "chain",
-                pending_chains
-                    .iter()
-                    .map(|(r, m)| Job { label: format!("{r}/{m}"), args: base_args("chain", format!("{r}/{m}")) })
-                    .collect(),
-            ),
-        ] {
-            let _ = what;
-            let res = run_jobs(&jobs, workers, |o| {
-                pb.inc(1);
-                if !o.ok {
-                    pb.println(format!("worker {} failed: {}", o.label, o.message));
-                }
-            })?;
-            failures.extend(res.into_iter().filter(|o| !o.ok).map(|o| format!("{}: {}", o.label, o.message)));
-        }
-        pb.finish_and_clear();
-        if !failures.is_empty() {
-            bail!(
-                "{} solve workers failed (finished problems are kept; rerun to resume):\n{}",
-                failures.len(),
-                failures.join("\n")
-            );
-        }
+        let total = solve_pending(ctx.store, &ctx.study.file, &inp, None)?;
         // Assemble the solves table from the (now complete) items.
         let mut recs: Vec<(SolveRecord, String, String)> = Vec::new();
         for (r, m) in &chains {
@@ -644,8 +689,6 @@ impl Stage for Solve {
             .with("status", recs.iter().map(|x| x.0.status.clone()).collect::<Vec<_>>())
             .with("success", recs.iter().map(|x| x.0.success).collect::<Vec<_>>())
             .with("iterations", recs.iter().map(|x| x.0.iterations as i64).collect::<Vec<_>>())
-            .with("wall_s", f(&|r| r.wall_s))
-            .with("cpu_s", f(&|r| r.cpu_s))
             .with("objective", f(&|r| r.objective))
             .with("effort_term", f(&|r| r.effort_term))
             .with("tracking_term", f(&|r| r.tracking_term))
@@ -660,6 +703,13 @@ impl Stage for Solve {
             .with("item", recs.iter().map(|x| x.1.clone()).collect::<Vec<_>>())
             .with("item_key", recs.iter().map(|x| x.2.clone()).collect::<Vec<_>>());
         ctx.out.write_table("solves", &t)?;
+        // Timings vary from run to run; keeping them apart keeps solves.parquet reproducible.
+        let timings = Table::new()
+            .with("item_key", recs.iter().map(|x| x.2.clone()).collect::<Vec<_>>())
+            .with("wall_s", f(&|r| r.wall_s))
+            .with("cpu_s", f(&|r| r.cpu_s))
+            .with_meta("note", "wall and CPU seconds of the accepted attempt, as measured when the item was solved");
+        ctx.out.write_table("timings", &timings)?;
         ctx.note("problems", recs.len());
         ctx.note("failed", recs.iter().filter(|x| !x.0.success).count());
         ctx.note("solved_now", total);

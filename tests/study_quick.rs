@@ -1,0 +1,164 @@
+//! The CI-sized study (`pipeline/quick.toml`: subject RBDS001, 2 runners,
+//! N = 50, W = 1 → 100, SOFT and CONTROL) end to end through the `midsole`
+//! binary, in a fresh artifact store: every stage runs, the solves converge to
+//! running gaits, a second run reuses everything, and the report is complete.
+
+use midsole::pipeline::{Store, Table};
+use midsole::stages::solution::{SolveRecord, read_solution};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn midsole(store: &Path, args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_midsole"))
+        .args(args)
+        .current_dir(repo())
+        .env("MIDSOLE_ARTIFACTS", store)
+        .env("MIDSOLE_BIN", env!("CARGO_BIN_EXE_midsole"))
+        .output()
+        .expect("run midsole");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn only_key(store: &Path, stage: &str) -> PathBuf {
+    let dirs: Vec<PathBuf> = std::fs::read_dir(store.join(stage))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir() && !p.file_name().unwrap().to_string_lossy().starts_with('.') && !p.ends_with("items"))
+        .collect();
+    assert_eq!(dirs.len(), 1, "{stage}: {dirs:?}");
+    dirs[0].clone()
+}
+
+#[test]
+fn quick_study_end_to_end() {
+    let tmp = tempfile::tempdir().unwrap();
+    let store = tmp.path().join("artifacts");
+    let (ok, out, err) = midsole(&store, &["run", "--study", "pipeline/quick.toml"]);
+    assert!(ok, "first run failed:\n{out}\n{err}");
+    assert!(out.contains("ran 8, reused 0"), "{out}");
+    assert!(out.contains("report: ") && out.contains("W = 100: ΔE_met"), "{out}");
+
+    // Second run: nothing to do.
+    let (ok, out, _) = midsole(&store, &["run", "--study", "pipeline/quick.toml"]);
+    assert!(ok && out.contains("ran 0, reused 8"), "{out}");
+    let (ok, out, _) = midsole(&store, &["status", "--study", "pipeline/quick.toml", "--json"]);
+    assert!(ok);
+    let st: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(st.as_array().unwrap().iter().all(|s| s["state"] == "fresh"), "{out}");
+
+    // The solves (issue 6): W = 1 and W = 100 converge for both materials and run.
+    let solve = only_key(&store, "solve");
+    let solves = Table::read_parquet(&solve.join("solves.parquet")).unwrap();
+    assert_eq!(solves.n_rows(), 2 * 2 * 2, "2 runners x 2 materials x 2 W");
+    let s = Store::open(&store).unwrap();
+    let tracking = Table::read_parquet(&only_key(&store, "tracking").join("tracking.parquet")).unwrap();
+    let mut descs = std::collections::BTreeMap::new();
+    for key in solves.str("item_key").unwrap() {
+        let a = s.lookup("solve", true, key).unwrap().expect("item present and valid");
+        let rec: SolveRecord = a.json("record").unwrap();
+        assert_eq!(rec.status, "Solve_Succeeded", "{rec:?}");
+        assert!(rec.success, "{rec:?}");
+        assert!(rec.flight_nodes > 0 && rec.duty_factor < 0.5, "{rec:?}");
+        assert!(rec.periodicity_residual < 1e-6, "{rec:?}");
+        assert!((2.0..=3.5).contains(&rec.peak_grf_y_bw), "{rec:?}");
+        assert!(rec.duration > 0.25 && rec.duration < 0.45, "{rec:?}");
+        let sol = read_solution(&a.table("solution").unwrap()).unwrap();
+        // mean speed = 3.5 m/s: pelvis_tx advances v·T over the half cycle
+        let n = sol.n_intervals();
+        assert!((sol.x[n][0] - sol.x[0][0] - 3.5 * sol.duration).abs() < 1e-6);
+        if rec.w == 1.0 {
+            // joint angles within about 2 SD of the tracked mean at most nodes
+            let (var, node, mean, v) = (
+                tracking.str("variable").unwrap(),
+                tracking.i64("node").unwrap(),
+                tracking.f64("mean").unwrap(),
+                tracking.f64("var").unwrap(),
+            );
+            let names =
+                ["hip_flexion_r", "knee_angle_r", "ankle_angle_r", "hip_flexion_l", "knee_angle_l", "ankle_angle_l"];
+            let (mut inside, mut total) = (0, 0);
+            for i in 0..tracking.n_rows() {
+                if let Some(k) = names.iter().position(|x| *x == var[i]) {
+                    total += 1;
+                    if (sol.x[node[i] as usize][3 + k] - mean[i]).abs() <= 2.0 * v[i].sqrt() {
+                        inside += 1;
+                    }
+                }
+            }
+            assert!(inside as f64 >= 0.8 * total as f64, "W=1 angles within 2 SD at {inside}/{total} nodes");
+        }
+        descs.insert((rec.runner.clone(), rec.material.clone(), rec.w.to_bits()), a.manifest.config.clone());
+    }
+    // SOFT and CONTROL differ only through the contact parameters (same runner, data, start).
+    for ((runner, material, w), d) in &descs {
+        if material != "soft" || f64::from_bits(*w) != 1.0 {
+            continue;
+        }
+        let c = &descs[&(runner.clone(), "control".to_string(), *w)];
+        let strip = |v: &serde_json::Value| {
+            let mut v = v.clone();
+            let b = v["base"].as_object_mut().unwrap();
+            b.remove("material");
+            b.remove("contact");
+            v
+        };
+        assert_eq!(strip(d), strip(c), "{runner}");
+        assert_ne!(d["base"]["contact"], c["base"]["contact"]);
+    }
+
+    // Metabolic cost at W = 100 in the range the paper calls realistic (3–4.5 J/kg/m).
+    let met = Table::read_parquet(&only_key(&store, "metabolics").join("measures.parquet")).unwrap();
+    for (w, e) in met.f64("w").unwrap().iter().zip(met.f64("e_met_j_per_kg_m").unwrap()) {
+        if *w == 100.0 {
+            assert!((3.0..=4.5).contains(e), "E_met = {e}");
+        }
+    }
+
+    // Report: every figure file present and non-empty; the HTML names the keys.
+    let report = only_key(&store, "report");
+    let html = std::fs::read_to_string(report.join("report.html")).unwrap();
+    for f in [
+        "fig5.svg",
+        "fig7_grf.svg",
+        "fig7_angles.svg",
+        "fig7_moments.svg",
+        "fig7_excitations.svg",
+        "fig8_e_met.svg",
+        "fig8_subjects.svg",
+    ] {
+        let len = std::fs::metadata(report.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 1000, "{f}: {len} bytes");
+        assert!(html.contains(f), "report.html does not show {f}");
+    }
+    assert!(html.contains(&solve.file_name().unwrap().to_string_lossy().to_string()), "solve key not in the report");
+    assert!(std::fs::metadata(report.join("report.md")).unwrap().len() > 1000);
+
+    // Audit: the report's lineage reaches the raw files with their hashes.
+    let (ok, out, _) = midsole(&store, &["audit", "--store", store.to_str().unwrap(), report.to_str().unwrap()]);
+    assert!(ok, "{out}");
+    assert!(
+        out.contains(
+            "raw tracking/RBDS001runT35.csv  sha256 4ac942824cbc6ae07f8c0af13b26a48d9d659939500913a6304f641489498706"
+        ),
+        "{out}"
+    );
+    assert!(out.contains("raw manifest.toml"), "{out}");
+
+    // Reproducible: a second store built from scratch has byte-identical cohort files.
+    let store2 = tmp.path().join("again");
+    let (ok, _, err) = midsole(&store2, &["run", "--study", "pipeline/quick.toml", "--stage", "cohort"]);
+    assert!(ok, "{err}");
+    for f in ["runners.parquet", "muscles.parquet", "segments.parquet"] {
+        let a = std::fs::read(only_key(&store, "cohort").join(f)).unwrap();
+        let b = std::fs::read(only_key(&store2, "cohort").join(f)).unwrap();
+        assert_eq!(a, b, "{f} differs between two builds");
+    }
+}
