@@ -22,7 +22,11 @@ fn reference_dir() -> PathBuf {
 }
 
 fn model() -> Model {
-    Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, "soft").expect("default model"))
+    model_of("soft")
+}
+
+fn model_of(material: &str) -> Model {
+    Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, material).expect("default model"))
 }
 
 fn tracking100() -> TrackingData {
@@ -159,7 +163,11 @@ fn report(label: &str, s: &RunningSolution) {
 }
 
 fn chain(n: usize) -> (RunningSolution, RunningSolution) {
-    let m = model();
+    chain_of(n, "soft")
+}
+
+fn chain_of(n: usize, material: &str) -> (RunningSolution, RunningSolution) {
+    let m = model_of(material);
     let full = tracking100();
     let trk = if n == 100 { full } else { subsample(&full, 100 / n) };
     let s = standing(&m);
@@ -191,14 +199,21 @@ fn running_chain_n50() {
     assert_running(&w100);
 }
 
+/// Issue 6 on real subject 1 at the paper's N = 100 (runs in CI: about 3 minutes).
 #[test]
-#[ignore = "slow: two N = 100 solves"]
-fn running_chain_n100() {
-    let (w1, w100) = chain(100);
+fn running_chain_n100_both_materials() {
+    let (w1, w100) = chain_of(100, "soft");
     assert_running(&w1);
     assert_running(&w100);
-    // MODEL.md 8.11: J ≈ 0.812 (W = 1) and 7.00 (W = 100); local minima allow a few %.
+    // MODEL.md 8.11 (SOFT): J = 0.81184 (W = 1) and 7.00390 (W = 100); local minima
+    // allow a little, but more than 2 % off at W = 100 points to an error.
     let (j1, j100) = (w1.terms.total(), w100.terms.total());
-    assert!((j1 / 0.81184 - 1.0).abs() < 0.1, "J(W=1) = {j1}");
-    assert!((j100 / 7.00390 - 1.0).abs() < 0.05, "J(W=100) = {j100}");
+    assert!((j1 / 0.81184 - 1.0).abs() < 0.02, "J(W=1) = {j1}");
+    assert!((j100 / 7.00390 - 1.0).abs() < 0.02, "J(W=100) = {j100}");
+    assert!((w1.trajectory.duration - 0.3144).abs() < 0.01 && (w100.trajectory.duration - 0.3327).abs() < 0.01);
+    let (c1, c100) = chain_of(100, "control");
+    assert_running(&c1);
+    assert_running(&c100);
+    // Same runner and data: only the contact differs, and the softer midsole costs less effort.
+    assert!(c100.terms.total() > j100, "J CONTROL {} vs SOFT {j100}", c100.terms.total());
 }

@@ -3,7 +3,7 @@
 
 use crate::cohort::{CohortOptions, ParamList, SeeSlackRule, build_cohort};
 use crate::ingest::fukuchi::{
-    FigshareOptions, FootStrike, Participant, TrackingLocation, load_half_cycle, locate_tracking,
+    FigshareOptions, FootStrike, Participant, TrackingLocation, TrackingSource, load_half_cycle, locate_tracking,
     participant_table_candidates, read_participants,
 };
 use crate::ingest::tracking::{DEFAULT_NODES, check_conventions, prepare};
@@ -113,7 +113,7 @@ impl Stage for Tracking {
         "tracking"
     }
     fn version(&self) -> &'static str {
-        "1"
+        "2"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &[]
@@ -185,7 +185,14 @@ impl Stage for Tracking {
             subj.2.push(p.mass_kg);
             subj.3.push(strike(p.foot_strike_right_35));
             subj.4.push(strike(p.foot_strike_left_35));
-            subj.5.push(format!("{:?}", data.source));
+            // Paths relative to the data folder, so the table does not depend on where the data live.
+            let rel = |p: &std::path::Path| p.strip_prefix(&dir).unwrap_or(p).display().to_string();
+            subj.5.push(match &data.source {
+                TrackingSource::TrackingCsv { path } => format!("tracking csv {}", rel(path)),
+                TrackingSource::Figshare { processed, forces, n_steps } => {
+                    format!("figshare {} + {} ({n_steps} steps)", rel(processed), rel(forces))
+                }
+            });
         }
         let tt = Table::new()
             .with("subject", t.0)

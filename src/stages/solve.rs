@@ -125,7 +125,8 @@ impl Default for SolveSection {
 }
 
 impl SolveSection {
-    fn solver(&self) -> SolverOptions {
+    /// IPOPT options of the running solves.
+    pub fn solver(&self) -> SolverOptions {
         SolverOptions { tol: self.tol, max_iter: self.max_iter, ..SolverOptions::default() }
     }
     /// What of this section enters item keys (everything but `workers`).
@@ -135,6 +136,29 @@ impl SolveSection {
             "guess_duration": self.guess_duration, "guess_material": self.guess_material,
         })
     }
+}
+
+/// The OCP's tracking data from prepared rows (variable, node, mean, variance),
+/// signals in [`TRACKING_VARIABLES`] order, nodes ascending.
+pub fn tracking_data<'a>(rows: impl Iterator<Item = (&'a str, usize, f64, f64)>) -> Result<TrackingData> {
+    let mut vars: BTreeMap<&str, Vec<(usize, f64, f64)>> = BTreeMap::new();
+    for (v, n, m, s2) in rows {
+        vars.entry(v).or_default().push((n, m, s2));
+    }
+    let mut signals = Vec::new();
+    for name in TRACKING_VARIABLES {
+        let mut rows = vars.remove(name).ok_or_else(|| anyhow!("no tracked `{name}`"))?;
+        rows.sort_by_key(|r| r.0);
+        anyhow::ensure!(rows.iter().enumerate().all(|(i, r)| r.0 == i), "`{name}`: nodes are not 0..N-1");
+        let kind = gait_signal_kind(name).ok_or_else(|| anyhow!("unknown tracked signal `{name}`"))?;
+        signals.push(TrackedSignal {
+            name: name.to_string(),
+            kind,
+            mean: rows.iter().map(|r| r.1).collect(),
+            var: rows.iter().map(|r| r.2).collect(),
+        });
+    }
+    Ok(TrackingData { signals })
 }
 
 /// Everything a worker needs, loaded from the input artifacts.
@@ -162,30 +186,20 @@ impl SolveInputs {
         let t = tracking.table("tracking")?;
         let (subj, var, node, mean, vv) =
             (t.i64("subject")?, t.str("variable")?, t.i64("node")?, t.f64("mean")?, t.f64("var")?);
-        let mut by: BTreeMap<i64, BTreeMap<String, Vec<(i64, f64, f64)>>> = BTreeMap::new();
+        let mut by: BTreeMap<i64, Vec<usize>> = BTreeMap::new();
         for i in 0..t.n_rows() {
-            by.entry(subj[i]).or_default().entry(var[i].clone()).or_default().push((node[i], mean[i], vv[i]));
+            by.entry(subj[i]).or_default().push(i);
         }
         let mut tr = BTreeMap::new();
         let mut n_intervals = 0;
-        for (s, vars) in by {
-            let mut signals = Vec::new();
-            for name in TRACKING_VARIABLES {
-                let mut rows = vars.get(name).cloned().ok_or_else(|| anyhow!("subject {s}: no tracked `{name}`"))?;
-                rows.sort_by_key(|r| r.0);
-                let kind = gait_signal_kind(name).ok_or_else(|| anyhow!("unknown tracked signal `{name}`"))?;
-                signals.push(TrackedSignal {
-                    name: name.to_string(),
-                    kind,
-                    mean: rows.iter().map(|r| r.1).collect(),
-                    var: rows.iter().map(|r| r.2).collect(),
-                });
-            }
-            n_intervals = signals[0].mean.len();
+        for (s, rows) in by {
+            let data = tracking_data(rows.iter().map(|&i| (var[i].as_str(), node[i] as usize, mean[i], vv[i])))
+                .with_context(|| format!("tracking data of subject {s}"))?;
+            n_intervals = data.signals[0].mean.len();
             let hash = crate::pipeline::hash::content_key(
-                &signals.iter().map(|s| (&s.name, &s.mean, &s.var)).collect::<Vec<_>>(),
+                &data.signals.iter().map(|s| (&s.name, &s.mean, &s.var)).collect::<Vec<_>>(),
             )?;
-            tr.insert(s, (TrackingData { signals }, hash));
+            tr.insert(s, (data, hash));
         }
         let mut contact = BTreeMap::new();
         for m in &cfg.materials {
