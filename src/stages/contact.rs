@@ -31,7 +31,7 @@ impl Default for IngestInstronSection {
 }
 
 /// `[fit_contact]` (MODEL.md 12.4; defaults are the contact module's documented choices).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FitContactSection {
     /// Load onset = first crossing of this fraction of the setup's F_max.
@@ -40,12 +40,6 @@ pub struct FitContactSection {
     /// Half window of the Savitzky–Golay differentiator for δ̇ [s].
     #[serde(default)]
     pub sg_half_window_s: Option<f64>,
-}
-
-impl Default for FitContactSection {
-    fn default() -> Self {
-        FitContactSection { onset_fraction: None, sg_half_window_s: None }
-    }
 }
 
 fn material(s: &str) -> Result<Material> {
