@@ -190,6 +190,22 @@ fn unique_suffix() -> String {
     format!("{}-{}-{}", std::process::id(), t, n)
 }
 
+/// Sorted names of the sub-directories of `dir`, hidden ones (temporary builds,
+/// trash) excluded; empty if `dir` does not exist.
+fn list_dirs(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter(|e| e.path().is_dir())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| !n.starts_with('.'))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
 /// Current git commit of the working directory, if any (recorded, never hashed).
 pub fn git_commit() -> Option<String> {
     static COMMIT: std::sync::OnceLock<Option<String>> = std::sync::OnceLock::new();
@@ -345,47 +361,17 @@ impl Store {
 
     /// Keys present on disk for a stage (stage artifacts only).
     pub fn keys(&self, stage: &str) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(self.root.join(stage))
-            .map(|rd| {
-                rd.filter_map(|e| e.ok())
-                    .filter(|e| e.path().is_dir())
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| !n.starts_with('.') && n != "items")
-                    .collect()
-            })
-            .unwrap_or_default();
-        v.sort();
-        v
+        list_dirs(&self.root.join(stage)).into_iter().filter(|n| n != "items").collect()
     }
 
     /// Item keys present on disk for a stage.
     pub fn item_keys(&self, stage: &str) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(self.root.join(stage).join("items"))
-            .map(|rd| {
-                rd.filter_map(|e| e.ok())
-                    .filter(|e| e.path().is_dir())
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| !n.starts_with('.'))
-                    .collect()
-            })
-            .unwrap_or_default();
-        v.sort();
-        v
+        list_dirs(&self.root.join(stage).join("items"))
     }
 
     /// Stage names present in the store.
     pub fn stages(&self) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(&self.root)
-            .map(|rd| {
-                rd.filter_map(|e| e.ok())
-                    .filter(|e| e.path().is_dir())
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| !n.starts_with('.'))
-                    .collect()
-            })
-            .unwrap_or_default();
-        v.sort();
-        v
+        list_dirs(&self.root)
     }
 
     /// Find an artifact by key (stage or item) anywhere in the store.
