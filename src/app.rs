@@ -68,18 +68,31 @@ pub fn clean_unreferenced(studies_dir: &Path, store_override: Option<&Path>, dry
         .collect();
     files.sort();
     let reg = stages::registry();
+    let mut warnings = String::new();
     for f in &files {
         let (study, _) = stages::load_study(f)?;
         store_dir.get_or_insert_with(|| study.store_dir.clone());
-        for p in reg.plan(&study)? {
-            keep.entry(p.stage.to_string()).or_default().insert(p.key);
+        match reg.plan(&study) {
+            Ok(plan) => {
+                for p in plan {
+                    keep.entry(p.stage.to_string()).or_default().insert(p.key);
+                }
+            }
+            // A study whose inputs are absent here (e.g. the paper design without the
+            // full dataset) cannot have been built here; say so rather than fail.
+            Err(e) => {
+                warnings += &format!(
+                    "warning: {} cannot be planned here ({e:#}); none of its artifacts are kept\n",
+                    f.display()
+                )
+            }
         }
     }
     let store_dir = store_dir.ok_or_else(|| anyhow::anyhow!("no study files in {}", studies_dir.display()))?;
     let store = Store::open(&store_dir)?;
     let removed = audit::clean_unreferenced(&store, &keep, dry_run)?;
     let verb = if dry_run { "would remove" } else { "removed" };
-    Ok(format!("{verb} {} unreferenced artifacts from {}", removed.len(), store_dir.display()))
+    Ok(format!("{warnings}{verb} {} unreferenced artifacts from {}", removed.len(), store_dir.display()))
 }
 
 /// Runner description accepted by `midsole model eval --runner`.

@@ -300,3 +300,37 @@ fn bad_study_files_name_file_line_or_key_and_write_nothing() {
     assert!(e.contains("unknown stage `fit`") && e.contains("a, b, c, d"), "{e}");
     assert!(!dir.path().join("store").exists());
 }
+
+#[test]
+fn clean_removes_only_unreferenced_artifacts_and_audit_reaches_raw_files() {
+    use midsole::pipeline::{Store, audit};
+    let dir = tempfile::tempdir().unwrap();
+    let reg = registry();
+    let old = load(&write_study(dir.path(), 2.0, 1.0, &[1, 2], None)).unwrap();
+    reg.run(&old, None, false).unwrap();
+    let new = load(&write_study(dir.path(), 2.0, 7.0, &[1, 2], None)).unwrap();
+    reg.run(&new, None, false).unwrap();
+    let store = Store::open(dir.path().join("store")).unwrap();
+    assert_eq!(store.keys("b").len(), 2);
+    let mut keep: std::collections::BTreeMap<String, std::collections::BTreeSet<String>> = Default::default();
+    for p in reg.plan(&new).unwrap() {
+        keep.entry(p.stage.to_string()).or_default().insert(p.key);
+    }
+    let removed = audit::clean_unreferenced(&store, &keep, false).unwrap();
+    // the old b and c artifacts and the old c items go; everything current stays
+    assert_eq!(removed.len(), 2 + 2, "{removed:?}");
+    assert!(reg.status(&new).unwrap().iter().all(|s| s.state == "fresh"));
+    assert_eq!(reg.run(&new, None, false).unwrap().line(), "ran 0, reused 4");
+    // lineage of c: c, its items, b, a (with the raw file's hash)
+    let c_key = reg.plan(&new).unwrap()[2].key.clone();
+    let nodes = audit::lineage(&store, &store.dir("c", false, &c_key)).unwrap();
+    let stages: Vec<&str> = nodes.iter().map(|n| n.manifest.stage.as_str()).collect();
+    assert!(stages.contains(&"a") && stages.contains(&"b"), "{stages:?}");
+    let a = nodes.iter().find(|n| n.manifest.stage == "a").unwrap();
+    assert_eq!(a.manifest.raw_files[0].label, "numbers.txt");
+    assert_eq!(a.manifest.raw_files[0].sha256, midsole::pipeline::hash::sha256_hex(b"1 2 3\n"));
+    assert!(audit::render(&nodes).contains("raw numbers.txt"));
+    // a key prefix resolves; an unknown key is an error naming it
+    assert_eq!(audit::resolve(&store, &c_key[..10]).unwrap(), store.dir("c", false, &c_key));
+    assert!(audit::resolve(&store, "deadbeef00").unwrap_err().to_string().contains("deadbeef00"));
+}
