@@ -54,6 +54,17 @@ fn bench(c: &mut Criterion) {
     let mut y = [0.0; 4];
     let mut dy = [0.0; 4 * NX];
     c.bench_function("model GRF outputs + jacobian", |b| b.iter(|| m.outputs_at(black_box(&x), &mut y, Some(&mut dy))));
+    let hp = m.hessian_pattern().expect("model Hessian");
+    let mu: [f64; NX] = std::array::from_fn(|k| ((k as f64) * 1.3).cos());
+    let mut hv = vec![0.0; hp.z.len()];
+    c.bench_function("model residual hessian", |b| {
+        b.iter(|| m.residual_hessian(black_box(&x), black_box(&xdot), black_box(&u), black_box(&mu), &mut hv))
+    });
+    let nu = [0.3, -0.7, 0.2, 0.5];
+    let mut hy = vec![0.0; hp.y.len()];
+    c.bench_function("model GRF output hessian", |b| {
+        b.iter(|| m.output_hessian(black_box(&x), black_box(&nu), &mut hy))
+    });
 }
 
 criterion_group!(benches, bench);

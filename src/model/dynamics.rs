@@ -13,10 +13,11 @@
 //! pattern order through an index table built once in [`Model::new`].
 
 use super::dual::{Dual, Real};
+use super::hessian::HessianTables;
 use super::multibody::{ContactState, Effects, Multibody};
 use super::muscle::MuscleEval;
 use super::params::{CONTACT_NAMES, JOINT_NAMES, ModelParams, MuscleParams, NCONTACT, NJOINT, NMUS_LEG, NQ, NU, NX};
-use super::{DynJacobian, DynPattern, ImplicitDynamics};
+use super::{DynHessianPattern, DynJacobian, DynPattern, ImplicitDynamics};
 use serde_json::json;
 
 /// Row scaling of the equations of motion (MODEL.md 4.4, 7).
@@ -49,7 +50,7 @@ const BXD_ACT: usize = BXD_MUS + NU;
 const NBXD: usize = BXD_ACT + NU;
 
 /// Leg of a coordinate: 0 trunk (q0–q2), 1 right (q3–q5), 2 left (q6–q8).
-fn coord_leg(k: usize) -> usize {
+pub(super) fn coord_leg(k: usize) -> usize {
     match k {
         0..=2 => 0,
         3..=5 => 1,
@@ -60,11 +61,13 @@ fn coord_leg(k: usize) -> usize {
 /// The musculoskeletal model of one runner and material.
 #[derive(Debug, Clone)]
 pub struct Model {
-    params: ModelParams,
-    mb: Multibody,
+    pub(super) params: ModelParams,
+    pub(super) mb: Multibody,
     /// The 16 muscles in MODEL.md 3.5 order (left copies of the right ones).
-    muscles: Vec<MuscleParams>,
+    pub(super) muscles: Vec<MuscleParams>,
     pattern: DynPattern,
+    /// Second-derivative structure and scatter tables (`hessian.rs`).
+    pub(super) hess: HessianTables,
     src_x: Vec<usize>,
     src_xdot: Vec<usize>,
     src_u: Vec<usize>,
@@ -142,7 +145,8 @@ impl Model {
         let mb = Multibody::new(&params);
         let body_weight = mb.total_mass() * params.gravity;
         let (pattern, src_x, src_xdot, src_u) = Self::build_pattern();
-        Model { params, mb, muscles, pattern, src_x, src_xdot, src_u, body_weight }
+        let hess = HessianTables::new();
+        Model { params, mb, muscles, pattern, hess, src_x, src_xdot, src_u, body_weight }
     }
 
     /// Structural pattern of ∂f/∂x, ∂f/∂ẋ, ∂f/∂u (row-major, columns ascending) with
@@ -524,6 +528,15 @@ impl ImplicitDynamics for Model {
     }
     fn n_outputs(&self) -> usize {
         N_OUTPUTS
+    }
+    fn hessian_pattern(&self) -> Option<&DynHessianPattern> {
+        Some(&self.hess.pattern)
+    }
+    fn residual_hessian(&self, x: &[f64], xdot: &[f64], u: &[f64], mu: &[f64], vals: &mut [f64]) {
+        self.residual_hessian_impl(x, xdot, u, mu, vals);
+    }
+    fn output_hessian(&self, x: &[f64], nu: &[f64], vals: &mut [f64]) {
+        self.output_hessian_impl(x, nu, vals);
     }
     /// GRF per foot in body weights [GRF_x_r, GRF_y_r, GRF_x_l, GRF_y_l] (MODEL.md 6.7,
     /// 8.4) and the dense ∂y/∂x (4 × 50, row-major; non-zero only in the q, q̇ columns).

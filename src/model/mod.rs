@@ -4,12 +4,14 @@
 
 pub mod dual;
 pub mod dynamics;
+pub mod hessian;
 pub mod multibody;
 pub mod muscle;
 pub mod params;
 pub mod symmetry;
 
 pub use dynamics::{Model, Outputs};
+pub use hessian::NZ;
 pub use multibody::Effects;
 pub use params::{ModelDefaults, ModelParams, MuscleParams, NCONTACT, NJOINT, NQ, NU, NX};
 
@@ -29,6 +31,19 @@ pub struct DynJacobian<'a> {
     pub x: &'a mut [f64],
     pub xdot: &'a mut [f64],
     pub u: &'a mut [f64],
+}
+
+/// Structure of the second derivatives of an implicit dynamics: lower triangles,
+/// (row, column) pairs with row ≥ column, sorted, in the order of the value arrays
+/// filled by [`ImplicitDynamics::residual_hessian`] and
+/// [`ImplicitDynamics::output_hessian`]. Computed once per model shape.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DynHessianPattern {
+    /// ∇²_z (μᵀf) with z = (x, ẋ, u): indices 0..nx are x, nx..2nx are ẋ,
+    /// 2nx..2nx+nu are u.
+    pub z: Vec<(usize, usize)>,
+    /// ∇²_x (νᵀy) of the auxiliary outputs (indices into x).
+    pub y: Vec<(usize, usize)>,
 }
 
 /// An implicit dynamical system f(x, ẋ, u) = 0 with a known sparse Jacobian.
@@ -51,4 +66,24 @@ pub trait ImplicitDynamics: Send + Sync {
     /// The auxiliary outputs y(x) and, when given, ∂y/∂x dense row-major (n_outputs × nx).
     /// They depend on the state only (not on ẋ or u).
     fn outputs_at(&self, _x: &[f64], _y: &mut [f64], _dydx: Option<&mut [f64]>) {}
+    /// Structure of the exact second derivatives, if the system provides them.
+    fn hessian_pattern(&self) -> Option<&DynHessianPattern> {
+        None
+    }
+    /// Values of ∇²_z (μᵀf(x, ẋ, u)) (multipliers `mu`, length nx) in
+    /// `hessian_pattern().z` order, overwriting `vals`. No heap allocation.
+    ///
+    /// # Panics
+    /// If the system has no Hessian (`hessian_pattern()` is `None`).
+    fn residual_hessian(&self, _x: &[f64], _xdot: &[f64], _u: &[f64], _mu: &[f64], _vals: &mut [f64]) {
+        panic!("this dynamics has no exact Hessian")
+    }
+    /// Values of ∇²_x (νᵀy(x)) (weights `nu`, length n_outputs) in
+    /// `hessian_pattern().y` order, overwriting `vals`.
+    ///
+    /// # Panics
+    /// If the system has no Hessian.
+    fn output_hessian(&self, _x: &[f64], _nu: &[f64], _vals: &mut [f64]) {
+        panic!("this dynamics has no exact Hessian")
+    }
 }

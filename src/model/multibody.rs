@@ -180,10 +180,44 @@ impl Multibody {
         let (d, dd, d2) = law::deformation(yc.val(), c.y0);
         let d_dot = dd * vy.val();
         // P Eq. 1 is in mm and mm/s (MODEL.md 1, 6.4)
-        let (fy, f_delta, f_rate) = eq.force_partials(1000.0 * d, 1000.0 * d_dot);
-        let fy = yc.lift2(vy, fy, 1000.0 * (f_delta * dd + f_rate * d2 * vy.val()), 1000.0 * f_rate * dd);
+        let (delta, delta_dot) = (1000.0 * d, 1000.0 * d_dot);
+        let (fy, f_delta, f_rate) = eq.force_partials(delta, delta_dot);
+        // gradients of δ and δ̇ with respect to (y_c, ẏ_c)
+        let vyv = vy.val();
+        let g_delta = 1000.0 * dd;
+        let g_rate = [1000.0 * d2 * vyv, 1000.0 * dd];
+        let g_fy = [f_delta * g_delta + f_rate * g_rate[0], f_rate * g_rate[1]];
+        // curvature [yy, yv, vv] (only for second-order types): with F_δδ = 2α2 + 6α3δ,
+        // F_δδ̇ = β, F_δ̇δ̇ = 0, ∂²δ/∂y² = 1000 d″, ∂²δ̇/∂y² = 1000 d‴ ẏ, ∂²δ̇/∂y∂ẏ = 1000 d″
+        let h_fy = if T::SECOND_ORDER {
+            let s = (yc.val() * yc.val() + c.y0 * c.y0).sqrt();
+            let d3 = -1.5 * c.y0 * c.y0 * yc.val() / (s * s * s * s * s);
+            let f_dd = 2.0 * eq.alpha2 + 6.0 * eq.alpha3 * delta;
+            let f_dr = eq.beta;
+            [
+                f_dd * g_delta * g_delta
+                    + 2.0 * f_dr * g_delta * g_rate[0]
+                    + f_delta * 1000.0 * d2
+                    + f_rate * 1000.0 * d3 * vyv,
+                f_dr * g_delta * g_rate[1] + f_rate * 1000.0 * d2,
+                0.0,
+            ]
+        } else {
+            [0.0; 3]
+        };
+        let fy = yc.lift2_c2(vy, fy, g_fy, h_fy);
         let (fx, fx_fy, fx_vx) = law::friction(fy.val(), vx.val(), c.friction, c.v0);
-        let fx = fy.lift2(vx, fx, fx_fy, fx_vx);
+        // F_x = −ζ F_y g(ẋ), g = ẋ/√(ẋ² + v0²): curvature [F_yF_y, F_yẋ, ẋẋ] = [0, −ζ g′, −ζ F_y g″]
+        let h_fx = if T::SECOND_ORDER {
+            let (v, v0) = (vx.val(), c.v0);
+            let s = (v * v + v0 * v0).sqrt();
+            let g1 = v0 * v0 / (s * s * s);
+            let g2 = -3.0 * v0 * v0 * v / (s * s * s * s * s);
+            [0.0, -c.friction * g1, -c.friction * fy.val() * g2]
+        } else {
+            [0.0; 3]
+        };
+        let fx = fy.lift2_c2(vx, fx, [fx_fy, fx_vx], h_fx);
         ContactState { p: k.p, v: k.v, f: [fx, fy], d, d_dot }
     }
 
@@ -276,7 +310,13 @@ impl Multibody {
             let speed = speed2.sqrt();
             // |v| as a differentiable function of (vx, vy); zero slope at rest
             let (sx, sy) = if speed > 0.0 { (v[0].val() / speed, v[1].val() / speed) } else { (0.0, 0.0) };
-            let norm = v[0].lift2(v[1], speed, sx, sy);
+            // curvature of |v|: (I − n nᵀ)/|v|
+            let h = if speed > 0.0 {
+                [(1.0 - sx * sx) / speed, -sx * sy / speed, (1.0 - sy * sy) / speed]
+            } else {
+                [0.0; 3]
+            };
+            let norm = v[0].lift2_c2(v[1], speed, [sx, sy], h);
             // F_drag = −c_d |v| v enters the residual as −F_drag
             f_hat = [f_hat[0] + norm * v[0] * self.air_drag, f_hat[1] + norm * v[1] * self.air_drag];
         }

@@ -37,6 +37,25 @@ pub struct MuscleEval {
     pub dg_da: f64,
 }
 
+/// Second partials of one muscle's contraction residual g = F̃_SEE − F̃_CE − F̃_PEE.
+/// The SEE part depends on (θ, L̃) only through L_m − L̃ L_opt, so it is given as
+/// ∂²F̃_SEE/∂L_m²; the other entries are the second partials of −F̃_CE − F̃_PEE.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct MuscleCurvature {
+    /// ∂²F̃_SEE/∂L_m² [F_max/m²] (∂L_m/∂θ_j = −d_j, ∂/∂L̃ through e_S = −L_opt).
+    pub d2fsee_dlm2: f64,
+    /// ∂²/∂L̃² of −F̃_CE − F̃_PEE.
+    pub g_ll: f64,
+    /// ∂²g/∂L̃∂L̃̇.
+    pub g_lv: f64,
+    /// ∂²g/∂L̃∂a.
+    pub g_la: f64,
+    /// ∂²g/∂L̃̇².
+    pub g_vv: f64,
+    /// ∂²g/∂L̃̇∂a.
+    pub g_va: f64,
+}
+
 impl MuscleParams {
     /// Muscle-tendon length L_m = L_0 − Σ d_j θ_j for the three joint angles of the
     /// muscle's own leg (hip, knee, ankle) (MODEL.md 5.1).
@@ -95,6 +114,54 @@ impl MuscleParams {
             dg_dv: -(a * f_l * df_v + CE_DAMPING),
             dg_da: -f_l * f_v,
         }
+    }
+
+    /// Second partials of the contraction residual g (MODEL.md 5.3) at the same
+    /// arguments as [`MuscleParams::evaluate`]. The kinks of the model (SEE and PEE
+    /// at zero elongation, force–velocity at L̃̇ = 0) are C¹ only; the second
+    /// derivative is the one of the branch [`MuscleParams::evaluate`] takes there
+    /// (one-sided, consistent with the first derivatives).
+    pub fn curvature(&self, theta: &[f64; 3], l: f64, ldot: f64, a: f64) -> MuscleCurvature {
+        let e_s = self.mt_length(theta) - l * self.l_opt - self.l_see_slack;
+        let d2fsee_dlm2 = if e_s > 0.0 { 2.0 * self.k_see() } else { 0.0 };
+        let e_p = l - self.l_pee_slack;
+        let d2fpee = if e_p > 0.0 { 2.0 * self.k_pee } else { 0.0 };
+        let x = (l - 1.0) / self.width;
+        let f_l = (-x * x).exp();
+        let df_l = -2.0 * x / self.width * f_l;
+        let d2f_l = (4.0 * x * x - 2.0) / (self.width * self.width) * f_l;
+        let (f_v, df_v) = self.force_velocity(ldot);
+        let d2f_v = self.force_velocity_curvature(ldot);
+        MuscleCurvature {
+            d2fsee_dlm2,
+            g_ll: -(a * d2f_l * f_v + d2fpee),
+            g_lv: -a * df_l * df_v,
+            g_la: -df_l * f_v,
+            g_vv: -a * f_l * d2f_v,
+            g_va: -f_l * df_v,
+        }
+    }
+
+    /// Second derivative of the force–velocity factor f_V (same branches as
+    /// [`MuscleParams::force_velocity`]).
+    #[inline]
+    pub fn force_velocity_curvature(&self, v: f64) -> f64 {
+        if v < 0.0 {
+            // f_V′ = V_max (1 + 1/A_rel) / den², den = V_max − v/A_rel
+            let den = self.v_max - v / self.a_rel;
+            2.0 * self.v_max * (1.0 + 1.0 / self.a_rel) / (self.a_rel * den * den * den)
+        } else {
+            let c3 = self.c3();
+            let den = v + c3;
+            -2.0 * c3 * (self.g_max - 1.0) / (den * den * den)
+        }
+    }
+
+    /// Second partials of the activation residual: (∂²/∂u², ∂²/∂u∂a); ∂²/∂a² = 0.
+    #[inline]
+    pub fn activation_curvature(&self) -> (f64, f64) {
+        let c1 = self.c1();
+        (-2.0 * c1, c1)
     }
 
     /// Activation dynamics residual ȧ − (u − a)(c1 u + c2) and its partials
@@ -163,6 +230,16 @@ impl JointParams {
         let (lo, dlo) = soft_plus(self.min - theta, self.d);
         let tau = -self.k1 * (theta - self.phi0) - self.k2 * (up - lo) - self.b * theta_dot;
         (tau, -self.k1 - self.k2 * (dup + dlo), -self.b)
+    }
+
+    /// ∂²τ_pas/∂θ² (τ_pas is linear in θ̇): −k2 (sp″(θ − max) − sp″(min − θ)).
+    #[inline]
+    pub fn passive_moment_curvature(&self, theta: f64) -> f64 {
+        let sp2 = |x: f64| {
+            let s = (x * x + self.d * self.d).sqrt();
+            0.5 * self.d * self.d / (s * s * s)
+        };
+        -self.k2 * (sp2(theta - self.max) - sp2(self.min - theta))
     }
 }
 

@@ -1,0 +1,326 @@
+//! Exact second derivatives of the model (for an exact Hessian of the Lagrangian in
+//! the optimal control problem, MODEL.md 8.8, 8.10).
+//!
+//! Provided, for multipliers μ ∈ R⁵⁰ of the residuals and weights ν ∈ R⁴ of the GRF
+//! outputs:
+//!
+//! * ∇²_z (μᵀf(x, ẋ, u)) with z = (x, ẋ, u) (116 variables);
+//! * ∇²_x (νᵀy(x)).
+//!
+//! Both as lower triangles in the fixed structure [`DynHessianPattern`], built once in
+//! [`Model::new`].
+//!
+//! How each part is obtained:
+//!
+//! * multibody rows (9–17): the Newton–Euler residual evaluated once with the
+//!   second-order dual [`HDual`] seeded in q1..q8 and q̇0..q̇8 (17 directions; no row
+//!   depends on q0) with q̈ as constants; the weighted sum Σ_j μ_j r_j/100 of the row
+//!   Hessians gives the (q, q̇) block. The rows are linear in q̈ with coefficient M(q),
+//!   so ∂²/∂q̈_k∂q_l = ∂(M w)_k/∂q_l with w = μ_{9..17}/100; M w is the same residual
+//!   with q̇ = 0, q̈ = w and no external effects, differentiated with `Dual<9>`
+//!   (M is symmetric). ∂²/∂q̈² = ∂²/∂q̈∂q̇ = 0.
+//! * joint moments in the EoM rows and the contraction rows: the SEE force depends on
+//!   (θ, L̃) through the elongation e_S = L_m(θ) − L̃ L_opt − L_SEE,slack only, so its
+//!   part is a rank-one term F̃_SEE″ ∇e_S ∇e_Sᵀ weighted by μ_g − Σ_j μ_j d_mj F_max/100;
+//!   force–length × force–velocity, PEE, passive moments and activation are analytic
+//!   ([`MuscleParams::curvature`], [`JointParams::passive_moment_curvature`],
+//!   [`MuscleParams::activation_curvature`]).
+//! * rows 0–8 are linear.
+//!
+//! The SEE and PEE laws (max(0, ·)² terms) and the force–velocity switch at L̃̇ = 0 are
+//! C¹ only: their second derivatives are those of the branch the residual takes
+//! (one-sided at the kink). Everything lives on the stack (no heap allocation per call).
+//!
+//! [`MuscleParams::curvature`]: super::MuscleParams::curvature
+//! [`MuscleParams::activation_curvature`]: super::MuscleParams::activation_curvature
+//! [`JointParams::passive_moment_curvature`]: super::params::JointParams::passive_moment_curvature
+
+// Index loops over fixed-size arrays are the clearest form here.
+#![allow(clippy::needless_range_loop)]
+
+use super::DynHessianPattern;
+use super::dual::{Dual, HDual, Real, packed};
+use super::dynamics::{EOM_SCALE, Model, N_OUTPUTS, coord_leg};
+use super::multibody::Effects;
+use super::params::{NMUS_LEG, NQ, NU, NX};
+
+/// Number of Hessian variables z = (x, ẋ, u).
+pub const NZ: usize = 2 * NX + NU;
+/// Seeded directions of the multibody pass: q1..q8, q̇0..q̇8 = x indices 1..=17.
+const ND: usize = 17;
+const NH: usize = ND * (ND + 1) / 2;
+type H17 = HDual<ND, NH>;
+/// Marker for "not in the pattern" (structurally zero).
+const NONE: usize = usize::MAX;
+
+/// Leg of state index k ∈ 0..18 (q or q̇): 0 trunk, 1 right, 2 left.
+fn state_leg(k: usize) -> usize {
+    coord_leg(k % NQ)
+}
+
+/// Whether two q/q̇ state indices can interact (not one in each leg).
+fn related(a: usize, b: usize) -> bool {
+    let (la, lb) = (state_leg(a), state_leg(b));
+    la == 0 || lb == 0 || la == lb
+}
+
+/// Structure and scatter tables of the second derivatives.
+#[derive(Debug, Clone)]
+pub(super) struct HessianTables {
+    pub(super) pattern: DynHessianPattern,
+    /// Packed multibody direction pair → position in `pattern.z`.
+    mb: [usize; NH],
+    /// Packed multibody direction pair → position in `pattern.y`.
+    out: [usize; NH],
+    /// (q̈_k, q_l) → position in `pattern.z`.
+    mq: [[usize; NQ]; NQ],
+    /// Per muscle, packed pairs over (θ_hip, θ_knee, θ_ankle, L̃) → position.
+    see: [[usize; 10]; NU],
+    /// Per muscle: (L̃, L̃), (a, L̃), (L̃̇, L̃), (L̃̇, a), (L̃̇, L̃̇).
+    ce: [[usize; 5]; NU],
+    /// Per muscle: (u, u), (u, a).
+    act: [[usize; 2]; NU],
+}
+
+/// z index of ẋ_k and u_k.
+const fn zxd(k: usize) -> usize {
+    NX + k
+}
+const fn zu(k: usize) -> usize {
+    2 * NX + k
+}
+
+/// Lower-triangle pair.
+fn lower(a: usize, b: usize) -> (usize, usize) {
+    if a >= b { (a, b) } else { (b, a) }
+}
+
+impl HessianTables {
+    pub(super) fn new() -> HessianTables {
+        let mut z: Vec<(usize, usize)> = Vec::new();
+        let mut y: Vec<(usize, usize)> = Vec::new();
+        // multibody (q, q̇) block: directions i ↔ x index i + 1
+        for i in 0..ND {
+            for j in 0..=i {
+                if related(i + 1, j + 1) {
+                    z.push((i + 1, j + 1));
+                    y.push((i + 1, j + 1));
+                }
+            }
+        }
+        // (q̈_k, q_l): M depends on the angles q2..q8, and not across the legs
+        for k in 0..NQ {
+            for l in 2..NQ {
+                if related(k, l) {
+                    z.push(lower(zxd(NQ + k), l));
+                }
+            }
+        }
+        let see_vars = |m: usize| {
+            let o = 3 + 3 * (m / NMUS_LEG);
+            [o, o + 1, o + 2, 18 + m]
+        };
+        let ce_pairs = |m: usize| {
+            let (l, a, v) = (18 + m, 34 + m, zxd(18 + m));
+            [(l, l), (a, l), (v, l), (v, a), (v, v)]
+        };
+        let act_pairs = |m: usize| [(zu(m), zu(m)), (zu(m), 34 + m)];
+        for m in 0..NU {
+            let v = see_vars(m);
+            for i in 0..4 {
+                for j in 0..=i {
+                    z.push(lower(v[i], v[j]));
+                }
+            }
+            z.extend(ce_pairs(m));
+            z.extend(act_pairs(m));
+        }
+        z.sort_unstable();
+        z.dedup();
+        y.sort_unstable();
+        let find = |p: &[(usize, usize)], e: (usize, usize)| p.binary_search(&e).unwrap_or(NONE);
+        let mut mb = [NONE; NH];
+        let mut out = [NONE; NH];
+        for i in 0..ND {
+            for j in 0..=i {
+                mb[packed(i, j)] = find(&z, (i + 1, j + 1));
+                out[packed(i, j)] = find(&y, (i + 1, j + 1));
+            }
+        }
+        let mut mq = [[NONE; NQ]; NQ];
+        for k in 0..NQ {
+            for l in 0..NQ {
+                mq[k][l] = find(&z, lower(zxd(NQ + k), l));
+            }
+        }
+        let mut see = [[NONE; 10]; NU];
+        let mut ce = [[NONE; 5]; NU];
+        let mut act = [[NONE; 2]; NU];
+        for m in 0..NU {
+            let v = see_vars(m);
+            for i in 0..4 {
+                for j in 0..=i {
+                    see[m][packed(i, j)] = find(&z, lower(v[i], v[j]));
+                }
+            }
+            for (c, e) in ce[m].iter_mut().zip(ce_pairs(m)) {
+                *c = find(&z, e);
+            }
+            for (c, e) in act[m].iter_mut().zip(act_pairs(m)) {
+                *c = find(&z, e);
+            }
+        }
+        HessianTables { pattern: DynHessianPattern { z, y }, mb, out, mq, see, ce, act }
+    }
+}
+
+/// Seeded (q, q̇) of the multibody pass: q0 and q̈ enter as constants.
+#[inline]
+fn seeded(x: &[f64]) -> ([H17; NQ], [H17; NQ]) {
+    let q = std::array::from_fn(|k| if k == 0 { H17::cst(x[0]) } else { H17::var(x[k], k - 1) });
+    let qd = std::array::from_fn(|k| H17::var(x[NQ + k], NQ - 1 + k));
+    (q, qd)
+}
+
+impl Model {
+    /// ∇²_z (μᵀf) in `hessian_pattern().z` order (see the module documentation).
+    pub(super) fn residual_hessian_impl(&self, x: &[f64], xdot: &[f64], u: &[f64], mu: &[f64], vals: &mut [f64]) {
+        let t = &self.hess;
+        assert!(
+            x.len() == NX && xdot.len() == NX && u.len() == NU && mu.len() == NX && vals.len() == t.pattern.z.len(),
+            "residual_hessian: wrong lengths"
+        );
+        vals.fill(0.0);
+        // multibody rows
+        let w: [f64; NQ] = std::array::from_fn(|j| EOM_SCALE * mu[NQ + j]);
+        if w.iter().any(|&v| v != 0.0) {
+            let (q, qd) = seeded(x);
+            let qdd: [H17; NQ] = std::array::from_fn(|k| H17::cst(xdot[NQ + k]));
+            let (r, _) = self.mb.residual(&q, &qd, &qdd, Effects::ALL);
+            for p in 0..NH {
+                let mut v = 0.0;
+                for j in 0..NQ {
+                    v += w[j] * r[j].h[p];
+                }
+                let pos = t.mb[p];
+                if pos != NONE {
+                    vals[pos] += v;
+                } else {
+                    debug_assert!(v == 0.0, "multibody Hessian entry outside the pattern");
+                }
+            }
+            // ∂²/∂q̈_k∂q_l = ∂(M w)_k/∂q_l
+            let qv: [Dual<NQ>; NQ] = std::array::from_fn(|k| Dual::var(x[k], k));
+            let zero = [Dual::<NQ>::cst(0.0); NQ];
+            let wv: [Dual<NQ>; NQ] = std::array::from_fn(|k| Dual::cst(w[k]));
+            let (mw, _) = self.mb.residual(&qv, &zero, &wv, Effects::NONE);
+            for k in 0..NQ {
+                for l in 0..NQ {
+                    let pos = t.mq[k][l];
+                    if pos != NONE {
+                        vals[pos] += mw[k].d[l];
+                    } else {
+                        debug_assert!(mw[k].d[l] == 0.0, "mass-matrix derivative outside the pattern");
+                    }
+                }
+            }
+        }
+        // passive moments (subtracted in the EoM rows)
+        for jj in 0..6 {
+            let c = self.params.joints[jj % 3].passive_moment_curvature(x[3 + jj]);
+            vals[t.mb[packed(2 + jj, 2 + jj)]] -= w[3 + jj] * c;
+        }
+        // muscles: SEE (EoM and contraction rows), CE and PEE, activation
+        for m in 0..NU {
+            let mp = &self.muscles[m];
+            let o = 3 + 3 * (m / NMUS_LEG);
+            let th = [x[o], x[o + 1], x[o + 2]];
+            let c = mp.curvature(&th, x[18 + m], xdot[18 + m], x[34 + m]);
+            let mg = mu[18 + m];
+            // τ_j = Σ d_mj F_max F̃_SEE enters row 9 + j as −τ_j/100
+            let w_see = mg - mp.f_max * (w[o] * mp.arms[0] + w[o + 1] * mp.arms[1] + w[o + 2] * mp.arms[2]);
+            let cs = w_see * c.d2fsee_dlm2;
+            if cs != 0.0 {
+                let g = [-mp.arms[0], -mp.arms[1], -mp.arms[2], -mp.l_opt];
+                let s = &t.see[m];
+                for i in 0..4 {
+                    for j in 0..=i {
+                        vals[s[packed(i, j)]] += cs * g[i] * g[j];
+                    }
+                }
+            }
+            let e = &t.ce[m];
+            vals[e[0]] += mg * c.g_ll;
+            vals[e[1]] += mg * c.g_la;
+            vals[e[2]] += mg * c.g_lv;
+            vals[e[3]] += mg * c.g_va;
+            vals[e[4]] += mg * c.g_vv;
+            let (uu, ua) = mp.activation_curvature();
+            let ma = mu[34 + m];
+            vals[t.act[m][0]] += ma * uu;
+            vals[t.act[m][1]] += ma * ua;
+        }
+    }
+
+    /// ∇²_x (νᵀy) of the GRF outputs (in BW) in `hessian_pattern().y` order.
+    pub(super) fn output_hessian_impl(&self, x: &[f64], nu: &[f64], vals: &mut [f64]) {
+        let t = &self.hess;
+        assert!(
+            x.len() == NX && nu.len() == N_OUTPUTS && vals.len() == t.pattern.y.len(),
+            "output_hessian: wrong lengths"
+        );
+        vals.fill(0.0);
+        if nu.iter().all(|&v| v == 0.0) {
+            return;
+        }
+        let (q, qd) = seeded(x);
+        let c = self.mb.contacts(&q, &qd);
+        let inv = 1.0 / self.body_weight();
+        let wt: [f64; N_OUTPUTS] = std::array::from_fn(|k| nu[k] * inv);
+        for p in 0..NH {
+            let mut v = 0.0;
+            for s in 0..2 {
+                for a in 0..2 {
+                    v += wt[2 * s + a] * (c[2 * s].f[a].h[p] + c[2 * s + 1].f[a].h[p]);
+                }
+            }
+            let pos = t.out[p];
+            if pos != NONE {
+                vals[pos] += v;
+            } else {
+                debug_assert!(v == 0.0, "output Hessian entry outside the pattern");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pattern_is_sorted_lower_and_consistent() {
+        let t = HessianTables::new();
+        for p in [&t.pattern.z, &t.pattern.y] {
+            assert!(p.windows(2).all(|w| w[0] < w[1]));
+            assert!(p.iter().all(|&(r, c)| r >= c));
+        }
+        assert!(t.pattern.z.iter().all(|&(r, _)| r < NZ));
+        assert!(t.pattern.y.iter().all(|&(r, _)| r < 2 * NQ));
+        // every table entry points into the pattern at the right pair
+        for m in 0..NU {
+            for &p in t.see[m].iter().chain(&t.ce[m]).chain(&t.act[m]) {
+                assert!(p < t.pattern.z.len());
+            }
+        }
+        for i in 0..ND {
+            for j in 0..=i {
+                let p = t.mb[packed(i, j)];
+                assert_eq!(p == NONE, !related(i + 1, j + 1));
+                if p != NONE {
+                    assert_eq!(t.pattern.z[p], (i + 1, j + 1));
+                }
+            }
+        }
+    }
+}
