@@ -15,7 +15,22 @@ pub fn run(study_file: &Path, stage: Option<&str>, force: bool) -> Result<String
         reg.get(s)?;
     }
     let summary = reg.run(&study, stage, force)?;
-    Ok(summary.line())
+    let mut out = summary.line();
+    // A run that includes the report ends with its path and the headline numbers.
+    if reg.closure(stage)?.contains(&"report") {
+        let plan = reg.plan(&study)?;
+        let key = &plan.iter().find(|p| p.stage == "report").expect("report is planned").key;
+        let store = Store::open(&study.store_dir)?;
+        if let Some(a) = store.lookup("report", false, key)? {
+            out += &format!("\nreport: {}", a.path("report.html").display());
+            if let Some(lines) = a.manifest.notes.get("headline").and_then(|v| v.as_array()) {
+                for l in lines {
+                    out += &format!("\n{}", l.as_str().unwrap_or_default());
+                }
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// `midsole status`.
@@ -65,4 +80,93 @@ pub fn clean_unreferenced(studies_dir: &Path, store_override: Option<&Path>, dry
     let removed = audit::clean_unreferenced(&store, &keep, dry_run)?;
     let verb = if dry_run { "would remove" } else { "removed" };
     Ok(format!("{verb} {} unreferenced artifacts from {}", removed.len(), store_dir.display()))
+}
+
+/// Runner description accepted by `midsole model eval --runner`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RunnerFile {
+    height_m: f64,
+    mass_kg: f64,
+    #[serde(default)]
+    muscles: Option<Vec<crate::model::MuscleParams>>,
+}
+
+/// State file of `midsole model eval --state`.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StateFile {
+    x: Vec<f64>,
+    xdot: Vec<f64>,
+    u: Vec<f64>,
+}
+
+/// `midsole model eval`: residuals and every output at one state, as JSON.
+pub fn model_eval(runner: Option<&Path>, material: &str, state: &Path) -> Result<String> {
+    use crate::model::{Model, ModelDefaults, NU, NX};
+    let defaults = ModelDefaults::builtin();
+    let params = match runner {
+        None => defaults.default_model(1.80, 75.0, material)?,
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            let r: RunnerFile =
+                serde_json::from_str(&text).with_context(|| format!("{}: invalid runner file", p.display()))?;
+            let mut m = defaults.default_model(r.height_m, r.mass_kg, material)?;
+            if let Some(ms) = r.muscles {
+                anyhow::ensure!(ms.len() == 8, "{}: `muscles` must list the 8 right-leg muscles", p.display());
+                m.muscles = ms;
+            }
+            m
+        }
+    };
+    let text = std::fs::read_to_string(state).with_context(|| format!("cannot read {}", state.display()))?;
+    let s: StateFile =
+        serde_json::from_str(&text).with_context(|| format!("{}: invalid state file", state.display()))?;
+    for (name, v, n) in [("x", &s.x, NX), ("xdot", &s.xdot, NX), ("u", &s.u, NU)] {
+        anyhow::ensure!(v.len() == n, "{}: `{name}` has {} numbers, expected {n}", state.display(), v.len());
+        anyhow::ensure!(v.iter().all(|x| x.is_finite()), "{}: `{name}` contains a non-finite number", state.display());
+    }
+    let model = Model::new(params);
+    Ok(serde_json::to_string_pretty(&model.eval_json(&s.x, &s.xdot, &s.u))?)
+}
+
+/// `midsole show FILE.parquet`: print a table as CSV (first `limit` rows), with its metadata.
+pub fn show(path: &Path, limit: Option<usize>, columns: Option<&str>) -> Result<String> {
+    use crate::pipeline::{Column, Table};
+    let t = Table::read_parquet(path)?;
+    let names: Vec<String> = match columns {
+        Some(c) => c.split(',').map(|s| s.trim().to_string()).collect(),
+        None => t.names().to_vec(),
+    };
+    let cols: Vec<&Column> = names.iter().map(|n| t.column(n)).collect::<Result<_>>()?;
+    let mut s = String::new();
+    for (k, v) in &t.meta {
+        s += &format!("# {k}: {v}\n");
+    }
+    s += &names.join(",");
+    s.push('\n');
+    let n = limit.unwrap_or(usize::MAX).min(t.n_rows());
+    for i in 0..n {
+        let row: Vec<String> = cols
+            .iter()
+            .map(|c| match c {
+                Column::F64(v) => format!("{}", v[i]),
+                Column::I64(v) => v[i].to_string(),
+                Column::Str(v) => {
+                    if v[i].contains(',') || v[i].contains('"') {
+                        format!("\"{}\"", v[i].replace('"', "\"\""))
+                    } else {
+                        v[i].clone()
+                    }
+                }
+                Column::Bool(v) => v[i].to_string(),
+            })
+            .collect();
+        s += &row.join(",");
+        s.push('\n');
+    }
+    if n < t.n_rows() {
+        s += &format!("# ... {} more rows\n", t.n_rows() - n);
+    }
+    Ok(s.trim_end().to_string())
 }

@@ -4,6 +4,7 @@
 
 pub mod contact;
 pub mod outcomes;
+pub mod report;
 pub mod runners;
 pub mod solution;
 pub mod solve;
@@ -88,6 +89,10 @@ impl Default for StatisticsSection {
 pub struct StudyConfig {
     pub study: StudySection,
     #[serde(default)]
+    pub ingest_instron: contact::IngestInstronSection,
+    #[serde(default)]
+    pub fit_contact: contact::FitContactSection,
+    #[serde(default)]
     pub tracking: runners::TrackingSection,
     #[serde(default)]
     pub cohort: runners::CohortSection,
@@ -97,6 +102,8 @@ pub struct StudyConfig {
     pub metabolics: MetabolicsSection,
     #[serde(default)]
     pub statistics: StatisticsSection,
+    #[serde(default)]
+    pub report: report::ReportSection,
 }
 
 /// Load and validate a study file.
@@ -107,11 +114,14 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
 /// All stages of a study, in data-flow order.
 pub fn registry() -> Registry {
     let stages: Vec<Box<dyn Stage>> = vec![
+        Box::new(contact::IngestInstron),
+        Box::new(contact::FitContact),
         Box::new(runners::Tracking),
         Box::new(runners::Cohort),
         Box::new(solve::Solve),
         Box::new(outcomes::Metabolics),
         Box::new(outcomes::Statistics),
+        Box::new(report::Report),
     ];
     Registry::new(stages).expect("stage registry is consistent")
 }
