@@ -16,6 +16,7 @@ use std::collections::HashMap;
 
 use anyhow::{bail, ensure};
 
+use super::hessian::CollocationHessian;
 use super::layout::{Layout, Trajectory};
 use super::solver::Nlp;
 use super::tracking::{SignalKind, TrackingData};
@@ -175,6 +176,8 @@ pub struct Collocation<'a, D: ImplicitDynamics> {
     per_interval: usize,
     /// Whether any tracked signal needs the dynamics outputs.
     uses_outputs: bool,
+    /// Exact Hessian of the Lagrangian (`hessian.rs`), if the dynamics has second derivatives.
+    hessian: Option<CollocationHessian>,
     // Scratch buffers (allocated once).
     f: Vec<f64>,
     xdot: Vec<f64>,
@@ -278,6 +281,7 @@ impl<'a, D: ImplicitDynamics> Collocation<'a, D> {
             slot_t,
             per_interval,
             uses_outputs,
+            hessian: CollocationHessian::new(dynamics, layout, tracking),
             f: vec![0.0; nx],
             xdot: vec![0.0; nx],
             jx: vec![0.0; pat.x.len()],
@@ -483,6 +487,15 @@ impl<D: ImplicitDynamics> Nlp for Collocation<'_, D> {
     }
     fn jacobian_structure(&self) -> &[(usize, usize)] {
         &self.structure
+    }
+    fn hessian_structure(&self) -> Option<&[(usize, usize)]> {
+        self.hessian.as_ref().map(|h| h.structure())
+    }
+    fn hessian_values(&mut self, z: &[f64], obj_factor: f64, lambda: &[f64], vals: &mut [f64]) -> bool {
+        let Some(h) = self.hessian.as_mut() else { return false };
+        let (w, w_reg) = (self.spec.effort_weight, self.spec.w_reg);
+        h.fill(self.dynamics, self.layout, self.tracking, w, w_reg, z, obj_factor, lambda, vals);
+        true
     }
     fn variable_scaling(&self, s: &mut [f64]) -> bool {
         let Some((node, t)) = &self.nominal else { return false };

@@ -6,12 +6,14 @@
 //! * [`collocation`] — the discretised problem of MODEL.md 8.2–8.7.
 //! * [`tracking`] — tracked signals and tracking data (MODEL.md 8.4).
 //! * [`guess`] — standing problem and running guess (MODEL.md 8.9).
+//! * [`hessian`] — exact Hessian of the Lagrangian of the collocation problem.
 //!
 //! The API is single-threaded per solve; MUMPS is not thread-safe, so parallel
 //! solves must run in separate processes.
 
 pub mod collocation;
 pub mod guess;
+pub mod hessian;
 pub mod layout;
 pub mod solver;
 pub mod tracking;

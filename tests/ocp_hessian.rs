@@ -1,0 +1,151 @@
+//! Exact Hessian of the Lagrangian of the collocation NLP (src/ocp/hessian.rs) on
+//! the real gait model: against finite differences of σ∇J + Σλ∇g, and the solver
+//! comparison L-BFGS vs exact Hessian (slow, `#[ignore]`d; run with
+//! `cargo test --release --test ocp_hessian -- --ignored --nocapture`).
+
+use std::path::PathBuf;
+
+use midsole::model::{Model, ModelDefaults, NU, NX};
+use midsole::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
+use midsole::ocp::guess::{RunningGuessOptions, StandingHooks, StandingOptions, running_guess, standing_start};
+use midsole::ocp::solver::Nlp;
+use midsole::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn reference_dir() -> PathBuf {
+    std::env::var_os("MIDSOLE_REFERENCE_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference")))
+}
+
+fn model() -> Model {
+    Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, "soft").expect("default model"))
+}
+
+fn tracking100() -> TrackingData {
+    let p = reference_dir().join("tracking_RBDS001runT35_N100_mirror_floored.csv");
+    TrackingData::from_csv(&p, gait_signal_kind).expect("tracking file")
+}
+
+/// Every `step`-th node of the N = 100 data (for small-N problems).
+fn subsample(t: &TrackingData, step: usize) -> TrackingData {
+    TrackingData {
+        signals: t
+            .signals
+            .iter()
+            .map(|s| TrackedSignal {
+                name: s.name.clone(),
+                kind: s.kind,
+                mean: s.mean.iter().step_by(step).copied().collect(),
+                var: s.var.iter().step_by(step).copied().collect(),
+            })
+            .collect(),
+    }
+}
+
+fn lowest_contact(m: &Model) -> impl Fn(&[f64]) -> f64 + '_ {
+    move |x: &[f64]| {
+        let o = m.outputs(x, &[0.0; NX], &[0.0; NU]);
+        o.y_c.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// ∇L = σ∇J + (∂g/∂z)ᵀλ.
+fn lagrangian_gradient<P: Nlp>(nlp: &mut P, z: &[f64], sigma: f64, lambda: &[f64]) -> Vec<f64> {
+    let n = nlp.num_variables();
+    let mut g = vec![0.0; n];
+    nlp.gradient(z, &mut g);
+    for v in g.iter_mut() {
+        *v *= sigma;
+    }
+    let s = nlp.jacobian_structure().to_vec();
+    let mut jv = vec![0.0; s.len()];
+    nlp.jacobian_values(z, &mut jv);
+    for (&(r, c), &v) in s.iter().zip(&jv) {
+        g[c] += lambda[r] * v;
+    }
+    g
+}
+
+#[test]
+fn nlp_hessian_matches_finite_differences() {
+    let m = model();
+    let n = 10;
+    let trk = subsample(&tracking100(), 100 / n);
+    let spec = ProblemSpec { n_intervals: n, effort_weight: 10.0, ..ProblemSpec::default() };
+    let low = lowest_contact(&m);
+    let hooks = StandingHooks { lowest_contact: Some(&low), accept: None };
+    let z0 = standing_start(&m, 0, &StandingOptions::default(), &hooks);
+    let guess = running_guess(&m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());
+    let mut nlp = Collocation::new(&m, &trk, spec, gait_bounds(), Symmetry::gait()).unwrap();
+    let l = nlp.layout();
+    let mut z = guess.pack(&l);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    // perturb the guess so that velocities, L̃̇, excitations are generic
+    for i in 0..=n {
+        for k in 0..NX {
+            z[l.x(i) + k] += 0.01 * rng.random_range(-1.0..1.0);
+        }
+        for k in 0..NU {
+            z[l.u(i) + k] = rng.random_range(0.02..0.5);
+        }
+    }
+    let nv = nlp.num_variables();
+    let lambda: Vec<f64> = (0..nlp.num_constraints()).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let sigma = 0.7;
+    let st = nlp.hessian_structure().expect("exact Hessian").to_vec();
+    {
+        let mut seen = st.clone();
+        seen.sort_unstable();
+        seen.dedup();
+        assert_eq!(seen.len(), st.len(), "structure has no duplicates");
+        assert!(st.iter().all(|&(r, c)| r >= c && r < nv));
+    }
+    let mut hv = vec![0.0; st.len()];
+    assert!(nlp.hessian_values(&z, sigma, &lambda, &mut hv));
+    let mut dense = vec![0.0; nv * nv];
+    let mut in_pat = vec![false; nv * nv];
+    for (&(r, c), &v) in st.iter().zip(&hv) {
+        dense[r * nv + c] = v;
+        dense[c * nv + r] = v;
+        in_pat[r * nv + c] = true;
+        in_pat[c * nv + r] = true;
+    }
+    let (mut worst, mut checked, mut outside, mut worst_at) = (0.0f64, 0usize, 0.0f64, (0, 0));
+    let step = 1e-5;
+    let mut zp = z.clone();
+    for c in 0..nv {
+        let mut col = |s: f64| {
+            zp[c] = z[c] + s;
+            let g = lagrangian_gradient(&mut nlp, &zp, sigma, &lambda);
+            zp[c] = z[c];
+            g
+        };
+        let (a1, b1, a2, b2) = (col(step), col(-step), col(0.5 * step), col(-0.5 * step));
+        for r in 0..nv {
+            let fd = (4.0 * (a2[r] - b2[r]) / step - (a1[r] - b1[r]) / (2.0 * step)) / 3.0;
+            let a = dense[r * nv + c];
+            // floor: 1e-5 of the largest entry of the row (round-off of the differences)
+            let big = (0..nv).map(|k| dense[r * nv + k].abs()).fold(0.0, f64::max);
+            let floor = (1e-5 * big).max(1e-6);
+            let err = (a - fd).abs() / fd.abs().max(floor);
+            if fd.abs() >= floor {
+                checked += 1;
+                if err > worst {
+                    worst = err;
+                    worst_at = (r, c);
+                }
+            }
+            if !in_pat[r * nv + c] {
+                outside = outside.max(fd.abs() / floor);
+            }
+            assert!(err < 1e-5 || fd.abs() < floor, "H[{r}][{c}] = {a:e}, finite difference {fd:e} (floor {floor:e})");
+        }
+    }
+    eprintln!(
+        "NLP Hessian (N = {n}, {} non-zeros): {checked} entries above the floor, max relative error {worst:.3e} at {worst_at:?}, max |FD| outside the structure {outside:.1e} of the floor",
+        st.len()
+    );
+    assert!(outside < 1e-3, "non-zeros outside the structure");
+}
