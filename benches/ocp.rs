@@ -1,6 +1,6 @@
 //! Cost of one evaluation of the collocation NLP's callbacks (MODEL.md 8.2–8.3)
-//! on the real gait model at N = 100: objective + gradient, constraints, and the
-//! constraint Jacobian values.
+//! on the real gait model at N = 100: objective + gradient, constraints, the
+//! constraint Jacobian values and the exact Hessian of the Lagrangian.
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -22,7 +22,7 @@ fn bench(c: &mut Criterion) {
     let spec = ProblemSpec { n_intervals: 100, ..ProblemSpec::default() };
     let z0 = standing_start(&m, 0, &StandingOptions::default(), &StandingHooks::default());
     let g = running_guess(&m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());
-    let mut nlp = Collocation::new(&m, &trk, spec, gait_bounds(), Symmetry::gait()).expect("nlp");
+    let mut nlp = Collocation::new(&m, &trk, spec.clone(), gait_bounds(), Symmetry::gait()).expect("nlp");
     let z = g.pack(&nlp.layout());
     let mut grad = vec![0.0; nlp.num_variables()];
     let mut cons = vec![0.0; nlp.num_constraints()];
@@ -36,6 +36,14 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("ocp N=100 constraints", |b| b.iter(|| nlp.constraints(black_box(&z), &mut cons)));
     c.bench_function("ocp N=100 jacobian values", |b| b.iter(|| nlp.jacobian_values(black_box(&z), &mut jac)));
+    let lambda: Vec<f64> = (0..nlp.num_constraints()).map(|k| ((k as f64) * 0.37).sin()).collect();
+    let mut hv = vec![0.0; nlp.hessian_structure().expect("exact Hessian").len()];
+    c.bench_function("ocp N=100 hessian values", |b| {
+        b.iter(|| nlp.hessian_values(black_box(&z), 1.0, black_box(&lambda), &mut hv))
+    });
+    c.bench_function("ocp N=100 build (structure incl. Hessian)", |b| {
+        b.iter(|| Collocation::new(&m, &trk, spec.clone(), gait_bounds(), Symmetry::gait()).expect("nlp").layout())
+    });
 }
 
 criterion_group!(benches, bench);

@@ -1,15 +1,27 @@
 //! Exact Hessian of the Lagrangian of the collocation NLP (src/ocp/hessian.rs) on
 //! the real gait model: against finite differences of σ∇J + Σλ∇g, and the solver
 //! comparison L-BFGS vs exact Hessian (slow, `#[ignore]`d; run with
-//! `cargo test --release --test ocp_hessian -- --ignored --nocapture`).
+//! `cargo test --release --test ocp_hessian -- --ignored --nocapture`; set
+//! `HESS_IPOPT_LOG=<dir>` for IPOPT logs with timing statistics, `SKIP_EXACT_COLD=1`
+//! to skip the exact-Hessian solve from the standing guess).
+//!
+//! Measured (N = 100, RBDS001 SOFT, tol 5e-4, netlib BLAS, shared 2-core machine):
+//! W = 100 warm from W = 10: L-BFGS 232 it / 21.0 s, exact 73 it / 13.5 s wall (9.4 s CPU);
+//! W = 100 cold from W = 1: L-BFGS 327 it / 33.1 s, exact 124 it / 28.7 s wall (18.7 s CPU);
+//! exact polish (monotone μ, 1e-9 pushes, tol 1e-10) of the L-BFGS solution: 8 it / 1.5 s.
+//! All J = 7.0039. The exact Hessian from the standing guess does not get going
+//! (δ_w ≈ 1e9–1e10 for many iterations).
 
 use std::path::PathBuf;
 
 use midsole::model::{Model, ModelDefaults, NU, NX};
 use midsole::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
-use midsole::ocp::guess::{RunningGuessOptions, StandingHooks, StandingOptions, running_guess, standing_start};
-use midsole::ocp::solver::Nlp;
+use midsole::ocp::guess::{
+    RunningGuessOptions, StandingHooks, StandingOptions, running_guess, solve_standing, standing_start,
+};
+use midsole::ocp::solver::{HessianMode, Nlp, OptionValue, SolverOptions};
 use midsole::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
+use midsole::ocp::{InitialGuess, RunningSolution, check_solution, solve_running, warm_start_options};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -148,4 +160,102 @@ fn nlp_hessian_matches_finite_differences() {
         st.len()
     );
     assert!(outside < 1e-3, "non-zeros outside the structure");
+}
+
+/// One row of the solver comparison.
+fn row(label: &str, s: &RunningSolution) {
+    let c = check_solution(s, &gait_bounds());
+    eprintln!(
+        "| {label} | {} | {} | {:.2} | {:.5} | {:.4} | {} |",
+        s.report.status_str(),
+        s.report.iterations,
+        s.report.wall_time,
+        s.terms.total(),
+        s.trajectory.duration,
+        if c.passed() { "ok".to_string() } else { format!("{:?}", c.issues) }
+    );
+}
+
+/// L-BFGS vs exact Hessian along the chain standing → W = 1 → 10 → 100 (MODEL.md 8.9–8.11).
+fn compare_hessians(n: usize) {
+    let m = model();
+    let full = tracking100();
+    let trk = if n == 100 { full } else { subsample(&full, 100 / n) };
+    let low = lowest_contact(&m);
+    let flat = |x: &[f64], u: &[f64]| {
+        let o = m.outputs(x, &[0.0; NX], u);
+        let max = o.grf_points.iter().map(|f| f[1]).fold(0.0, f64::max);
+        o.grf_points.iter().all(|f| f[1] >= 0.05 * max)
+    };
+    let hooks = StandingHooks { lowest_contact: Some(&low), accept: Some(&flat) };
+    let st = solve_standing(&m, &StandingOptions::default(), &hooks).expect("standing");
+    let spec1 = ProblemSpec { n_intervals: n, effort_weight: 1.0, ..ProblemSpec::default() };
+    let guess = running_guess(&m, &st.x, &st.u, &trk, &spec1, &RunningGuessOptions::default());
+    let lbfgs = SolverOptions { tol: 5e-4, max_iter: 5000, ..SolverOptions::default() };
+    // IPOPT log of the exact-Hessian solves (iteration lines and timing statistics)
+    let log = |name: &str| -> Vec<(String, OptionValue)> {
+        match std::env::var("HESS_IPOPT_LOG") {
+            Ok(dir) => vec![
+                ("output_file".into(), OptionValue::Str(format!("{dir}/ipopt_n{n}_{name}.log"))),
+                ("file_print_level".into(), OptionValue::Int(5)),
+                ("print_timing_statistics".into(), OptionValue::Str("yes".into())),
+            ],
+            Err(_) => Vec::new(),
+        }
+    };
+    let exact = SolverOptions { hessian: HessianMode::Exact, max_iter: 2000, ..lbfgs.clone() };
+    let with_log = |o: &SolverOptions, name: &str| SolverOptions { extra: log(name), ..o.clone() };
+    let spec10 = ProblemSpec { effort_weight: 10.0, ..spec1.clone() };
+    let spec100 = ProblemSpec { effort_weight: 100.0, ..spec1.clone() };
+    eprintln!("| N = {n} | status | iterations | wall [s] | J | T [s] | check |");
+    eprintln!("|---|---|---|---|---|---|---|");
+    // (iii) W = 1 from the standing-based guess
+    let w1 = solve_running(&m, &trk, &spec1, &lbfgs, &InitialGuess::cold(guess.clone())).unwrap();
+    row("W=1 from standing, L-BFGS", &w1);
+    let w10 = solve_running(&m, &trk, &spec10, &warm_start_options(&lbfgs), &w1.as_guess()).unwrap();
+    row("W=10 warm from W=1, L-BFGS", &w10);
+    // (i) W = 100 warm-started from W = 10
+    let a = solve_running(&m, &trk, &spec100, &warm_start_options(&lbfgs), &w10.as_guess()).unwrap();
+    row("W=100 warm from W=10, L-BFGS", &a);
+    let b = solve_running(&m, &trk, &spec100, &with_log(&warm_start_options(&exact), "w100_warm"), &w10.as_guess())
+        .unwrap();
+    row("W=100 warm from W=10, exact", &b);
+    // (ii) W = 100 cold (no multipliers, default options) from the W = 1 solution
+    let cold = InitialGuess::cold(w1.trajectory.clone());
+    let c = solve_running(&m, &trk, &spec100, &lbfgs, &cold).unwrap();
+    row("W=100 cold from W=1, L-BFGS", &c);
+    let d = solve_running(&m, &trk, &spec100, &with_log(&exact, "w100_cold"), &cold).unwrap();
+    row("W=100 cold from W=1, exact", &d);
+    // polish of the L-BFGS W = 100 solution (MODEL.md 8.10)
+    let polish = SolverOptions {
+        hessian: HessianMode::Exact,
+        tol: 1e-10,
+        mu_strategy: "monotone".into(),
+        mu_init: Some(1e-9),
+        bound_push: 1e-9,
+        bound_frac: 1e-9,
+        warm_start: true,
+        max_iter: 200,
+        ..SolverOptions::default()
+    };
+    let p = solve_running(&m, &trk, &spec100, &with_log(&polish, "polish"), &a.as_guess()).unwrap();
+    row("polish of L-BFGS W=100 (exact, tol 1e-10)", &p);
+    let p2 = solve_running(&m, &trk, &spec100, &warm_start_options(&exact), &a.as_guess()).unwrap();
+    row("re-solve of L-BFGS W=100 (exact, warm, tol 5e-4)", &p2);
+    if std::env::var("SKIP_EXACT_COLD").is_err() {
+        let w1e = solve_running(&m, &trk, &spec1, &with_log(&exact, "w1_cold"), &InitialGuess::cold(guess)).unwrap();
+        row("W=1 from standing, exact", &w1e);
+    }
+}
+
+#[test]
+#[ignore = "slow: L-BFGS vs exact Hessian, N = 50"]
+fn hessian_comparison_n50() {
+    compare_hessians(50);
+}
+
+#[test]
+#[ignore = "slow: L-BFGS vs exact Hessian, N = 100"]
+fn hessian_comparison_n100() {
+    compare_hessians(100);
 }
