@@ -4,7 +4,7 @@
 set -euo pipefail
 
 # Debian packages: IPOPT 3.11.9 with MUMPS (and the tools to build ipopt-sys).
-PKGS=(coinor-libipopt-dev libblas-dev liblapack-dev cmake pkg-config libclang-dev gfortran)
+PKGS=(coinor-libipopt-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran)
 
 missing=()
 for p in "${PKGS[@]}"; do

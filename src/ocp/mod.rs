@@ -117,6 +117,25 @@ pub fn warm_start_options(base: &SolverOptions) -> SolverOptions {
     SolverOptions { warm_start: true, mu_init: Some(1e-4), bound_push: 1e-6, bound_frac: 1e-6, ..base.clone() }
 }
 
+/// Options of the exact-Hessian polish of a converged solution (MODEL.md 8.10:
+/// "converge tightly before computing costs"): warm start, monotone μ with
+/// μ_init = bound_push = bound_frac = 1e-9, tol 1e-10. It takes 6–8 iterations
+/// and does not move J measurably, but removes the 0.3–0.8 % scatter of
+/// solutions stopped at tol 5e-4 (MODEL.md 8.9).
+pub fn polish_options(base: &SolverOptions) -> SolverOptions {
+    SolverOptions {
+        hessian: solver::HessianMode::Exact,
+        tol: 1e-10,
+        mu_strategy: "monotone".into(),
+        mu_init: Some(1e-9),
+        bound_push: 1e-9,
+        bound_frac: 1e-9,
+        warm_start: true,
+        max_iter: 200,
+        ..base.clone()
+    }
+}
+
 /// The W continuation (MODEL.md 8.9 (c)): solve for each W in `weights` in turn,
 /// the first from `guess` with `first`, each further one warm-started from the
 /// previous solution with `warm`. Stops after the first solve that returns an

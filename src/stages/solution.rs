@@ -50,6 +50,11 @@ pub struct SolveRecord {
     pub check_issues: Vec<String>,
     /// Number of attempts (1, or 2 after a retry from the alternative guess).
     pub attempts: usize,
+    /// Iterations and status of the exact-Hessian polish (0 and "" when not polished).
+    #[serde(default)]
+    pub polish_iterations: usize,
+    #[serde(default)]
+    pub polish_status: String,
     /// What the accepted attempt started from (item key or guess description).
     pub started_from: String,
     pub height: f64,

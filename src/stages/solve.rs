@@ -29,9 +29,9 @@ use crate::model::{Model, ModelDefaults, MuscleParams};
 use crate::ocp::collocation::{ProblemSpec, gait_bounds};
 use crate::ocp::guess::{RunningGuessOptions, StandingHooks, StandingOptions, running_guess, solve_standing};
 use crate::ocp::layout::Trajectory;
-use crate::ocp::solver::{Multipliers, SolverOptions};
+use crate::ocp::solver::{HessianMode, Multipliers, SolverOptions};
 use crate::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
-use crate::ocp::{InitialGuess, RunningSolution, check_solution, solve_running, warm_start_options};
+use crate::ocp::{InitialGuess, RunningSolution, check_solution, polish_options, solve_running, warm_start_options};
 use crate::pipeline::stage::{cached_item, item_key};
 use crate::pipeline::workers::{Job, default_workers, run_jobs};
 use crate::pipeline::{Artifact, Builder, RunCtx, Stage, Store, Table};
@@ -41,9 +41,9 @@ use std::collections::BTreeMap;
 
 /// Code version of the solve items (one solved problem): bump when a solution
 /// for the same description would change. Bumping it re-solves everything.
-pub const VERSION: &str = "1";
+pub const VERSION: &str = "2";
 /// Version of the stage artifact (the solves and timings tables).
-pub const STAGE_VERSION: &str = "2";
+pub const STAGE_VERSION: &str = "3";
 
 /// `[solve]`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -71,6 +71,14 @@ pub struct SolveSection {
     /// Duration T of the running guess [s].
     #[serde(default = "default_guess_t")]
     pub guess_duration: f64,
+    /// Hessian of the warm-started continuation steps: "exact" (3× fewer iterations,
+    /// measured) or "limited-memory". The first W of a chain always uses
+    /// limited-memory: from the standing-based guess the exact Hessian does not get going.
+    #[serde(default = "default_hessian")]
+    pub hessian: String,
+    /// Polish every solution with a short exact-Hessian solve at tol 1e-10 (MODEL.md 8.9–8.10).
+    #[serde(default = "yes")]
+    pub polish: bool,
     /// Material of the per-subject generic guess solution.
     #[serde(default = "default_guess_material")]
     pub guess_material: String,
@@ -103,6 +111,12 @@ fn default_max_iter() -> i32 {
 fn default_guess_t() -> f64 {
     0.33
 }
+fn default_hessian() -> String {
+    "exact".into()
+}
+fn yes() -> bool {
+    true
+}
 fn default_guess_material() -> String {
     "soft".into()
 }
@@ -119,6 +133,8 @@ impl Default for SolveSection {
             max_iter: default_max_iter(),
             guess_duration: default_guess_t(),
             guess_material: default_guess_material(),
+            hessian: default_hessian(),
+            polish: true,
             workers: 0,
         }
     }
@@ -130,10 +146,20 @@ impl SolveSection {
         SolverOptions { tol: self.tol, max_iter: self.max_iter, ..SolverOptions::default() }
     }
     /// What of this section enters item keys (everything but `workers`).
+    /// Options of the warm-started continuation steps.
+    pub fn warm_solver(&self) -> Result<SolverOptions> {
+        let hessian = match self.hessian.as_str() {
+            "exact" => HessianMode::Exact,
+            "limited-memory" => HessianMode::LimitedMemory,
+            o => bail!("[solve] hessian = `{o}` (expected \"exact\" or \"limited-memory\")"),
+        };
+        Ok(warm_start_options(&SolverOptions { hessian, ..self.solver() }))
+    }
     fn key_part(&self) -> serde_json::Value {
         serde_json::json!({
             "speed": self.speed, "w_reg": self.w_reg, "tol": self.tol, "max_iter": self.max_iter,
             "guess_duration": self.guess_duration, "guess_material": self.guess_material,
+            "hessian": self.hessian, "polish": self.polish,
         })
     }
 }
@@ -413,6 +439,8 @@ fn record_for(
         peak_grf_y_bw: chk.peak_grf_y,
         check_issues: chk.issues.clone(),
         attempts,
+        polish_iterations: 0,
+        polish_status: String::new(),
         started_from: started_from.to_string(),
         height: runner.height_m,
         body_mass: runner.mass_kg,
@@ -477,6 +505,43 @@ pub fn ensure_guess(store: &Store, inp: &SolveInputs, subject: i64) -> Result<Ar
     Ok(a)
 }
 
+/// Exact-Hessian polish of an accepted solution (MODEL.md 8.10). The polished
+/// solution replaces the original only if it passes the same checks; the record
+/// keeps the main solve's status and iterations and notes the polish.
+fn polish(
+    model: &Model,
+    tracking: &TrackingData,
+    spec: &ProblemSpec,
+    base: &SolverOptions,
+    sol: RunningSolution,
+    rec: &mut SolveRecord,
+) -> Result<RunningSolution> {
+    let p = solve_running(model, tracking, spec, &polish_options(base), &sol.as_guess())?;
+    let chk = check_solution(&p, &gait_bounds());
+    rec.polish_iterations = p.report.iterations;
+    rec.polish_status = p.report.status_str().to_string();
+    if chk.passed() {
+        let t = &p.terms;
+        rec.objective = t.total();
+        rec.effort_term = t.weighted_effort();
+        rec.effort = t.effort;
+        rec.tracking_term = t.tracking;
+        rec.reg_term = t.weighted_reg();
+        rec.constraint_violation = p.report.constraint_violation;
+        rec.periodicity_residual = p.periodicity_residual;
+        rec.duration = p.trajectory.duration;
+        rec.duty_factor = chk.duty_factor;
+        rec.flight_nodes = chk.flight_nodes;
+        rec.peak_grf_y_bw = chk.peak_grf_y;
+        rec.wall_s += p.report.wall_time;
+        rec.cpu_s += p.report.cpu_time;
+        Ok(p)
+    } else {
+        rec.check_issues.push(format!("polish rejected: {} {:?}", p.report.status_str(), chk.issues));
+        Ok(sol)
+    }
+}
+
 /// Solve (or reuse) every item of one chain, in W order. Returns the item artifacts.
 pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str) -> Result<Vec<Artifact>> {
     let r = inp.runner(runner)?.clone();
@@ -486,6 +551,7 @@ pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str)
     let tracking = &inp.tracking[&r.subject].0;
     let contact = inp.contact[material];
     let base = inp.cfg.solver();
+    let warm = inp.cfg.warm_solver()?;
     let mut out: Vec<Artifact> = Vec::new();
     // Start of the next solve: (guess, is_warm, description)
     let mut start: (InitialGuess, bool, String) = {
@@ -498,25 +564,21 @@ pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str)
         let spec =
             ProblemSpec { n_intervals: inp.n_intervals, speed: inp.cfg.speed, effort_weight: w, w_reg: inp.cfg.w_reg };
         let (a, _) = cached_item(store, "solve", VERSION, id, desc, inp.input_keys.clone(), |b| {
-            let opts = if start.1 { warm_start_options(&base) } else { base.clone() };
+            let opts = if start.1 { warm.clone() } else { base.clone() };
             let first = solve_running(&model, tracking, &spec, &opts, &start.0)?;
             let rec1 = record_for(&first, &r, material, w, contact, 1, &start.2);
-            let (sol, rec) = if rec1.success {
+            let (sol, mut rec) = if rec1.success {
                 (first, rec1)
             } else {
-                // One retry from an alternative start (MODEL.md 8.9): a cold solve from the
-                // same primal point without multipliers; for the first W, from the generic guess.
+                // One retry from an alternative start (MODEL.md 8.9): a cold limited-memory
+                // solve from the same primal point, without multipliers.
                 let alt = InitialGuess::cold(start.0.trajectory.clone());
                 let second = solve_running(&model, tracking, &spec, &base, &alt)?;
-                let mut rec2 =
-                    record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
+                let mut rec2 = record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
                 rec2.check_issues.insert(0, format!("first attempt: {} {:?}", rec1.status, rec1.check_issues));
-                if rec2.success || !rec1.success && rec2.objective < rec1.objective {
-                    (second, rec2)
-                } else {
-                    (first, rec1)
-                }
+                if rec2.success || !rec1.success && rec2.objective < rec1.objective { (second, rec2) } else { (first, rec1) }
             };
+            let sol = if inp.cfg.polish && rec.success { polish(&model, tracking, &spec, &base, sol, &mut rec)? } else { sol };
             if !rec.success {
                 eprintln!("warning: {id}: {} {:?} (recorded)", rec.status, rec.check_issues);
             }
@@ -713,6 +775,7 @@ impl Stage for Solve {
             .with("duty_factor", f(&|r| r.duty_factor))
             .with("peak_grf_y_bw", f(&|r| r.peak_grf_y_bw))
             .with("attempts", recs.iter().map(|x| x.0.attempts as i64).collect::<Vec<_>>())
+            .with("polish_iterations", recs.iter().map(|x| x.0.polish_iterations as i64).collect::<Vec<_>>())
             .with("issues", recs.iter().map(|x| x.0.check_issues.join("; ")).collect::<Vec<_>>())
             .with("item", recs.iter().map(|x| x.1.clone()).collect::<Vec<_>>())
             .with("item_key", recs.iter().map(|x| x.2.clone()).collect::<Vec<_>>());
