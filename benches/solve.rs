@@ -13,7 +13,8 @@ use midsole::ingest::tracking::prepare;
 use midsole::model::{Model, ModelDefaults, NU, NX};
 use midsole::ocp::collocation::ProblemSpec;
 use midsole::ocp::guess::{RunningGuessOptions, StandingHooks, StandingOptions, running_guess, solve_standing};
-use midsole::ocp::{InitialGuess, solve_running, warm_start_options};
+use midsole::ocp::solver::{HessianMode, SolverOptions};
+use midsole::ocp::{InitialGuess, solve_running};
 use midsole::stages::solve::{SolveSection, tracking_data};
 
 fn bench(c: &mut Criterion) {
@@ -25,7 +26,10 @@ fn bench(c: &mut Criterion) {
     let trk = tracking_data(table.rows.iter().map(|r| (r.variable.as_str(), r.node, r.mean, r.var))).unwrap();
     let m = Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, "soft").expect("model"));
     let cfg = SolveSection::default();
+    // The stage's settings: L-BFGS from the standing-based guess, exact Hessian after.
     let opts = cfg.solver();
+    let warm = cfg.warm_solver().expect("solver settings");
+    let cold = SolverOptions { hessian: HessianMode::Exact, ..cfg.solver() };
     let low = |x: &[f64]| m.outputs(x, &[0.0; NX], &[0.0; NU]).y_c.iter().copied().fold(f64::INFINITY, f64::min);
     let flat = |x: &[f64], u: &[f64]| {
         let o = m.outputs(x, &[0.0; NX], u);
@@ -43,7 +47,7 @@ fn bench(c: &mut Criterion) {
         w1.report.wall_time,
         w1.terms.total()
     );
-    let w10 = solve_running(&m, &trk, &spec(10.0), &warm_start_options(&opts), &w1.as_guess()).expect("W = 10");
+    let w10 = solve_running(&m, &trk, &spec(10.0), &warm, &w1.as_guess()).expect("W = 10");
     eprintln!(
         "setup: W=10 warm {} iters {:.1}s J {:.5}",
         w10.report.iterations,
@@ -55,7 +59,7 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10).warm_up_time(Duration::from_millis(1)).measurement_time(Duration::from_secs(60));
     g.bench_function("warm from W=10", |b| {
         b.iter(|| {
-            let s = solve_running(&m, &trk, &spec(100.0), &warm_start_options(&opts), &w10.as_guess()).unwrap();
+            let s = solve_running(&m, &trk, &spec(100.0), &warm, &w10.as_guess()).unwrap();
             eprintln!(
                 "  warm: {} {} iters {:.2}s J {:.5}",
                 s.report.status_str(),
@@ -68,7 +72,7 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("cold from W=1 solution", |b| {
         b.iter(|| {
-            let s = solve_running(&m, &trk, &spec(100.0), &opts, &InitialGuess::cold(w1.trajectory.clone())).unwrap();
+            let s = solve_running(&m, &trk, &spec(100.0), &cold, &InitialGuess::cold(w1.trajectory.clone())).unwrap();
             eprintln!(
                 "  cold: {} {} iters {:.2}s J {:.5}",
                 s.report.status_str(),

@@ -41,7 +41,7 @@ use std::collections::BTreeMap;
 
 /// Code version of the solve items (one solved problem): bump when a solution
 /// for the same description would change. Bumping it re-solves everything.
-pub const VERSION: &str = "2";
+pub const VERSION: &str = "3";
 /// Version of the stage artifact (the solves and timings tables).
 pub const STAGE_VERSION: &str = "3";
 
@@ -554,11 +554,11 @@ pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str)
     let warm = inp.cfg.warm_solver()?;
     let mut out: Vec<Artifact> = Vec::new();
     // Start of the next solve: (guess, is_warm, description)
-    let mut start: (InitialGuess, bool, String) = {
-        let mut g = read_guess(&guess_art)?;
-        g.multipliers = None; // a new problem (other runner/material): primal start only
-        (g, false, format!("generic guess {}", guess_art.manifest.key))
-    };
+    // The generic solution's primal and dual values are a warm start for every runner
+    // and material of the subject (same problem structure); SOFT and CONTROL of a runner
+    // start from exactly the same point. A failed warm start is retried cold.
+    let mut start: (InitialGuess, bool, String) =
+        (read_guess(&guess_art)?, true, format!("generic guess {}", guess_art.manifest.key));
     for (k, (id, desc, key)) in items.iter().enumerate() {
         let w = inp.cfg.weights[k];
         let spec =
