@@ -3,7 +3,7 @@
 
 use midsole::contact::fit::{FitOptions, Repetition, fit_contact, least_squares_eq1};
 use midsole::contact::generator::{Machine, VirtualMaterial, simulate};
-use midsole::contact::plot::{FitCurve, plot_fit_svg};
+use midsole::contact::plot::{FitCurve, plot_fit_png, plot_fit_svg, render_fit_png};
 use midsole::contact::{Eq1Params, LoadSetup, Material, Region};
 use midsole::ingest::instron::read_dataset;
 use rand::SeedableRng;
@@ -184,4 +184,78 @@ fn shipped_files_fit_like_table2() {
     plot_fit_svg(&path, "RF-1: measured vs fitted (P Eq. 1)", &curves, (800, 560)).unwrap();
     let svg = std::fs::read_to_string(&path).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("SOFT-RF-1 fitted") && svg.contains("<polyline"));
+    let png = render_fit_png("RF-1: measured vs fitted (P Eq. 1)", &curves, (800, 560)).unwrap();
+    if let Some(p) = std::env::var_os("MIDSOLE_FIG5_OUT") {
+        std::fs::write(std::path::PathBuf::from(p).with_extension("png"), &png).unwrap();
+    }
+    let (w, h, rgb) = decode_png(&png);
+    assert_eq!((w, h), (800, 560));
+    assert!(rgb.chunks(3).filter(|px| px.iter().any(|&c| c < 250)).count() > 4000);
+}
+
+/// Decodes a PNG into (width, height, RGB bytes).
+fn decode_png(bytes: &[u8]) -> (u32, u32, Vec<u8>) {
+    let dec = png::Decoder::new(std::io::Cursor::new(bytes));
+    let mut reader = dec.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!(info.color_type, png::ColorType::Rgb);
+    assert_eq!(info.bit_depth, png::BitDepth::Eight);
+    buf.truncate(info.buffer_size());
+    (info.width, info.height, buf)
+}
+
+/// Fig. 5 as PNG: decodes, has the requested size, is not blank, and its text
+/// is drawn with the bundled font (a render with a title differs from one
+/// without, in the caption band only).
+#[test]
+fn fig5_png_decodes_with_text() {
+    let p = Eq1Params::PAPER_SOFT_RF;
+    let (d, v) = loop_path(300, 16.0, 0.035, 0.095);
+    let fitted: Vec<f64> = d.iter().zip(&v).map(|(&x, &y)| p.force(x, y)).collect();
+    let measured: Vec<f64> = fitted.iter().enumerate().map(|(i, f)| f + 20.0 * ((i as f64) * 0.7).sin()).collect();
+    let curves = vec![FitCurve { label: "SOFT-RF-1".into(), d_mm: d, f_measured_n: measured, f_fitted_n: fitted }];
+    let size = (720, 480);
+    let with_title = render_fit_png("RF-1: measured vs fitted (P Eq. 1)", &curves, size).unwrap();
+    assert_eq!(&with_title[..8], b"\x89PNG\r\n\x1a\n");
+    let (w, h, rgb) = decode_png(&with_title);
+    assert_eq!((w, h), size);
+    let n_px = (w * h) as usize;
+    let non_white = rgb.chunks(3).filter(|px| px.iter().any(|&c| c < 250)).count();
+    let frac = non_white as f64 / n_px as f64;
+    assert!(frac > 0.01 && frac < 0.5, "non-white fraction {frac}");
+    let mean = rgb.iter().map(|&c| f64::from(c)).sum::<f64>() / rgb.len() as f64;
+    let var = rgb.iter().map(|&c| (f64::from(c) - mean).powi(2)).sum::<f64>() / rgb.len() as f64;
+    assert!(var > 100.0, "pixel variance {var}");
+    // colour: the curve colour (0, 90, 170) appears
+    assert!(rgb.chunks(3).any(|px| px[2] > 150 && px[0] < 40), "no blue pixels");
+    // text: the caption is drawn below the 12-px margin as glyphs, i.e. many
+    // consecutive rows with dark pixels (rows 16–26 at 20 px); without a caption
+    // that band holds only the plot frame (one row) and a tick label
+    let (_, _, untitled) = decode_png(&render_fit_png("", &curves, size).unwrap());
+    let text_rows = |img: &[u8]| {
+        (12..28usize)
+            .filter(|&y| {
+                let row = &img[3 * w as usize * y..3 * w as usize * (y + 1)];
+                row.chunks(3).filter(|px| px.iter().all(|&c| c < 160)).count() > 20
+            })
+            .count()
+    };
+    assert!(text_rows(&rgb) >= 8, "caption rows {}", text_rows(&rgb));
+    assert!(text_rows(&untitled) <= 2, "untitled rows {}", text_rows(&untitled));
+    let differ = rgb.chunks(3).zip(untitled.chunks(3)).filter(|(a, b)| a != b).count();
+    assert!(differ > 1000, "{differ} pixels differ");
+    // the axis labels are drawn in both renders: dark pixels left of the plot area
+    let left_dark = |img: &[u8]| {
+        (0..h as usize)
+            .flat_map(|y| (0..30usize).map(move |x| 3 * (y * w as usize + x)))
+            .filter(|&i| img[i..i + 3].iter().all(|&c| c < 128))
+            .count()
+    };
+    assert!(left_dark(&untitled) > 50, "y label pixels {}", left_dark(&untitled));
+    // the file variant writes the same bytes
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("fig5.png");
+    plot_fit_png(&path, "RF-1: measured vs fitted (P Eq. 1)", &curves, size).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), with_title);
 }

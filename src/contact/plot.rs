@@ -1,9 +1,10 @@
-//! P Fig. 5-like figure: measured vs fitted force–deformation loops (SVG).
+//! P Fig. 5-like figure: measured vs fitted force–deformation loops, as SVG and
+//! as PNG.
 //!
-//! SVG only: the crate's plotters has just the SVG backend, whose text is
-//! written as SVG `<text>` and needs no font files at run time. A PNG would need
-//! a rasteriser with a bundled font (e.g. resvg plus a font crate); that adds a
-//! large dependency tree and was not done here.
+//! Both are drawn by the same code on plotters' SVG and bitmap backends. Text is
+//! laid out (SVG) and rasterised (PNG) with the font compiled into the binary
+//! ([`crate::report::fonts`], through plotters' `ab_glyph` renderer), so no font
+//! files are needed at run time; the PNG is encoded with the `png` crate.
 
 use crate::contact::fit::AveragedSetup;
 use crate::contact::law::Eq1Params;
@@ -42,13 +43,63 @@ pub enum PlotError {
     Empty,
 }
 
-/// Draws measured (markers) and fitted (lines) force over deformation for each
-/// curve into an SVG file of `size` pixels (P Fig. 5 shows RF-1 of both materials).
-pub fn plot_fit_svg(path: &Path, title: &str, curves: &[FitCurve], size: (u32, u32)) -> Result<(), PlotError> {
+fn check_nonempty(curves: &[FitCurve]) -> Result<(), PlotError> {
     if curves.is_empty() || curves.iter().all(|c| c.d_mm.is_empty()) {
         return Err(PlotError::Empty);
     }
+    Ok(())
+}
+
+/// Draws measured (markers) and fitted (lines) force over deformation for each
+/// curve into an SVG file of `size` pixels (P Fig. 5 shows RF-1 of both materials).
+pub fn plot_fit_svg(path: &Path, title: &str, curves: &[FitCurve], size: (u32, u32)) -> Result<(), PlotError> {
+    check_nonempty(curves)?;
+    crate::report::fonts::ensure();
     let err = |e: &dyn std::fmt::Display| PlotError::Draw { path: path.display().to_string(), msg: e.to_string() };
+    let root = SVGBackend::new(path, size).into_drawing_area();
+    draw_fit(&root, title, curves).map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+/// The figure of [`plot_fit_svg`] rasterised to an RGB PNG of `size` pixels,
+/// returned as the encoded file's bytes. An empty `title` draws no caption.
+pub fn render_fit_png(title: &str, curves: &[FitCurve], size: (u32, u32)) -> Result<Vec<u8>, PlotError> {
+    check_nonempty(curves)?;
+    crate::report::fonts::ensure();
+    let err = |e: &dyn std::fmt::Display| PlotError::Draw { path: "<png>".into(), msg: e.to_string() };
+    let (w, h) = size;
+    let mut rgb = vec![0u8; 3 * w as usize * h as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        draw_fit(&root, title, curves).map_err(|e| err(&e))?;
+        root.present().map_err(|e| err(&e))?;
+    }
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header().map_err(|e| err(&e))?;
+        writer.write_image_data(&rgb).map_err(|e| err(&e))?;
+        writer.finish().map_err(|e| err(&e))?;
+    }
+    Ok(out)
+}
+
+/// [`render_fit_png`] written to the file `path`.
+pub fn plot_fit_png(path: &Path, title: &str, curves: &[FitCurve], size: (u32, u32)) -> Result<(), PlotError> {
+    let bytes = render_fit_png(title, curves, size)?;
+    std::fs::write(path, bytes).map_err(|e| PlotError::Draw { path: path.display().to_string(), msg: e.to_string() })
+}
+
+/// Draws the figure on any plotters backend (errors as text).
+fn draw_fit<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    curves: &[FitCurve],
+) -> Result<(), String> {
+    let err = |e: &dyn std::fmt::Display| e.to_string();
     let all_d = curves.iter().flat_map(|c| c.d_mm.iter());
     let d_max = all_d.copied().fold(1.0_f64, f64::max) * 1.05;
     let f_max =
@@ -60,10 +111,12 @@ pub fn plot_fit_svg(path: &Path, title: &str, curves: &[FitCurve], size: (u32, u
         .fold(0.0_f64, f64::min)
         .min(0.0)
         * 1.05;
-    let root = SVGBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
+    let mut builder = ChartBuilder::on(root);
+    if !title.is_empty() {
+        builder.caption(title, ("sans-serif", 20));
+    }
+    let mut chart = builder
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
@@ -95,6 +148,5 @@ pub fn plot_fit_svg(path: &Path, title: &str, curves: &[FitCurve], size: (u32, u
         .position(SeriesLabelPosition::UpperLeft)
         .draw()
         .map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))?;
     Ok(())
 }

@@ -1,5 +1,6 @@
 //! Figure primitives for the report, rendered to SVG strings with plotters'
-//! SVG backend (text becomes SVG `<text>`, so no font files are needed).
+//! SVG backend (text becomes SVG `<text>`; its layout uses the bundled font of
+//! [`crate::report::fonts`], so no font files are needed).
 
 use anyhow::{Result, anyhow};
 use plotters::prelude::*;
@@ -60,6 +61,7 @@ pub fn line_band_svg(
     series: &[BandSeries],
     size: (u32, u32),
 ) -> Result<String> {
+    crate::report::fonts::ensure();
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
@@ -74,6 +76,7 @@ pub fn line_band_svg(
 pub fn panel_grid_svg(panels: &[Panel], cols: usize, panel_size: (u32, u32)) -> Result<String> {
     let cols = cols.max(1);
     let rows = panels.len().div_ceil(cols).max(1);
+    crate::report::fonts::ensure();
     let mut svg = String::new();
     {
         let size = (panel_size.0 * cols as u32, panel_size.1 * rows as u32);
@@ -157,6 +160,7 @@ pub fn quartiles(v: &[f64]) -> Option<[f64; 5]> {
 /// Box plot of several groups (whiskers at min/max, points overlaid), with a
 /// horizontal reference line at zero; returns the SVG document.
 pub fn box_plot_svg(title: &str, y_label: &str, groups: &[(String, Vec<f64>)], size: (u32, u32)) -> Result<String> {
+    crate::report::fonts::ensure();
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();

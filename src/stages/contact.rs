@@ -3,7 +3,7 @@
 
 use crate::contact::Eq1Params;
 use crate::contact::fit::{FitOptions, Repetition, fit_contact};
-use crate::contact::plot::{FitCurve, plot_fit_svg};
+use crate::contact::plot::{FitCurve, plot_fit_svg, render_fit_png};
 use crate::contact::protocol::{Material, Region};
 use crate::ingest::instron::{parse_manifest, read_dataset};
 use crate::pipeline::{Artifact, RawInput, RunCtx, Stage, Study, Table};
@@ -130,7 +130,7 @@ impl Stage for FitContact {
         "fit_contact"
     }
     fn version(&self) -> &'static str {
-        "1"
+        "2"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["ingest_instron"]
@@ -251,10 +251,12 @@ impl Stage for FitContact {
             .filter_map(|a| report.params(a.material, a.region).map(|p| FitCurve::from_averaged(a, &p)))
             .collect();
         let tmp = ctx.out.tmp_dir().join("fig5.svg.part");
-        plot_fit_svg(&tmp, "RF-1: measured vs Eq. 1 fit", &curves, (720, 480))?;
+        let title = "RF-1: measured vs Eq. 1 fit";
+        plot_fit_svg(&tmp, title, &curves, (720, 480))?;
         let svg = std::fs::read(&tmp).context("reading the rendered Fig. 5")?;
         std::fs::remove_file(&tmp)?;
         ctx.out.write_bytes("fig5.svg", &svg, None)?;
+        ctx.out.write_bytes("fig5.png", &render_fit_png(title, &curves, (720, 480))?, None)?;
         ctx.note("table2", report.table2_markdown());
         Ok(())
     }
