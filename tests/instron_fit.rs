@@ -133,7 +133,8 @@ fn data_dir() -> std::path::PathBuf {
 }
 
 /// The shipped synthetic files, read in both formats and fitted, give a Table
-/// 2-like result near P Tab. 2 with R² ≥ 0.98 and SOFT losing less energy.
+/// 2-like result near P Tab. 2 with R² ≥ 0.985 and SOFT losing less energy, by
+/// about as much as P measured.
 #[test]
 fn shipped_files_fit_like_table2() {
     let t0 = std::time::Instant::now();
@@ -171,6 +172,12 @@ fn shipped_files_fit_like_table2() {
     assert!(e(Material::Soft).fitted_mean_j < e(Material::Control).fitted_mean_j);
     let pc = rep.soft_vs_control.as_ref().unwrap();
     assert!(pc.n == 10 && pc.measured_mean_pct < -5.0);
+    // calibrated to the measured energy losses of MODEL.md 11 (P: 6.2 ± 2.4 J
+    // SOFT, 7.5 ± 3.2 J CONTROL, −14.9 ± 8.1 %); shipped: 6.10, 7.38 J, −14.5 ± 8.2 %
+    assert!(rep.fits.iter().all(|f| f.fit.r2_pearson >= 0.985));
+    assert!((e(Material::Soft).measured_mean_j / 6.2 - 1.0).abs() < 0.05, "{:?}", rep.energy);
+    assert!((e(Material::Control).measured_mean_j / 7.5 - 1.0).abs() < 0.05, "{:?}", rep.energy);
+    assert!((pc.measured_mean_pct + 14.9).abs() < 3.0 && pc.measured_sd_pct > 4.0, "{pc:?}");
     // Fig. 5: RF-1 of both materials
     let curves: Vec<FitCurve> = avg
         .iter()

@@ -5,12 +5,16 @@
 //!
 //! Virtual specimen (deformation x in mm, rate ẋ in mm/s, force in N):
 //!
-//! F = κ·E(x)·(1 + μ·tanh(ẋ/v_h)) + c·x·ẋ + s,   ṡ = k_m·x·ẋ − s/τ
+//! F = κ·E(x)·(1 + μ(x)·tanh(ẋ/v_h)) + c·x·ẋ + s,   ṡ = k_m·x·ẋ − s/τ,
+//! μ(x) = μ + μ_low·e^{−x/x_low}
 //!
 //! * E(x) = k1 x + k2 x² + k3 x³ + k5 x⁵ — nonlinear foam elasticity with a
 //!   densification (stiffening) term k5 x⁵ that Eq. 1 cannot represent;
-//! * μ·tanh(ẋ/v_h) — rate-independent (quasi-static) foam hysteresis: the
-//!   loading branch lies above the unloading branch at any speed;
+//! * μ(x)·tanh(ẋ/v_h) — rate-independent (quasi-static) foam hysteresis: the
+//!   loading branch lies above the unloading branch at any speed, by a fraction
+//!   μ of the elastic force plus an extra μ_low at small deformation (the
+//!   cell-wall buckling zone), fading over x_low; μ(x) < 1, so the specimen
+//!   returns to zero at zero force;
 //! * c·x·ẋ — Kelvin–Voigt damping of the Eq. 1 form;
 //! * s — one Prony (Maxwell) branch whose stiffness grows with deformation
 //!   (k_m·x) and which relaxes with time constant τ: dashpot-like (k_m τ x ẋ) for
@@ -58,6 +62,10 @@ pub struct VirtualMaterial {
     /// Prony branch stiffness per mm of deformation k_m [N/mm²] and relaxation time τ [s].
     pub k_m: f64,
     pub tau: f64,
+    /// Extra rate-independent hysteresis at small deformation: μ(x) = μ + μ_low·e^{−x/x_low}
+    /// ([–], [mm]; μ_low = 0 switches it off).
+    pub mu_low: f64,
+    pub x_low: f64,
 }
 
 impl VirtualMaterial {
@@ -70,10 +78,20 @@ impl VirtualMaterial {
         (kappa * e, kappa * de)
     }
 
+    /// Rate-independent hysteresis amplitude μ(x) and its derivative [1/mm].
+    #[inline]
+    fn mu_of(&self, x: f64) -> (f64, f64) {
+        if self.mu_low == 0.0 {
+            return (self.mu, 0.0);
+        }
+        let e = (-x / self.x_low).exp();
+        (self.mu + self.mu_low * e, -self.mu_low / self.x_low * e)
+    }
+
     /// Material state after one implicit Euler step of length `h` [s] from
     /// (x_n, s_n) under the applied force `f` [N] at the new time. Returns (x, s).
     ///
-    /// Solves g(x) = κE(x)(1 + μ tanh r) + c x (x − x_n)/h + (s_n + k_m x (x − x_n))/(1 + h/τ) − f = 0,
+    /// Solves g(x) = κE(x)(1 + μ(x) tanh r) + c x (x − x_n)/h + (s_n + k_m x (x − x_n))/(1 + h/τ) − f = 0,
     /// r = (x − x_n)/(h v_h), by Newton's method safeguarded with bisection on a
     /// bracket; x ≥ 0 (the stamp cannot pull the midsole).
     #[allow(clippy::too_many_arguments)]
@@ -85,9 +103,11 @@ impl VirtualMaterial {
             let (e, de) = self.elastic(kappa, x);
             let r = (x - xn) / (h * self.v_h);
             let th = r.tanh();
-            let val = e * (1.0 + self.mu * th) + (c_h + km) * x * (x - xn) + sn * relax - f;
-            let der = de * (1.0 + self.mu * th)
-                + e * self.mu * (1.0 - th * th) / (h * self.v_h)
+            let (mu, dmu) = self.mu_of(x);
+            let val = e * (1.0 + mu * th) + (c_h + km) * x * (x - xn) + sn * relax - f;
+            let der = de * (1.0 + mu * th)
+                + e * dmu * th
+                + e * mu * (1.0 - th * th) / (h * self.v_h)
                 + (c_h + km) * (2.0 * x - xn);
             (val, der)
         };
@@ -231,18 +251,20 @@ impl VirtualMaterial {
             c: p.beta,
             k_m: 0.0,
             tau: 1.0,
+            mu_low: 0.0,
+            x_low: 1.0,
         }
     }
 
     /// The calibrated virtual materials (module docs, "Calibration").
     pub fn calibrated(material: Material, region: Region) -> Self {
-        let [k1, k2, k3, k5, mu, c, k_m] = match (material, region) {
+        let [k1, k2, k3, k5, mu, c, k_m, mu_low, x_low] = match (material, region) {
             (Material::Soft, Region::Rf) => CAL_SOFT_RF,
             (Material::Soft, Region::Ff) => CAL_SOFT_FF,
             (Material::Control, Region::Rf) => CAL_CONTROL_RF,
             (Material::Control, Region::Ff) => CAL_CONTROL_FF,
         };
-        VirtualMaterial { k1, k2, k3, k5, mu, v_h: V_H, c, k_m, tau: TAU }
+        VirtualMaterial { k1, k2, k3, k5, mu, v_h: V_H, c, k_m, tau: TAU, mu_low, x_low }
     }
 }
 
@@ -250,23 +272,45 @@ impl VirtualMaterial {
 pub const V_H: f64 = 5.0;
 /// Relaxation time of the Prony branch [s].
 pub const TAU: f64 = 0.015;
-/// Calibrated [k1, k2, k3, k5, μ, c, k_m] per material and region.
+/// Calibrated [k1, k2, k3, k5, μ, c, k_m, μ_low, x_low] per material and region.
 ///
-/// How they were chosen: start from P Tab. 2 for (k1, k2, k3); k5 so that the
-/// densification adds ≈ 1 % of the force at the elastic deformation of 2000 N
-/// (≈ 3 % at 200 % load); μ = 0.06 (foam quasi-static hysteresis of a few % of
-/// the force); the Eq. 1 damping β split 60/40 between the Kelvin–Voigt term c
-/// and the Prony branch (k_m τ), τ = 15 ms (between the rearfoot and forefoot
-/// load times, so the branch is neither a pure spring nor a pure dashpot). Then
-/// four rounds of `tests/instron_calibration.rs` (seed 20190): elastic
-/// coefficients moved by (Tab. 2 − fitted), c and k_m scaled by β_Tab.2/β_fit.
-/// Measured outcome: fitted parameters within ≈ 1–3 % of P Tab. 2 (α2 of the
-/// forefoot within 0.05 N/mm²), R² ≈ 0.996, full-test energy loss 5.3 J SOFT vs
-/// 6.7 J CONTROL per step (≈ 20 % lower; P: 6.2 vs 7.5 J, 15 % lower).
-pub const CAL_SOFT_RF: [f64; 7] = [27.8908, 3.3669, 0.08615, 4.2e-5, 0.06, 0.01223, 0.5437];
-pub const CAL_SOFT_FF: [f64; 7] = [113.1854, -6.0995, 1.52565, 6.0e-4, 0.06, 0.05018, 2.2301];
-pub const CAL_CONTROL_RF: [f64; 7] = [48.6727, 3.8595, 0.17759, 1.2e-4, 0.06, 0.03629, 1.6158];
-pub const CAL_CONTROL_FF: [f64; 7] = [120.0102, -4.3618, 1.94142, 9.0e-4, 0.06, 0.12727, 5.6541];
+/// How they were chosen (two rounds, both by measurement with
+/// `tests/instron_calibration.rs`, seed 20190):
+///
+/// 1. Parameters: start from P Tab. 2 for (k1, k2, k3); k5 so that the
+///    densification adds ≈ 1 % of the force at the elastic deformation of 2000 N
+///    (≈ 3 % at 200 % load); the Eq. 1 damping β split 60/40 between the
+///    Kelvin–Voigt term c and the Prony branch (k_m τ), τ = 15 ms (between the
+///    rearfoot and forefoot load times, so the branch is neither a pure spring
+///    nor a pure dashpot). Loop: elastic coefficients moved by (Tab. 2 − fitted),
+///    c and k_m scaled by (β_Tab.2/β_fit)^1.3. With μ = 0.06 and no μ_low this
+///    gave parameters within 1–3 % and R² ≈ 0.996, but measured energy losses of
+///    only 5.29 J SOFT vs 6.73 J CONTROL per step (−20.7 %; P: 6.2 ± 2.4 vs
+///    7.5 ± 3.2 J, −14.9 ± 8.1 %).
+/// 2. Energy loss. Measured findings: hysteresis ∝ E(x)·sign(ẋ) (the μ term) is
+///    projected by the fit onto βδδ̇ *more* than fully (it is largest where δ is
+///    large, as is δδ̇), so with β pinned at Tab. 2 it lowers the measured loss
+///    (μ = 0 gives 5.71/7.05 J, R² ≈ 0.9998); a series creep element (tried,
+///    removed) behaves the same way. Hysteresis concentrated at small
+///    deformation, μ_low·e^{−x/x_low}, is barely seen by βδδ̇ (which vanishes at
+///    δ → 0) and adds loss that Eq. 1 does not capture; it also adds relatively
+///    more to the light setups, which spreads the per-setup SOFT/CONTROL ratios
+///    (P's SD of 8.1 %). SOFT needs the wider zone (x_low 5.5 vs 4 mm rearfoot,
+///    2 vs 1.5 mm forefoot) since it is the softer foam with the smaller force at
+///    a given deformation; the forefoot zones are narrow because the slow
+///    forefoot loops project friction strongly onto β. μ lowered to 0.04. Hand
+///    search over (μ_low, x_low) per material and region with six loop
+///    iterations each (recorded in the calibration test's docs), then the loop
+///    above for the remaining coefficients.
+///
+/// Measured outcome (`tests/instron_fit.rs`): fitted parameters within 4.5 % of
+/// P Tab. 2 (SOFT-RF β +4.3 %: its friction alone projects ≈ Tab. 2's β, so the
+/// viscous terms went almost to zero), R² 0.994–0.998; energy loss 6.10 ± 2.02 J
+/// SOFT vs 7.38 ± 3.09 J CONTROL per step, paired change −14.5 ± 8.2 %.
+pub const CAL_SOFT_RF: [f64; 9] = [32.1749, 2.8207, 0.10429, 4.2e-5, 0.04, 0.00371, 0.1647, 0.8, 5.5];
+pub const CAL_SOFT_FF: [f64; 9] = [115.3924, -6.6237, 1.56541, 6.0e-4, 0.04, 0.04587, 2.0384, 0.7, 2.0];
+pub const CAL_CONTROL_RF: [f64; 9] = [54.1676, 3.0476, 0.21033, 1.2e-4, 0.04, 0.02519, 1.1216, 0.8, 4.0];
+pub const CAL_CONTROL_FF: [f64; 9] = [122.3400, -4.9558, 1.99021, 9.0e-4, 0.04, 0.13508, 6.0009, 0.6, 1.5];
 
 /// Output sample interval per region [s]: 2 kHz for the fast rearfoot pulses,
 /// 1 kHz for the forefoot (≥ 35 samples over the shortest rise either way).
@@ -536,12 +580,12 @@ fn readme(seed: u64, s: &Summary) -> String {
         "Contents: {} files ({} Bluehill-style, odd setups; {} WaveMatrix-style, even setups), {} samples;\n2 materials × 2 regions × 10 setups × 20 repetitions; 2 kHz (rearfoot) and 1 kHz (forefoot),\n15–20 ms before the programmed onset and 25 ms after the pulse.\n\n",
         s.n_files, s.n_bluehill, s.n_wavematrix, s.n_samples
     ));
-    t.push_str("How they were made (details and calibration in `src/contact/generator.rs`): the P Tab. 1 haversine\nload (MODEL.md 12.3) drives, through a 150 Hz force servo, a virtual midsole richer than P Eq. 1\n(nonlinear elasticity with densification, rate-independent hysteresis, Kelvin–Voigt damping and a\nrelaxing Prony branch), integrated by implicit Euler; recorded with frame compliance, drift, noise,\n50 Hz hum, trigger jitter, repetition scatter and amplitude-dependent settling.\n\nVirtual-material parameters [k1 N/mm, k2 N/mm², k3 N/mm³, k5 N/mm⁵, μ, c N·s/mm², k_m N/mm²]\n(v_h = 5 mm/s, τ = 15 ms):\n\n");
+    t.push_str("How they were made (details and calibration in `src/contact/generator.rs`): the P Tab. 1 haversine\nload (MODEL.md 12.3) drives, through a 150 Hz force servo, a virtual midsole richer than P Eq. 1\n(nonlinear elasticity with densification, rate-independent hysteresis that is larger at small\ndeformation, Kelvin–Voigt damping and a relaxing Prony branch), integrated by implicit Euler;\nrecorded with frame compliance, drift, noise, 50 Hz hum, trigger jitter, repetition scatter and\namplitude-dependent settling. Calibrated so that the Eq. 1 fit gives P Tab. 2 within 4.5 %\n(R² 0.994–0.998) and the loop energy loss per step is 6.10 J SOFT vs 7.38 J CONTROL\n(−14.5 ± 8.2 % paired; P: 6.2 vs 7.5 J, −14.9 ± 8.1 %).\n\nVirtual-material parameters [k1 N/mm, k2 N/mm², k3 N/mm³, k5 N/mm⁵, μ, c N·s/mm², k_m N/mm², μ_low, x_low mm]\n(v_h = 5 mm/s, τ = 15 ms):\n\n");
     for m in Material::ALL {
         for r in Region::ALL {
             let v = VirtualMaterial::calibrated(m, r);
             t.push_str(&format!(
-                "- {}-{}: [{}, {}, {}, {:e}, {}, {}, {}]\n",
+                "- {}-{}: [{}, {}, {}, {:e}, {}, {}, {}, {}, {}]\n",
                 m.label(),
                 r.label(),
                 v.k1,
@@ -550,7 +594,9 @@ fn readme(seed: u64, s: &Summary) -> String {
                 v.k5,
                 v.mu,
                 v.c,
-                v.k_m
+                v.k_m,
+                v.mu_low,
+                v.x_low
             ));
         }
     }
