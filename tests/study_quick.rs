@@ -122,6 +122,13 @@ fn quick_study_end_to_end() {
         }
     }
 
+    // fit_contact: Fig. 5 as SVG and as a PNG (720 × 480, IHDR width/height)
+    let fit = only_key(&store, "fit_contact");
+    let png = std::fs::read(fit.join("fig5.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 10_000, "{} bytes", png.len());
+    assert_eq!(&png[16..24], &[0, 0, 2, 208, 0, 0, 1, 224]);
+    assert!(std::fs::read_to_string(fit.join("fig5.svg")).unwrap().starts_with("<svg"));
+
     // Report: every figure file present and non-empty; the HTML names the keys.
     let report = only_key(&store, "report");
     let html = std::fs::read_to_string(report.join("report.html")).unwrap();
