@@ -574,11 +574,20 @@ pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str)
                 // solve from the same primal point, without multipliers.
                 let alt = InitialGuess::cold(start.0.trajectory.clone());
                 let second = solve_running(&model, tracking, &spec, &base, &alt)?;
-                let mut rec2 = record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
+                let mut rec2 =
+                    record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
                 rec2.check_issues.insert(0, format!("first attempt: {} {:?}", rec1.status, rec1.check_issues));
-                if rec2.success || !rec1.success && rec2.objective < rec1.objective { (second, rec2) } else { (first, rec1) }
+                if rec2.success || !rec1.success && rec2.objective < rec1.objective {
+                    (second, rec2)
+                } else {
+                    (first, rec1)
+                }
             };
-            let sol = if inp.cfg.polish && rec.success { polish(&model, tracking, &spec, &base, sol, &mut rec)? } else { sol };
+            let sol = if inp.cfg.polish && rec.success {
+                polish(&model, tracking, &spec, &base, sol, &mut rec)?
+            } else {
+                sol
+            };
             if !rec.success {
                 eprintln!("warning: {id}: {} {:?} (recorded)", rec.status, rec.check_issues);
             }
