@@ -134,6 +134,7 @@ fn quick_study_end_to_end() {
     let html = std::fs::read_to_string(report.join("report.html")).unwrap();
     for f in [
         "fig5.svg",
+        "fig5.png",
         "fig7_grf.svg",
         "fig7_angles.svg",
         "fig7_moments.svg",

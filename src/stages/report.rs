@@ -81,7 +81,7 @@ impl Stage for Report {
         "report"
     }
     fn version(&self) -> &'static str {
-        "1"
+        "2"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["fit_contact", "tracking", "solve", "metabolics", "statistics"]
@@ -392,7 +392,8 @@ impl Stage for Report {
         ));
         d.p(&source(&fit, "parameters.parquet"));
         ctx.out.write_bytes("fig5.svg", &std::fs::read(fit.path("fig5.svg")).context("fit_contact fig5.svg")?, None)?;
-        d.figure("fig5.svg", "Fig. 5: measured vs fitted force–deformation, RF-1, both materials");
+        ctx.out.write_bytes("fig5.png", &std::fs::read(fit.path("fig5.png")).context("fit_contact fig5.png")?, None)?;
+        d.figure("fig5.svg", "Fig. 5: measured vs fitted force–deformation, RF-1, both materials (also fig5.png)");
         let summ: serde_json::Value = fit.json("summary")?;
         for (k, label) in [("energy_test_measured", "measured"), ("energy_test_fitted", "fitted")] {
             if let Some(t) = summ.get(k).filter(|v| !v.is_null()) {
