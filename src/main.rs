@@ -151,6 +151,9 @@ enum WorkerCmd {
         subject: Option<i64>,
         #[arg(long)]
         chain: Option<String>,
+        /// With --chain: solve only this item (index into the W list) in this process.
+        #[arg(long)]
+        item: Option<usize>,
     },
 }
 
@@ -189,8 +192,9 @@ fn main() {
         Cmd::Model { cmd: ModelCmd::Eval { runner, material, state } } => {
             midsole::app::model_eval(runner.as_deref(), &material, &state)
         }
-        Cmd::Worker { cmd: WorkerCmd::Solve { study, store, inputs, subject, chain } } => {
-            midsole::stages::solve::worker(&study, &store, &inputs, subject, chain.as_deref()).map(|_| String::new())
+        Cmd::Worker { cmd: WorkerCmd::Solve { study, store, inputs, subject, chain, item } } => {
+            midsole::stages::solve::worker(&study, &store, &inputs, subject, chain.as_deref(), item)
+                .map(|_| String::new())
         }
         Cmd::Clean { unreferenced: _, studies, store, dry_run } => {
             midsole::app::clean_unreferenced(&studies, store.as_deref(), dry_run)

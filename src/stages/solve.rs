@@ -543,7 +543,22 @@ fn polish(
 }
 
 /// Solve (or reuse) every item of one chain, in W order. Returns the item artifacts.
-pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str) -> Result<Vec<Artifact>> {
+///
+/// `only = Some(k)` solves just item k (earlier items must exist). With
+/// `spawn = Some(f)`, every missing item is instead solved by `f(k)` — the worker
+/// re-invoking itself with `--item k` — so that each solve runs in a fresh process
+/// whatever came before it: the numbers of a resumed chain are then those of an
+/// uninterrupted one (the BLAS used by MUMPS can round differently with a process's
+/// allocation history, which showed as varying iteration counts of repeated
+/// identical solves in one process).
+pub fn run_chain(
+    store: &Store,
+    inp: &SolveInputs,
+    runner: &str,
+    material: &str,
+    only: Option<usize>,
+    spawn: Option<&dyn Fn(usize) -> Result<()>>,
+) -> Result<Vec<Artifact>> {
     let r = inp.runner(runner)?.clone();
     let guess_art = ensure_guess(store, inp, r.subject)?;
     let items = inp.chain_items(runner, material)?;
@@ -560,39 +575,60 @@ pub fn run_chain(store: &Store, inp: &SolveInputs, runner: &str, material: &str)
     let mut start: (InitialGuess, bool, String) =
         (read_guess(&guess_art)?, true, format!("generic guess {}", guess_art.manifest.key));
     for (k, (id, desc, key)) in items.iter().enumerate() {
+        if only.is_some_and(|o| k > o) {
+            break;
+        }
         let w = inp.cfg.weights[k];
         let spec =
             ProblemSpec { n_intervals: inp.n_intervals, speed: inp.cfg.speed, effort_weight: w, w_reg: inp.cfg.w_reg };
-        let (a, _) = cached_item(store, "solve", VERSION, id, desc, inp.input_keys.clone(), |b| {
-            let opts = if start.1 { warm.clone() } else { base.clone() };
-            let first = solve_running(&model, tracking, &spec, &opts, &start.0)?;
-            let rec1 = record_for(&first, &r, material, w, contact, 1, &start.2);
-            let (sol, mut rec) = if rec1.success {
-                (first, rec1)
-            } else {
-                // One retry from an alternative start (MODEL.md 8.9): a cold limited-memory
-                // solve from the same primal point, without multipliers.
-                let alt = InitialGuess::cold(start.0.trajectory.clone());
-                let second = solve_running(&model, tracking, &spec, &base, &alt)?;
-                let mut rec2 =
-                    record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
-                rec2.check_issues.insert(0, format!("first attempt: {} {:?}", rec1.status, rec1.check_issues));
-                if rec2.success || !rec1.success && rec2.objective < rec1.objective {
-                    (second, rec2)
-                } else {
-                    (first, rec1)
-                }
-            };
-            let sol = if inp.cfg.polish && rec.success {
-                polish(&model, tracking, &spec, &base, sol, &mut rec)?
-            } else {
-                sol
-            };
-            if !rec.success {
-                eprintln!("warning: {id}: {} {:?} (recorded)", rec.status, rec.check_issues);
+        let cached = store.lookup("solve", true, key)?;
+        let spawned = match (&cached, spawn) {
+            (None, Some(f)) => {
+                f(k).with_context(|| format!("solving {id} in a worker process"))?;
+                Some(
+                    store
+                        .lookup("solve", true, key)?
+                        .ok_or_else(|| anyhow!("{id} missing after its worker finished"))?,
+                )
             }
-            write_solution_item(b, &model, &sol, &rec)
-        })?;
+            (None, None) if only.is_some_and(|o| k < o) => {
+                bail!("{id} (item {k}) must be solved before item {}", only.unwrap_or(0))
+            }
+            _ => None,
+        };
+        let (a, _) = match cached.or(spawned) {
+            Some(a) => (a, false),
+            None => cached_item(store, "solve", VERSION, id, desc, inp.input_keys.clone(), |b| {
+                let opts = if start.1 { warm.clone() } else { base.clone() };
+                let first = solve_running(&model, tracking, &spec, &opts, &start.0)?;
+                let rec1 = record_for(&first, &r, material, w, contact, 1, &start.2);
+                let (sol, mut rec) = if rec1.success {
+                    (first, rec1)
+                } else {
+                    // One retry from an alternative start (MODEL.md 8.9): a cold limited-memory
+                    // solve from the same primal point, without multipliers.
+                    let alt = InitialGuess::cold(start.0.trajectory.clone());
+                    let second = solve_running(&model, tracking, &spec, &base, &alt)?;
+                    let mut rec2 =
+                        record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
+                    rec2.check_issues.insert(0, format!("first attempt: {} {:?}", rec1.status, rec1.check_issues));
+                    if rec2.success || !rec1.success && rec2.objective < rec1.objective {
+                        (second, rec2)
+                    } else {
+                        (first, rec1)
+                    }
+                };
+                let sol = if inp.cfg.polish && rec.success {
+                    polish(&model, tracking, &spec, &base, sol, &mut rec)?
+                } else {
+                    sol
+                };
+                if !rec.success {
+                    eprintln!("warning: {id}: {} {:?} (recorded)", rec.status, rec.check_issues);
+                }
+                write_solution_item(b, &model, &sol, &rec)
+            })?,
+        };
         let rec: SolveRecord = a.json("record").with_context(|| format!("item {key}"))?;
         // Continue the chain from the last successful solution.
         if rec.success {
@@ -810,6 +846,7 @@ pub fn worker(
     inputs: &str,
     subject: Option<i64>,
     chain: Option<&str>,
+    item: Option<usize>,
 ) -> Result<()> {
     let (study, _) = super::load_study(study_file)?;
     let store = Store::open(store_dir)?;
@@ -837,7 +874,28 @@ pub fn worker(
         (Some(s), None) => ensure_guess(&store, &inp, s).map(|_| ()),
         (None, Some(c)) => {
             let (r, m) = c.split_once('/').ok_or_else(|| anyhow!("--chain must be RUNNER/MATERIAL"))?;
-            run_chain(&store, &inp, r, m).map(|_| ())
+            if item.is_some() {
+                return run_chain(&store, &inp, r, m, item, None).map(|_| ());
+            }
+            let exe = crate::pipeline::workers::worker_exe()?;
+            let spawn = |k: usize| -> Result<()> {
+                let out = std::process::Command::new(&exe)
+                    .args(["worker", "solve", "--study"])
+                    .arg(study_file)
+                    .arg("--store")
+                    .arg(store_dir)
+                    .args(["--inputs", inputs, "--chain", c, "--item", &k.to_string()])
+                    .stdin(std::process::Stdio::null())
+                    .output()?;
+                if !out.status.success() {
+                    bail!(
+                        "item worker {c} #{k}: {}",
+                        String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or_default()
+                    );
+                }
+                Ok(())
+            };
+            run_chain(&store, &inp, r, m, None, Some(&spawn)).map(|_| ())
         }
         _ => bail!("worker solve needs exactly one of --subject or --chain"),
     }
