@@ -160,6 +160,28 @@ fn quick_study_end_to_end() {
     );
     assert!(out.contains("raw manifest.toml"), "{out}");
 
+    // A killed run resumes from the last finished problem, with the same numbers: drop the
+    // solve artifact and one W = 100 item (as if the run died while solving it); the rerun
+    // re-solves only that item, byte-identical to the first time.
+    let item_key = solves
+        .str("item_key")
+        .unwrap()
+        .iter()
+        .zip(solves.f64("w").unwrap())
+        .find(|(_, w)| **w == 100.0)
+        .map(|(k, _)| k.clone())
+        .unwrap();
+    let item_dir = store.join("solve/items").join(&item_key);
+    let before: Vec<Vec<u8>> =
+        ["solution.parquet", "outputs.parquet"].iter().map(|f| std::fs::read(item_dir.join(f)).unwrap()).collect();
+    std::fs::remove_dir_all(&item_dir).unwrap();
+    std::fs::remove_dir_all(&solve).unwrap();
+    let (ok, out, err) = midsole(&store, &["run", "--study", "pipeline/quick.toml", "--stage", "solve"]);
+    assert!(ok && out.contains("ran 1, reused 4"), "{out}\n{err}");
+    let after: Vec<Vec<u8>> =
+        ["solution.parquet", "outputs.parquet"].iter().map(|f| std::fs::read(item_dir.join(f)).unwrap()).collect();
+    assert!(before == after, "the re-solved item differs from the first solve");
+
     // Reproducible: a second store built from scratch has byte-identical cohort files.
     let store2 = tmp.path().join("again");
     let (ok, _, err) = midsole(&store2, &["run", "--study", "pipeline/quick.toml", "--stage", "cohort"]);

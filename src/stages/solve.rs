@@ -76,6 +76,11 @@ pub struct SolveSection {
     /// limited-memory: from the standing-based guess the exact Hessian does not get going.
     #[serde(default = "default_hessian")]
     pub hessian: String,
+    /// Iteration limit of the exact-Hessian warm starts. They converge in 30–150
+    /// iterations when they work (measured); one that does not is stopped early and
+    /// retried cold with L-BFGS instead of running to `max_iter`.
+    #[serde(default = "default_warm_max_iter")]
+    pub warm_max_iter: i32,
     /// Polish every solution with a short exact-Hessian solve at tol 1e-10 (MODEL.md 8.9–8.10).
     #[serde(default = "yes")]
     pub polish: bool,
@@ -111,6 +116,9 @@ fn default_max_iter() -> i32 {
 fn default_guess_t() -> f64 {
     0.33
 }
+fn default_warm_max_iter() -> i32 {
+    500
+}
 fn default_hessian() -> String {
     "exact".into()
 }
@@ -134,6 +142,7 @@ impl Default for SolveSection {
             guess_duration: default_guess_t(),
             guess_material: default_guess_material(),
             hessian: default_hessian(),
+            warm_max_iter: default_warm_max_iter(),
             polish: true,
             workers: 0,
         }
@@ -153,13 +162,15 @@ impl SolveSection {
             "limited-memory" => HessianMode::LimitedMemory,
             o => bail!("[solve] hessian = `{o}` (expected \"exact\" or \"limited-memory\")"),
         };
-        Ok(warm_start_options(&SolverOptions { hessian, ..self.solver() }))
+        let max_iter =
+            if hessian == HessianMode::Exact { self.warm_max_iter.min(self.max_iter) } else { self.max_iter };
+        Ok(warm_start_options(&SolverOptions { hessian, max_iter, ..self.solver() }))
     }
     fn key_part(&self) -> serde_json::Value {
         serde_json::json!({
             "speed": self.speed, "w_reg": self.w_reg, "tol": self.tol, "max_iter": self.max_iter,
             "guess_duration": self.guess_duration, "guess_material": self.guess_material,
-            "hessian": self.hessian, "polish": self.polish,
+            "hessian": self.hessian, "warm_max_iter": self.warm_max_iter, "polish": self.polish,
         })
     }
 }
