@@ -10,7 +10,7 @@ use std::time::Duration;
 use criterion::{Criterion, criterion_group, criterion_main};
 use midsole::ingest::fukuchi::{FigshareOptions, load_half_cycle};
 use midsole::ingest::tracking::prepare;
-use midsole::model::{Model, ModelDefaults, NU, NX};
+use midsole::model::{Model, ModelDefaults};
 use midsole::ocp::collocation::ProblemSpec;
 use midsole::ocp::guess::{RunningGuessOptions, StandingHooks, StandingOptions, running_guess, solve_standing};
 use midsole::ocp::solver::{HessianMode, SolverOptions};
@@ -30,12 +30,8 @@ fn bench(c: &mut Criterion) {
     let opts = cfg.solver();
     let warm = cfg.warm_solver().expect("solver settings");
     let cold = SolverOptions { hessian: HessianMode::Exact, ..cfg.solver() };
-    let low = |x: &[f64]| m.outputs(x, &[0.0; NX], &[0.0; NU]).y_c.iter().copied().fold(f64::INFINITY, f64::min);
-    let flat = |x: &[f64], u: &[f64]| {
-        let o = m.outputs(x, &[0.0; NX], u);
-        let max = o.grf_points.iter().map(|f| f[1]).fold(0.0, f64::max);
-        o.grf_points.iter().all(|f| f[1] >= 0.05 * max)
-    };
+    let low = |x: &[f64]| m.lowest_contact_height(x);
+    let flat = |x: &[f64], u: &[f64]| m.is_flat_footed(x, u);
     let hooks = StandingHooks { lowest_contact: Some(&low), accept: Some(&flat) };
     let standing = solve_standing(&m, &StandingOptions::default(), &hooks).expect("standing");
     let spec = |w: f64| ProblemSpec { n_intervals: 100, speed: cfg.speed, effort_weight: w, w_reg: cfg.w_reg };

@@ -12,55 +12,21 @@
 //! All J = 7.0039. The exact Hessian from the standing guess does not get going
 //! (δ_w ≈ 1e9–1e10 for many iterations).
 
-use std::path::PathBuf;
+mod common;
+use common::{model_of, subsample, tracking100};
 
-use midsole::model::{Model, ModelDefaults, NU, NX};
+use midsole::model::{Model, NU, NX};
 use midsole::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
 use midsole::ocp::guess::{
     RunningGuessOptions, StandingHooks, StandingOptions, running_guess, solve_standing, standing_start,
 };
 use midsole::ocp::solver::{HessianMode, Nlp, OptionValue, SolverOptions};
-use midsole::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
 use midsole::ocp::{InitialGuess, RunningSolution, check_solution, solve_running, warm_start_options};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn reference_dir() -> PathBuf {
-    std::env::var_os("MIDSOLE_REFERENCE_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference")))
-}
-
 fn model() -> Model {
-    Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, "soft").expect("default model"))
-}
-
-fn tracking100() -> TrackingData {
-    let p = reference_dir().join("tracking_RBDS001runT35_N100_mirror_floored.csv");
-    TrackingData::from_csv(&p, gait_signal_kind).expect("tracking file")
-}
-
-/// Every `step`-th node of the N = 100 data (for small-N problems).
-fn subsample(t: &TrackingData, step: usize) -> TrackingData {
-    TrackingData {
-        signals: t
-            .signals
-            .iter()
-            .map(|s| TrackedSignal {
-                name: s.name.clone(),
-                kind: s.kind,
-                mean: s.mean.iter().step_by(step).copied().collect(),
-                var: s.var.iter().step_by(step).copied().collect(),
-            })
-            .collect(),
-    }
-}
-
-fn lowest_contact(m: &Model) -> impl Fn(&[f64]) -> f64 + '_ {
-    move |x: &[f64]| {
-        let o = m.outputs(x, &[0.0; NX], &[0.0; NU]);
-        o.y_c.iter().copied().fold(f64::INFINITY, f64::min)
-    }
+    model_of("soft")
 }
 
 /// ∇L = σ∇J + (∂g/∂z)ᵀλ.
@@ -86,7 +52,7 @@ fn nlp_hessian_matches_finite_differences() {
     let n = 10;
     let trk = subsample(&tracking100(), 100 / n);
     let spec = ProblemSpec { n_intervals: n, effort_weight: 10.0, ..ProblemSpec::default() };
-    let low = lowest_contact(&m);
+    let low = |x: &[f64]| m.lowest_contact_height(x);
     let hooks = StandingHooks { lowest_contact: Some(&low), accept: None };
     let z0 = standing_start(&m, 0, &StandingOptions::default(), &hooks);
     let guess = running_guess(&m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());
@@ -181,7 +147,7 @@ fn compare_hessians(n: usize) {
     let m = model();
     let full = tracking100();
     let trk = if n == 100 { full } else { subsample(&full, 100 / n) };
-    let low = lowest_contact(&m);
+    let low = |x: &[f64]| m.lowest_contact_height(x);
     let flat = |x: &[f64], u: &[f64]| {
         let o = m.outputs(x, &[0.0; NX], u);
         let max = o.grf_points.iter().map(|f| f[1]).fold(0.0, f64::max);

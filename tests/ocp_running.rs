@@ -2,9 +2,10 @@
 //! standing, and the W = 1 (cold) → W = 100 (warm) chain with timings.
 //! Slow solves are `#[ignore]`d; run them with `cargo test --release --test ocp_running -- --ignored --nocapture`.
 
-use std::path::PathBuf;
+mod common;
+use common::{model_of, subsample, tracking100};
 
-use midsole::model::{Model, ModelDefaults, NU, NX};
+use midsole::model::{Model, NU, NX};
 use midsole::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
 use midsole::ocp::guess::{
     RunningGuessOptions, StandingHooks, StandingOptions, StandingProblem, running_guess, solve_standing,
@@ -12,64 +13,15 @@ use midsole::ocp::guess::{
 };
 use midsole::ocp::layout::Trajectory;
 use midsole::ocp::solver::{SolverOptions, Status, check_derivatives};
-use midsole::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
 use midsole::ocp::{InitialGuess, RunningSolution, check_solution, solve_running, warm_start_options};
-
-fn reference_dir() -> PathBuf {
-    std::env::var_os("MIDSOLE_REFERENCE_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference")))
-}
 
 fn model() -> Model {
     model_of("soft")
 }
 
-fn model_of(material: &str) -> Model {
-    Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, material).expect("default model"))
-}
-
-fn tracking100() -> TrackingData {
-    let p = reference_dir().join("tracking_RBDS001runT35_N100_mirror_floored.csv");
-    TrackingData::from_csv(&p, gait_signal_kind).expect("tracking file")
-}
-
-/// Every `step`-th node of the N = 100 data (for small-N tests).
-fn subsample(t: &TrackingData, step: usize) -> TrackingData {
-    TrackingData {
-        signals: t
-            .signals
-            .iter()
-            .map(|s| TrackedSignal {
-                name: s.name.clone(),
-                kind: s.kind,
-                mean: s.mean.iter().step_by(step).copied().collect(),
-                var: s.var.iter().step_by(step).copied().collect(),
-            })
-            .collect(),
-    }
-}
-
-fn lowest_contact(m: &Model) -> impl Fn(&[f64]) -> f64 + '_ {
-    move |x: &[f64]| {
-        let o = m.outputs(x, &[0.0; NX], &[0.0; NU]);
-        o.y_c.iter().copied().fold(f64::INFINITY, f64::min)
-    }
-}
-
-/// Flat-footed: every contact point carries ≥ 5 % of the largest point force (MODEL.md 8.9).
-fn flat_footed(m: &Model) -> impl Fn(&[f64], &[f64]) -> bool + '_ {
-    move |x: &[f64], u: &[f64]| {
-        let o = m.outputs(x, &[0.0; NX], u);
-        let fy: Vec<f64> = o.grf_points.iter().map(|f| f[1]).collect();
-        let max = fy.iter().copied().fold(0.0, f64::max);
-        fy.iter().all(|&f| f >= 0.05 * max)
-    }
-}
-
 fn standing(m: &Model) -> midsole::ocp::guess::StandingSolution {
-    let low = lowest_contact(m);
-    let flat = flat_footed(m);
+    let low = |x: &[f64]| m.lowest_contact_height(x);
+    let flat = |x: &[f64], u: &[f64]| m.is_flat_footed(x, u);
     let hooks = StandingHooks { lowest_contact: Some(&low), accept: Some(&flat) };
     solve_standing(m, &StandingOptions::default(), &hooks).expect("standing solve")
 }
@@ -80,7 +32,7 @@ fn real_model_derivatives_match_finite_differences() {
     let trk = subsample(&tracking100(), 10);
     let n = 10;
     let spec = ProblemSpec { n_intervals: n, effort_weight: 10.0, ..ProblemSpec::default() };
-    let low = lowest_contact(&m);
+    let low = |x: &[f64]| m.lowest_contact_height(x);
     let hooks = StandingHooks { lowest_contact: Some(&low), accept: None };
     let z0 = standing_start(&m, 0, &StandingOptions::default(), &hooks);
     let guess = running_guess(&m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());

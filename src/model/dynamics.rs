@@ -236,6 +236,19 @@ impl Model {
         (p, sx, sxd, su)
     }
 
+    /// Height y_c of the lowest contact point at state `x` [m] (standing start, MODEL.md 8.9).
+    pub fn lowest_contact_height(&self, x: &[f64]) -> f64 {
+        self.outputs(x, &[0.0; NX], &[0.0; NU]).y_c.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+
+    /// "Not on its toes" (MODEL.md 8.9): every contact point carries at least 5 % of the
+    /// largest point's vertical force in the static state (x, u).
+    pub fn is_flat_footed(&self, x: &[f64], u: &[f64]) -> bool {
+        let o = self.outputs(x, &[0.0; NX], u);
+        let max = o.grf_points.iter().map(|f| f[1]).fold(0.0, f64::max);
+        o.grf_points.iter().all(|f| f[1] >= 0.05 * max)
+    }
+
     pub fn params(&self) -> &ModelParams {
         &self.params
     }

@@ -23,7 +23,7 @@ use super::runners::{RunnerRow, muscles_by_runner, runners};
 use super::solution::{Solution, SolveRecord, solution_table};
 use crate::contact::Eq1Params;
 use crate::ingest::fukuchi::TRACKING_VARIABLES;
-use crate::model::params::{CONTACT_NAMES, JOINT_NAMES, MUSCLE_NAMES, NU, NX};
+use crate::model::params::{CONTACT_NAMES, JOINT_NAMES, MUSCLE_NAMES, NX};
 use crate::model::symmetry::{STATE_MIRROR, TRANSLATED_STATE};
 use crate::model::{Model, ModelDefaults, MuscleParams};
 use crate::ocp::collocation::{ProblemSpec, gait_bounds};
@@ -325,20 +325,6 @@ impl SolveInputs {
     }
 }
 
-fn hooks_for(model: &Model) -> (impl Fn(&[f64]) -> f64 + '_, impl Fn(&[f64], &[f64]) -> bool + '_) {
-    let low = move |x: &[f64]| {
-        let o = model.outputs(x, &[0.0; NX], &[0.0; NU]);
-        o.y_c.iter().copied().fold(f64::INFINITY, f64::min)
-    };
-    // "Not on its toes": every contact point carries ≥ 5 % of the largest point force (MODEL.md 8.9).
-    let flat = move |x: &[f64], u: &[f64]| {
-        let o = model.outputs(x, &[0.0; NX], u);
-        let max = o.grf_points.iter().map(|f| f[1]).fold(0.0, f64::max);
-        o.grf_points.iter().all(|f| f[1] >= 0.05 * max)
-    };
-    (low, flat)
-}
-
 fn trajectory_table(tr: &Trajectory) -> Solution {
     Solution {
         duration: tr.duration,
@@ -486,7 +472,8 @@ pub fn ensure_guess(store: &Store, inp: &SolveInputs, subject: i64) -> Result<Ar
     let material = inp.cfg.guess_material.clone();
     let (a, _) = cached_item(store, "solve", VERSION, &id, &desc, inp.input_keys.clone(), |b| {
         let model = inp.model(&r, &material)?;
-        let (low, flat) = hooks_for(&model);
+        let low = |x: &[f64]| model.lowest_contact_height(x);
+        let flat = |x: &[f64], u: &[f64]| model.is_flat_footed(x, u);
         let hooks = StandingHooks { lowest_contact: Some(&low), accept: Some(&flat) };
         let standing = solve_standing(&model, &StandingOptions::default(), &hooks)?;
         let tracking = &inp.tracking.get(&subject).ok_or_else(|| anyhow!("no tracking for subject {subject}"))?.0;
