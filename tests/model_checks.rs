@@ -5,6 +5,8 @@
 // State vectors are assembled index by index, mirroring MODEL.md 3.4.
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+
 use midsole::contact::Eq1Params;
 use midsole::model::symmetry::{mirror_controls, mirror_state};
 use midsole::model::{DynJacobian, Effects, ImplicitDynamics, Model, ModelDefaults, NQ, NU, NX};
@@ -324,17 +326,7 @@ fn contact_force_equals_eq1_by_hand() {
 /// A random feasible state: joint angles within the bounds of MODEL.md 8.6, the
 /// lowest contact point between 1.5 cm below and 3 cm above the ground.
 fn random_point(m: &Model, rng: &mut ChaCha8Rng) -> ([f64; NX], [f64; NX], [f64; NU]) {
-    let mut q = [0.0; NQ];
-    q[0] = rng.random_range(-1.0..1.0);
-    q[2] = rng.random_range(-0.4..0.4);
-    for s in 0..2 {
-        q[3 + 3 * s] = rng.random_range(-0.7..1.2);
-        q[4 + 3 * s] = rng.random_range(-2.0..-0.02);
-        q[5 + 3 * s] = rng.random_range(-0.6..0.6);
-    }
-    let cs = m.contacts(&q, &[0.0; NQ]);
-    let lowest = cs.iter().map(|c| c.p[1]).fold(f64::INFINITY, f64::min);
-    q[1] = rng.random_range(-0.015..0.03) - lowest;
+    let q = common::random_configuration(m, rng);
     let mut qd: [f64; NQ] = std::array::from_fn(|_| rng.random_range(-3.0..3.0));
     qd[0] = rng.random_range(-1.0..5.0);
     let l: [f64; NU] = std::array::from_fn(|_| rng.random_range(0.5..1.5));

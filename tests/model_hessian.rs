@@ -4,6 +4,8 @@
 // State vectors are assembled index by index, mirroring MODEL.md 3.4.
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+
 use midsole::model::{DynJacobian, ImplicitDynamics, Model, ModelDefaults, NQ, NU, NX, NZ};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -15,17 +17,7 @@ fn model(material: &str) -> Model {
 /// A random state: joint angles within the bounds of MODEL.md 8.6, the lowest
 /// contact point between 1.5 cm below and 3 cm above the ground; z = (x, ẋ, u).
 fn random_z(m: &Model, rng: &mut ChaCha8Rng) -> [f64; NZ] {
-    let mut q = [0.0; NQ];
-    q[0] = rng.random_range(-1.0..1.0);
-    q[2] = rng.random_range(-0.4..0.4);
-    for s in 0..2 {
-        q[3 + 3 * s] = rng.random_range(-0.7..1.2);
-        q[4 + 3 * s] = rng.random_range(-2.0..-0.02);
-        q[5 + 3 * s] = rng.random_range(-0.6..0.6);
-    }
-    let cs = m.contacts(&q, &[0.0; NQ]);
-    let lowest = cs.iter().map(|c| c.p[1]).fold(f64::INFINITY, f64::min);
-    q[1] = rng.random_range(-0.015..0.03) - lowest;
+    let q = common::random_configuration(m, rng);
     let mut z = [0.0; NZ];
     z[..NQ].copy_from_slice(&q);
     for k in 0..NQ {

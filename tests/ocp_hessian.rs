@@ -193,17 +193,7 @@ fn compare_hessians(n: usize) {
     let d = solve_running(&m, &trk, &spec100, &with_log(&exact, "w100_cold"), &cold).unwrap();
     row("W=100 cold from W=1, exact", &d);
     // polish of the L-BFGS W = 100 solution (MODEL.md 8.10)
-    let polish = SolverOptions {
-        hessian: HessianMode::Exact,
-        tol: 1e-10,
-        mu_strategy: "monotone".into(),
-        mu_init: Some(1e-9),
-        bound_push: 1e-9,
-        bound_frac: 1e-9,
-        warm_start: true,
-        max_iter: 200,
-        ..SolverOptions::default()
-    };
+    let polish = midsole::ocp::polish_options(&SolverOptions::default());
     let p = solve_running(&m, &trk, &spec100, &with_log(&polish, "polish"), &a.as_guess()).unwrap();
     row("polish of L-BFGS W=100 (exact, tol 1e-10)", &p);
     let p2 = solve_running(&m, &trk, &spec100, &warm_start_options(&exact), &a.as_guess()).unwrap();

@@ -140,13 +140,12 @@ fn gait_cycle_curves(
     let n = sol.n_intervals();
     let mut out = Vec::new();
     for (var, _) in CURVES {
-        let (src, scale, suffix_style) = match var {
-            "grf_x" | "grf_y" => (outputs, 1.0 / body_weight, 0),
-            "hip_flexion" | "knee_angle" | "ankle_angle" => (solution, 180.0 / std::f64::consts::PI, 0),
-            v if v.starts_with("moment_") => (outputs, 1.0, 0),
-            _ => (solution, 1.0, 0),
+        let (src, scale) = match var {
+            "grf_x" | "grf_y" => (outputs, 1.0 / body_weight),
+            "hip_flexion" | "knee_angle" | "ankle_angle" => (solution, 180.0 / std::f64::consts::PI),
+            v if v.starts_with("moment_") => (outputs, 1.0),
+            _ => (solution, 1.0),
         };
-        let _ = suffix_style;
         let r = src.f64(&format!("{var}_r"))?;
         let l = src.f64(&format!("{var}_l"))?;
         let v: Vec<f64> = r[..n].iter().chain(&l[..n]).map(|x| x * scale).collect();
@@ -278,7 +277,6 @@ impl Stage for Metabolics {
                 continue;
             }
             for (var, v) in curves {
-                let n2 = v.len();
                 for (i, y) in v.iter().enumerate() {
                     ct.0.push(it.record.runner.clone());
                     ct.1.push(it.record.material.clone());
@@ -287,7 +285,6 @@ impl Stage for Metabolics {
                     ct.4.push(i as i64);
                     ct.5.push(*y);
                 }
-                let _ = n2;
             }
         }
         let t = Table::new()

@@ -1,8 +1,10 @@
-//! Helpers shared by the optimal-control integration tests.
+//! Helpers shared by the model and optimal-control integration tests.
 #![allow(dead_code)]
 
-use midsole::model::{Model, ModelDefaults};
+use midsole::model::{Model, ModelDefaults, NQ};
 use midsole::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 
 /// `$MIDSOLE_REFERENCE_DIR`, else `../shared/reference` beside the repository.
@@ -37,4 +39,21 @@ pub fn subsample(t: &TrackingData, step: usize) -> TrackingData {
             })
             .collect(),
     }
+}
+
+/// Random generalised coordinates: joint angles within the bounds of MODEL.md 8.6 and
+/// the lowest contact point between 1.5 cm below and 3 cm above the ground.
+pub fn random_configuration(m: &Model, rng: &mut ChaCha8Rng) -> [f64; NQ] {
+    let mut q = [0.0; NQ];
+    q[0] = rng.random_range(-1.0..1.0);
+    q[2] = rng.random_range(-0.4..0.4);
+    for s in 0..2 {
+        q[3 + 3 * s] = rng.random_range(-0.7..1.2);
+        q[4 + 3 * s] = rng.random_range(-2.0..-0.02);
+        q[5 + 3 * s] = rng.random_range(-0.6..0.6);
+    }
+    let cs = m.contacts(&q, &[0.0; NQ]);
+    let lowest = cs.iter().map(|c| c.p[1]).fold(f64::INFINITY, f64::min);
+    q[1] = rng.random_range(-0.015..0.03) - lowest;
+    q
 }
