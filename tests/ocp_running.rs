@@ -94,7 +94,7 @@ fn report(label: &str, s: &RunningSolution) {
     let t = &s.terms;
     eprintln!(
         "{label}: {} {} iters, wall {:.1}s cpu {:.1}s, J {:.5} (W·E_eff {:.4}, E_eff {:.5}, E_trk {:.4}, w_reg·E_reg {:.4}), \
-         T {:.4}s, peak GRF_y {:.3} BW, DF {:.3}, flight nodes {}, periodicity {:.1e}, viol {:.1e}, issues {:?}",
+         T {:.4}s, peak GRF_y {:.3} BW, DF {:.3}, flight nodes {}, periodicity {:.1e}, viol {:.1e}, issues {:?} {:?}",
         s.report.status_str(),
         s.report.iterations,
         s.report.wall_time,
@@ -110,7 +110,8 @@ fn report(label: &str, s: &RunningSolution) {
         c.flight_nodes,
         s.periodicity_residual,
         s.report.constraint_violation,
-        c.issues
+        c.issues,
+        c.flags
     );
 }
 
@@ -140,7 +141,7 @@ fn assert_running(s: &RunningSolution) {
     assert!(s.periodicity_residual < 1e-6);
     assert!(c.flight_nodes > 0 && c.duty_factor < 0.5, "{c:?}");
     assert!((2.0..=3.5).contains(&c.peak_grf_y), "{c:?}");
-    assert!(c.passed(), "{c:?}");
+    assert!(c.clean(), "{c:?}");
 }
 
 #[test]

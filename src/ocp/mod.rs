@@ -173,6 +173,8 @@ pub struct SolutionCheck {
     pub duty_factor: f64,
     /// Peak vertical GRF of either foot [BW].
     pub peak_grf_y: f64,
+    /// Plausibility flags that do not disqualify a solution (see [`check_solution`]).
+    pub flags: Vec<String>,
     /// Distance of T from its nearer bound [s].
     pub t_margin: f64,
     /// Human-readable reasons for failure; empty when the solution passes.
@@ -180,16 +182,44 @@ pub struct SolutionCheck {
 }
 
 impl SolutionCheck {
+    /// No disqualifying issue (flags allowed).
     pub fn passed(&self) -> bool {
         self.issues.is_empty()
     }
+    /// No issue and no flag.
+    pub fn clean(&self) -> bool {
+        self.issues.is_empty() && self.flags.is_empty()
+    }
+}
+
+/// Upper end of the sane objective range at effort weight `w`: 10 + W/2.
+///
+/// W·E_eff ≤ W (excitations in [0, 1]) and the running solutions measured here have
+/// W·E_eff ≤ 0.13 W and E_trk ≤ 23 (mean squared z-score; RBDS002 tracks less
+/// closely than RBDS001: J = 1.5–1.8, 3.1–4.2, 13–21, 85–150 at W = 1, 10, 100,
+/// 1000 against 0.81, 1.58, 7.0, 46 for RBDS001, MODEL.md 8.11). A first bound of
+/// 2 + W/10, calibrated on RBDS001 alone, rejected those valid gaits.
+pub fn j_upper(w: f64) -> f64 {
+    10.0 + 0.5 * w
 }
 
 /// Sanity checks of a gait solution (MODEL.md 8.9): solver success, T away from
 /// its bounds (more than 1 % of the range), a flight phase and DF < 0.5 with the
-/// 0.05 BW threshold (MODEL.md 10.7), peak vertical GRF in 2–3.5 BW, and J in a
-/// sane range for its W. The J range 0 < J < 2 + 0.1 W is our heuristic from
-/// MODEL.md 8.11 (J = 0.81, 1.58, 7.00 at W = 1, 10, 100; the known failure had J = 1771).
+/// 0.05 BW threshold (MODEL.md 10.7), and J in a sane range for its W. These are
+/// `issues`: a solution with any of them is not a running solution of the problem
+/// and is excluded downstream.
+///
+/// A peak vertical GRF outside 2–3.5 BW is a `flag` instead: MODEL.md asks for
+/// "about" 2–3.5 BW, the band is a plausibility range of human running, not a
+/// property of the optimum. Measured: at W = 1000 (effort-dominated, tracking
+/// nearly off) converged CONTROL solutions with flight and the usual duty factor
+/// peak at 3.57–3.60 BW; excluding them would drop exactly the runners whose
+/// stiffer shoe gives higher impact forces and bias ΔE_met at that W. So a
+/// flagged solution is retried once like a failed one, kept if the retry does not
+/// clear the flag, and reported as flagged.
+///
+/// The J range 0 < J < [`j_upper`] catches gross failures such as MODEL.md 8.9's
+/// J = 1771 at W = 1 (standing-like, no flight); the other checks judge the gait.
 pub fn check_solution(sol: &RunningSolution, bounds: &Bounds) -> SolutionCheck {
     let mut issues = Vec::new();
     if !sol.report.status.is_success() {
@@ -216,16 +246,32 @@ pub fn check_solution(sol: &RunningSolution, bounds: &Bounds) -> SolutionCheck {
     if duty_factor >= 0.5 {
         issues.push(format!("duty factor {duty_factor:.3} ≥ 0.5"));
     }
+    let mut flags = Vec::new();
     if !(2.0..=3.5).contains(&peak) {
-        issues.push(format!("peak vertical GRF {peak:.3} BW outside 2–3.5"));
+        flags.push(format!("peak vertical GRF {peak:.3} BW outside 2–3.5"));
     }
     let j = sol.terms.total();
     let w = sol.terms.effort_weight;
-    if !(j > 0.0 && j < 2.0 + 0.1 * w) {
-        issues.push(format!("J = {j:.4} outside (0, {:.1}) for W = {w}", 2.0 + 0.1 * w));
+    if !(j > 0.0 && j < j_upper(w)) {
+        issues.push(format!("J = {j:.4} outside (0, {:.1}) for W = {w}", j_upper(w)));
     }
     if sol.periodicity_residual > 1e-6 {
         issues.push(format!("periodicity residual {:.2e}", sol.periodicity_residual));
     }
-    SolutionCheck { flight_nodes: flight, duty_factor, peak_grf_y: peak, t_margin, issues }
+    SolutionCheck { flight_nodes: flight, duty_factor, peak_grf_y: peak, t_margin, issues, flags }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::j_upper;
+
+    #[test]
+    fn objective_range_admits_every_measured_subject_and_rejects_the_known_failure() {
+        // (W, largest J of a valid running solution measured on RBDS001–003)
+        for (w, j) in [(1.0, 1.77), (10.0, 4.25), (100.0, 21.2), (1000.0, 150.2)] {
+            assert!(j < j_upper(w), "W = {w}: J = {j} rejected");
+        }
+        // MODEL.md 8.9: an exact-Hessian run "succeeded" at J = 1771 for W = 1.
+        assert!(1771.0 > j_upper(1.0));
+    }
 }

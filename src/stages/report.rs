@@ -81,7 +81,7 @@ impl Stage for Report {
         "report"
     }
     fn version(&self) -> &'static str {
-        "2"
+        "3"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["fit_contact", "tracking", "solve", "metabolics", "statistics"]
@@ -471,10 +471,24 @@ impl Stage for Report {
             })
             .collect();
         if failed.is_empty() {
-            d.p("Every solve passed the sanity checks of MODEL.md 8.9 (IPOPT success, T away from its bounds, a flight phase, duty factor < 0.5, peak vertical GRF 2–3.5 BW).");
+            d.p("Every solve passed the checks of MODEL.md 8.9 (IPOPT success, T away from its bounds, a flight phase, duty factor < 0.5, J in a sane range, periodicity).");
         } else {
             d.p("Solves that failed the checks (excluded from the paired statistics):");
             d.code(&failed.join("\n"));
+        }
+        let sflags = solves.str("flags")?;
+        let flagged: Vec<String> = (0..solves.n_rows())
+            .filter(|&i| sok[i] && !sflags[i].is_empty())
+            .map(|i| format!("{}: {}", solves.str("item").map(|v| v[i].clone()).unwrap_or_default(), sflags[i]))
+            .collect();
+        if flagged.is_empty() {
+            d.p("No solution was flagged for a peak vertical GRF outside 2–3.5 BW.");
+        } else {
+            d.p(&format!(
+                "{} valid solutions have a peak vertical GRF outside 2–3.5 BW (a plausibility flag, not an exclusion: each was retried once and the better attempt kept; they are included in the statistics):",
+                flagged.len()
+            ));
+            d.code(&flagged.join("\n"));
         }
         d.p(&source(&solve, "solves.parquet"));
 

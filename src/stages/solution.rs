@@ -26,9 +26,10 @@ pub struct SolveRecord {
     pub n_intervals: usize,
     /// IPOPT status, e.g. "Solve_Succeeded".
     pub status: String,
-    /// IPOPT success and all sanity checks of MODEL.md 8.9 passed.
+    /// IPOPT success and all disqualifying checks of MODEL.md 8.9 passed.
     pub success: bool,
     pub iterations: usize,
+    /// Wall and CPU time of the whole item: every attempt and the polish.
     pub wall_s: f64,
     pub cpu_s: f64,
     pub objective: f64,
@@ -48,6 +49,10 @@ pub struct SolveRecord {
     pub flight_nodes: usize,
     pub peak_grf_y_bw: f64,
     pub check_issues: Vec<String>,
+    /// Plausibility flags that do not disqualify the solution (peak GRF band; see
+    /// `ocp::check_solution`). Flagged solutions are kept and counted in the report.
+    #[serde(default)]
+    pub check_flags: Vec<String>,
     /// Number of attempts (1, or 2 after a retry from the alternative guess).
     pub attempts: usize,
     /// Iterations and status of the exact-Hessian polish (0 and "" when not polished).

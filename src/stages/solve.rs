@@ -41,9 +41,12 @@ use std::collections::BTreeMap;
 
 /// Code version of the solve items (one solved problem): bump when a solution
 /// for the same description would change. Bumping it re-solves everything.
-pub const VERSION: &str = "3";
+pub const VERSION: &str = "5";
 /// Version of the stage artifact (the solves and timings tables).
-pub const STAGE_VERSION: &str = "3";
+pub const STAGE_VERSION: &str = "5";
+
+/// Iteration budget of the retry of a valid but flagged solution.
+const FLAG_RETRY_MAX_ITER: i32 = 1000;
 
 /// `[solve]`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -71,9 +74,9 @@ pub struct SolveSection {
     /// Duration T of the running guess [s].
     #[serde(default = "default_guess_t")]
     pub guess_duration: f64,
-    /// Hessian of the warm-started continuation steps: "exact" (3× fewer iterations,
-    /// measured) or "limited-memory". The first W of a chain always uses
-    /// limited-memory: from the standing-based guess the exact Hessian does not get going.
+    /// Hessian of the warm-started continuation steps (W_k from the solution at
+    /// W_{k−1} of the same runner): "exact" (3× fewer iterations, measured) or
+    /// "limited-memory".
     #[serde(default = "default_hessian")]
     pub hessian: String,
     /// Iteration limit of the exact-Hessian warm starts. They converge in 30–150
@@ -81,6 +84,14 @@ pub struct SolveSection {
     /// retried cold with L-BFGS instead of running to `max_iter`.
     #[serde(default = "default_warm_max_iter")]
     pub warm_max_iter: i32,
+    /// Hessian of the first solve of a chain, which starts from the subject's generic
+    /// solution (another runner: default muscle parameters, `guess_material`).
+    /// Default "limited-memory": measured on S001-M02 SOFT W = 1, the exact Hessian from
+    /// that start ran > 15 min (≈ 1 s per iteration once far from the start, without
+    /// converging) while limited-memory converged in 439 iterations / 25 s; on chains
+    /// where both converge the exact start saves only a few seconds.
+    #[serde(default = "default_start_hessian")]
+    pub start_hessian: String,
     /// Polish every solution with a short exact-Hessian solve at tol 1e-10 (MODEL.md 8.9–8.10).
     #[serde(default = "yes")]
     pub polish: bool,
@@ -117,13 +128,16 @@ fn default_guess_t() -> f64 {
     0.33
 }
 fn default_warm_max_iter() -> i32 {
-    500
+    300
 }
 fn default_hessian() -> String {
     "exact".into()
 }
 fn yes() -> bool {
     true
+}
+fn default_start_hessian() -> String {
+    "limited-memory".into()
 }
 fn default_guess_material() -> String {
     "soft".into()
@@ -143,6 +157,7 @@ impl Default for SolveSection {
             guess_material: default_guess_material(),
             hessian: default_hessian(),
             warm_max_iter: default_warm_max_iter(),
+            start_hessian: default_start_hessian(),
             polish: true,
             workers: 0,
         }
@@ -154,23 +169,38 @@ impl SolveSection {
     pub fn solver(&self) -> SolverOptions {
         SolverOptions { tol: self.tol, max_iter: self.max_iter, ..SolverOptions::default() }
     }
-    /// What of this section enters item keys (everything but `workers`).
     /// Options of the warm-started continuation steps.
     pub fn warm_solver(&self) -> Result<SolverOptions> {
-        let hessian = match self.hessian.as_str() {
+        self.warm_with(&self.hessian, "hessian")
+    }
+    /// Options of a chain's first solve (from the subject's generic solution).
+    pub fn start_solver(&self) -> Result<SolverOptions> {
+        self.warm_with(&self.start_hessian, "start_hessian")
+    }
+    fn warm_with(&self, name: &str, key: &str) -> Result<SolverOptions> {
+        let hessian = match name {
             "exact" => HessianMode::Exact,
             "limited-memory" => HessianMode::LimitedMemory,
-            o => bail!("[solve] hessian = `{o}` (expected \"exact\" or \"limited-memory\")"),
+            o => bail!("[solve] {key} = `{o}` (expected \"exact\" or \"limited-memory\")"),
         };
+        // An exact-Hessian warm start converges in tens of iterations when it works;
+        // one that does not is cut short and retried cold with limited-memory.
         let max_iter =
             if hessian == HessianMode::Exact { self.warm_max_iter.min(self.max_iter) } else { self.max_iter };
         Ok(warm_start_options(&SolverOptions { hessian, max_iter, ..self.solver() }))
     }
-    fn key_part(&self) -> serde_json::Value {
+    /// What of this section enters the generic guess's key (and, through it, every item's).
+    fn guess_key_part(&self) -> serde_json::Value {
         serde_json::json!({
             "speed": self.speed, "w_reg": self.w_reg, "tol": self.tol, "max_iter": self.max_iter,
             "guess_duration": self.guess_duration, "guess_material": self.guess_material,
-            "hessian": self.hessian, "warm_max_iter": self.warm_max_iter, "polish": self.polish,
+        })
+    }
+    /// What else enters the keys of chain items (`workers` never does).
+    fn chain_key_part(&self) -> serde_json::Value {
+        serde_json::json!({
+            "hessian": self.hessian, "start_hessian": self.start_hessian,
+            "warm_max_iter": self.warm_max_iter, "polish": self.polish,
         })
     }
 }
@@ -274,7 +304,7 @@ impl SolveInputs {
         serde_json::json!({
             "runner": r, "muscles": self.muscles.get(&r.runner), "material": material,
             "contact": self.contact.get(material), "tracking": self.tracking.get(&r.subject).map(|t| &t.1),
-            "n_intervals": self.n_intervals, "model_file": model_file_hash(), "solve": self.cfg.key_part(),
+            "n_intervals": self.n_intervals, "model_file": model_file_hash(), "solve": self.cfg.guess_key_part(),
         })
     }
 
@@ -315,8 +345,8 @@ impl SolveInputs {
         let mut out = Vec::new();
         for &w in &self.cfg.weights {
             let id = format!("{runner}/{material}/W{w}");
-            let desc =
-                serde_json::json!({"kind": "solve", "w": w, "start": prev, "base": self.runner_desc(r, material)});
+            let desc = serde_json::json!({"kind": "solve", "w": w, "start": prev, "base": self.runner_desc(r, material),
+                    "chain_solver": self.cfg.chain_key_part()});
             let key = item_key("solve", VERSION, &id, &desc)?;
             prev = key.clone();
             out.push((id, desc, key));
@@ -435,6 +465,7 @@ fn record_for(
         flight_nodes: chk.flight_nodes,
         peak_grf_y_bw: chk.peak_grf_y,
         check_issues: chk.issues.clone(),
+        check_flags: chk.flags.clone(),
         attempts,
         polish_iterations: 0,
         polish_status: String::new(),
@@ -463,6 +494,17 @@ fn write_solution_item(
         ("iterations".to_string(), serde_json::json!(rec.iterations)),
         ("objective".to_string(), serde_json::json!(rec.objective)),
     ]))
+}
+
+/// Whether the retry `b` replaces the first attempt `a`: a valid solution beats an
+/// invalid one, an unflagged one a flagged one; otherwise the lower objective wins.
+fn prefer_retry(a: &SolveRecord, b: &SolveRecord) -> bool {
+    let rank = |r: &SolveRecord| (u8::from(r.success) << 1) | u8::from(r.check_flags.is_empty());
+    match rank(b).cmp(&rank(a)) {
+        std::cmp::Ordering::Greater => true,
+        std::cmp::Ordering::Less => false,
+        std::cmp::Ordering::Equal => b.objective < a.objective,
+    }
 }
 
 /// Solve (or reuse) the generic guess of a subject. Returns the artifact.
@@ -531,6 +573,7 @@ fn polish(
         rec.duty_factor = chk.duty_factor;
         rec.flight_nodes = chk.flight_nodes;
         rec.peak_grf_y_bw = chk.peak_grf_y;
+        rec.check_flags = chk.flags;
         rec.wall_s += p.report.wall_time;
         rec.cpu_s += p.report.cpu_time;
         Ok(p)
@@ -565,8 +608,9 @@ pub fn run_chain(
     let contact = inp.contact[material];
     let base = inp.cfg.solver();
     let warm = inp.cfg.warm_solver()?;
+    let start_opts = inp.cfg.start_solver()?;
     let mut out: Vec<Artifact> = Vec::new();
-    // Start of the next solve: (guess, is_warm, description)
+    // Start of the next solve: (guess, is the subject's generic solution, description)
     // The generic solution's primal and dual values are a warm start for every runner
     // and material of the subject (same problem structure); SOFT and CONTROL of a runner
     // start from exactly the same point. A failed warm start is retried cold.
@@ -597,22 +641,47 @@ pub fn run_chain(
         let (a, _) = match cached.or(spawned) {
             Some(a) => (a, false),
             None => cached_item(store, "solve", VERSION, id, desc, inp.input_keys.clone(), |b| {
-                let opts = if start.1 { warm.clone() } else { base.clone() };
+                let opts = if start.1 { start_opts.clone() } else { warm.clone() };
                 let first = solve_running(&model, tracking, &spec, &opts, &start.0)?;
                 let rec1 = record_for(&first, &r, material, w, contact, 1, &start.2);
-                let (sol, mut rec) = if rec1.success {
+                let (sol, mut rec) = if rec1.success && rec1.check_flags.is_empty() {
                     (first, rec1)
                 } else {
                     // One retry from an alternative start (MODEL.md 8.9): a cold limited-memory
-                    // solve from the same primal point, without multipliers.
+                    // solve from the same primal point, without multipliers. A flagged but
+                    // valid first attempt is retried too and kept unless the retry is better.
                     let alt = InitialGuess::cold(start.0.trajectory.clone());
-                    let second = solve_running(&model, tracking, &spec, &base, &alt)?;
+                    // A valid but flagged solution is already a local optimum; its retry only
+                    // looks for a neighbouring one, so it gets a bounded budget.
+                    let retry_opts = if rec1.success {
+                        SolverOptions { max_iter: base.max_iter.min(FLAG_RETRY_MAX_ITER), ..base.clone() }
+                    } else {
+                        base.clone()
+                    };
+                    let second = solve_running(&model, tracking, &spec, &retry_opts, &alt)?;
                     let mut rec2 =
                         record_for(&second, &r, material, w, contact, 2, &format!("retry (cold) of {}", start.2));
-                    rec2.check_issues.insert(0, format!("first attempt: {} {:?}", rec1.status, rec1.check_issues));
-                    if rec2.success || !rec1.success && rec2.objective < rec1.objective {
+                    let first_note = format!(
+                        "first attempt: {} {:?}",
+                        rec1.status,
+                        rec1.check_issues.iter().chain(&rec1.check_flags).collect::<Vec<_>>()
+                    );
+                    // The record's times are those of the whole item (both attempts).
+                    let (wall, cpu) = (rec1.wall_s + rec2.wall_s, rec1.cpu_s + rec2.cpu_s);
+                    if prefer_retry(&rec1, &rec2) {
+                        rec2.check_issues.insert(0, first_note);
+                        (rec2.wall_s, rec2.cpu_s) = (wall, cpu);
                         (second, rec2)
                     } else {
+                        let mut rec1 = rec1;
+                        rec1.attempts = 2;
+                        (rec1.wall_s, rec1.cpu_s) = (wall, cpu);
+                        rec1.check_issues.push(format!(
+                            "retry (cold) not better: {} {:?} J = {:.6}",
+                            rec2.status,
+                            rec2.check_issues.iter().chain(&rec2.check_flags).collect::<Vec<_>>(),
+                            rec2.objective
+                        ));
                         (first, rec1)
                     }
                 };
@@ -630,7 +699,7 @@ pub fn run_chain(
         let rec: SolveRecord = a.json("record").with_context(|| format!("item {key}"))?;
         // Continue the chain from the last successful solution.
         if rec.success {
-            start = (read_guess(&a)?, true, format!("{id} ({})", a.manifest.key));
+            start = (read_guess(&a)?, false, format!("{id} ({})", a.manifest.key));
         }
         out.push(a);
     }
@@ -820,6 +889,7 @@ impl Stage for Solve {
             .with("attempts", recs.iter().map(|x| x.0.attempts as i64).collect::<Vec<_>>())
             .with("polish_iterations", recs.iter().map(|x| x.0.polish_iterations as i64).collect::<Vec<_>>())
             .with("issues", recs.iter().map(|x| x.0.check_issues.join("; ")).collect::<Vec<_>>())
+            .with("flags", recs.iter().map(|x| x.0.check_flags.join("; ")).collect::<Vec<_>>())
             .with("item", recs.iter().map(|x| x.1.clone()).collect::<Vec<_>>())
             .with("item_key", recs.iter().map(|x| x.2.clone()).collect::<Vec<_>>());
         ctx.out.write_table("solves", &t)?;
@@ -896,5 +966,77 @@ pub fn worker(
             run_chain(&store, &inp, r, m, None, Some(&spawn)).map(|_| ())
         }
         _ => bail!("worker solve needs exactly one of --subject or --chain"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(success: bool, flagged: bool, objective: f64) -> SolveRecord {
+        let p = serde_json::json!({"alpha1": 1.0, "alpha2": 0.0, "alpha3": 0.0, "beta": 0.1});
+        let mut r: SolveRecord = serde_json::from_value(serde_json::json!({
+            "runner": "S001-M00", "subject": 1, "model_index": 0, "material": "soft", "w": 1000.0,
+            "n_intervals": 100, "status": "Solve_Succeeded", "success": success, "iterations": 10,
+            "wall_s": 1.0, "cpu_s": 1.0, "objective": objective, "effort_term": 0.0, "effort": 0.0,
+            "tracking_term": 0.0, "reg_term": 0.0, "constraint_violation": 0.0,
+            "periodicity_residual": 0.0, "duration": 0.33, "speed": 3.5, "duty_factor": 0.3,
+            "flight_nodes": 40, "peak_grf_y_bw": 2.5, "check_issues": [], "attempts": 1,
+            "started_from": "", "height": 1.8, "body_mass": 60.0, "contact_rf": p, "contact_ff": p,
+        }))
+        .unwrap();
+        if flagged {
+            r.check_flags.push("peak vertical GRF 3.6 BW outside 2–3.5".into());
+        }
+        r
+    }
+
+    #[test]
+    fn retry_is_preferred_by_validity_then_flags_then_objective() {
+        // valid beats invalid whatever the objective
+        assert!(prefer_retry(&rec(false, false, 1.0), &rec(true, true, 9.0)));
+        assert!(!prefer_retry(&rec(true, true, 9.0), &rec(false, false, 1.0)));
+        // unflagged beats flagged
+        assert!(prefer_retry(&rec(true, true, 1.0), &rec(true, false, 2.0)));
+        assert!(!prefer_retry(&rec(true, false, 2.0), &rec(true, true, 1.0)));
+        // same class: the lower objective; a tie keeps the first attempt
+        assert!(prefer_retry(&rec(true, true, 2.0), &rec(true, true, 1.0)));
+        assert!(!prefer_retry(&rec(true, true, 1.0), &rec(true, true, 2.0)));
+        assert!(!prefer_retry(&rec(true, true, 1.0), &rec(true, true, 1.0)));
+        assert!(prefer_retry(&rec(false, false, 2.0), &rec(false, false, 1.0)));
+    }
+
+    #[test]
+    fn chain_solver_options_enter_chain_keys_only_and_workers_no_key() {
+        let base = SolveSection::default();
+        let alt = |f: &dyn Fn(&mut SolveSection)| {
+            let mut s = SolveSection::default();
+            f(&mut s);
+            (s.guess_key_part() != base.guess_key_part(), s.chain_key_part() != base.chain_key_part())
+        };
+        assert_eq!(alt(&|s| s.workers = 7), (false, false));
+        assert_eq!(alt(&|s| s.start_hessian = "exact".into()), (false, true));
+        assert_eq!(alt(&|s| s.hessian = "limited-memory".into()), (false, true));
+        assert_eq!(alt(&|s| s.warm_max_iter = 100), (false, true));
+        assert_eq!(alt(&|s| s.polish = false), (false, true));
+        // what the generic guess solve uses changes its key (and so every chain's)
+        assert_eq!(alt(&|s| s.tol = 1e-3), (true, false));
+        assert_eq!(alt(&|s| s.guess_duration = 0.3), (true, false));
+    }
+
+    #[test]
+    fn chain_start_is_a_limited_memory_warm_start_and_bad_names_are_reported_by_key() {
+        let s = SolveSection::default();
+        let start = s.start_solver().unwrap();
+        assert_eq!(start.hessian, HessianMode::LimitedMemory);
+        assert!(start.warm_start);
+        assert_eq!(start.max_iter, s.max_iter);
+        let warm = s.warm_solver().unwrap();
+        assert_eq!(warm.hessian, HessianMode::Exact);
+        assert!(warm.warm_start);
+        assert_eq!(warm.max_iter, s.warm_max_iter);
+        let bad = SolveSection { start_hessian: "bfgs".into(), ..SolveSection::default() };
+        let e = bad.start_solver().unwrap_err().to_string();
+        assert!(e.contains("start_hessian") && e.contains("bfgs"), "{e}");
     }
 }
