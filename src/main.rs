@@ -158,6 +158,8 @@ enum WorkerCmd {
 }
 
 fn main() {
+    // Before any thread exists; worker processes inherit it.
+    midsole::ocp::solver::pin_ordering_threads();
     let cli = Cli::parse();
     let out = match cli.cmd {
         Cmd::Run { study, stage, force, shard: None } => midsole::app::run(&study, stage.as_deref(), force),

@@ -1,7 +1,7 @@
 //! HS071 (Hock & Schittkowski problem 71) through our NLP wrapper, with the exact
 //! sparse Jacobian and exact Hessian, and with the limited-memory Hessian.
 
-use midsole::ocp::solver::{HessianMode, Nlp, SolverOptions, Status, solve};
+use midsole::ocp::solver::{HessianMode, Nlp, ORDERING_THREADS_ENV, SolverOptions, Status, solve};
 
 struct Hs071 {
     jac: Vec<(usize, usize)>,
@@ -157,4 +157,15 @@ fn hs071_exact_hessian() {
 fn hs071_limited_memory() {
     let r = run(HessianMode::LimitedMemory);
     check(&r, 1e-4);
+}
+
+/// MUMPS's SCOTCH ordering is multithreaded and then not reproducible; a solve pins
+/// it to one thread unless the caller chose otherwise (`ocp::solver::pin_ordering_threads`).
+#[test]
+fn a_solve_pins_the_ordering_to_one_thread() {
+    let preset = std::env::var(ORDERING_THREADS_ENV).ok();
+    let r = run(HessianMode::Exact);
+    assert_eq!(r.status, Status::SolveSucceeded);
+    let now = std::env::var(ORDERING_THREADS_ENV).ok();
+    assert_eq!(now.as_deref(), Some(preset.as_deref().unwrap_or("1")));
 }

@@ -170,3 +170,55 @@ fn running_chain_n100_both_materials() {
     // Same runner and data: only the contact differs, and the softer midsole costs less effort.
     assert!(c100.terms.total() > j100, "J CONTROL {} vs SOFT {j100}", c100.terms.total());
 }
+
+/// Same problem, same start, two fresh processes: the same iterations and the same
+/// bits. (Without `ocp::solver::pin_ordering_threads`, SCOTCH's threads made repeated
+/// N = 100 L-BFGS solves differ by up to 100 iterations and 1e-3 in J.)
+#[test]
+fn a_solve_is_bit_identical_across_processes() {
+    let exe = std::env::current_exe().unwrap();
+    let run = || {
+        std::process::Command::new(&exe)
+            .args(["--exact", "determinism_child", "--ignored", "--nocapture", "--test-threads", "1"])
+            .env("MIDSOLE_DETERMINISM_CHILD", "1")
+            .env_remove(midsole::ocp::solver::ORDERING_THREADS_ENV)
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (run(), run());
+    let out = |c: std::process::Child| {
+        let o = c.wait_with_output().unwrap();
+        assert!(o.status.success());
+        let s = String::from_utf8_lossy(&o.stdout).to_string();
+        s.lines().find(|l| l.starts_with("determinism:")).map(str::to_string).expect("child result line")
+    };
+    let (ra, rb) = (out(a), out(b));
+    eprintln!("{ra}\n{rb}");
+    assert_eq!(ra, rb);
+}
+
+/// Child of [`a_solve_is_bit_identical_across_processes`]: N = 100, W = 1, L-BFGS from
+/// the standing-based guess; prints iterations and the bits of J and of the solution.
+#[test]
+#[ignore = "child process of a_solve_is_bit_identical_across_processes"]
+fn determinism_child() {
+    if std::env::var_os("MIDSOLE_DETERMINISM_CHILD").is_none() {
+        return;
+    }
+    let m = model();
+    let trk = tracking100();
+    let s = standing(&m);
+    let spec = ProblemSpec { n_intervals: 100, effort_weight: 1.0, ..ProblemSpec::default() };
+    let guess = running_guess(&m, &s.x, &s.u, &trk, &spec, &RunningGuessOptions::default());
+    let opts = SolverOptions { tol: 5e-4, max_iter: 5000, ..SolverOptions::default() };
+    let w1 = solve_running(&m, &trk, &spec, &opts, &InitialGuess::cold(guess)).unwrap();
+    let mut h: u64 = 0;
+    for x in w1.trajectory.x.iter().flatten().chain(w1.trajectory.u.iter().flatten()) {
+        h = h.rotate_left(7) ^ x.to_bits();
+    }
+    println!(
+        "determinism: {} iterations, J bits {:016x}, solution hash {h:016x}",
+        w1.report.iterations,
+        w1.terms.total().to_bits()
+    );
+}

@@ -413,6 +413,31 @@ pub enum SolverError {
 /// factorisations run concurrently (observed: SIGSEGV in `DMUMPS_LOAD_INIT`).
 static SOLVE_LOCK: Mutex<()> = Mutex::new(());
 
+/// Environment variable that sets the number of threads of SCOTCH 7.
+pub const ORDERING_THREADS_ENV: &str = "SCOTCH_PTHREAD_NUMBER";
+
+/// Make MUMPS's fill-reducing ordering deterministic: pin SCOTCH to one thread.
+///
+/// MUMPS (IPOPT's linear solver here) picks SCOTCH for the KKT ordering
+/// (`mumps_pivot_order` 7 = automatic; the Debian build has no METIS). SCOTCH 7 is
+/// multithreaded, and its orderings then depend on thread timing: measured on one
+/// L-BFGS running solve (RBDS001, randomized runner, N = 100), repeated runs of the
+/// same binary on the same input took 353–445 iterations and ended at J = 0.89824 ±
+/// 1e-3; with one SCOTCH thread every run took the same iterations to the same bits
+/// (as did the AMD/PORD/QAMD orderings, at 1.3–2× the time per iteration). The
+/// caller's own setting of the variable wins. Called by [`solve`] and at the start
+/// of the binary, before any thread exists, so that worker processes inherit it.
+pub fn pin_ordering_threads() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if std::env::var_os(ORDERING_THREADS_ENV).is_none() {
+            // SAFETY: set once; in the binary before any other thread runs. In library
+            // use the only readers are SCOTCH's calls made under SOLVE_LOCK.
+            unsafe { std::env::set_var(ORDERING_THREADS_ENV, "1") };
+        }
+    });
+}
+
 /// Solve `nlp` with IPOPT from `x0`, optionally warm-starting the multipliers.
 ///
 /// Solves in one process are serialised by a global lock (MUMPS is not thread-safe);
@@ -447,6 +472,7 @@ pub fn solve<P: Nlp>(
         iterations: 0,
     };
     let _guard = SOLVE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    pin_ordering_threads();
     let mut ip = Ipopt::new(adapter).map_err(|e| SolverError::Create(format!("{e:?}")))?;
     let mut set = |name: &str, v: OptionValue| -> Result<(), SolverError> {
         let ok = match &v {

@@ -41,9 +41,9 @@ use std::collections::BTreeMap;
 
 /// Code version of the solve items (one solved problem): bump when a solution
 /// for the same description would change. Bumping it re-solves everything.
-pub const VERSION: &str = "5";
+pub const VERSION: &str = "6";
 /// Version of the stage artifact (the solves and timings tables).
-pub const STAGE_VERSION: &str = "5";
+pub const STAGE_VERSION: &str = "6";
 
 /// Iteration budget of the retry of a valid but flagged solution.
 const FLAG_RETRY_MAX_ITER: i32 = 1000;
@@ -588,10 +588,9 @@ fn polish(
 /// `only = Some(k)` solves just item k (earlier items must exist). With
 /// `spawn = Some(f)`, every missing item is instead solved by `f(k)` — the worker
 /// re-invoking itself with `--item k` — so that each solve runs in a fresh process
-/// whatever came before it: the numbers of a resumed chain are then those of an
-/// uninterrupted one (the BLAS used by MUMPS can round differently with a process's
-/// allocation history, which showed as varying iteration counts of repeated
-/// identical solves in one process).
+/// whatever came before it (MUMPS keeps global state; a crash costs one item). The
+/// numbers are reproducible across processes once SCOTCH runs on one thread
+/// ([`crate::ocp::solver::pin_ordering_threads`]).
 pub fn run_chain(
     store: &Store,
     inp: &SolveInputs,
