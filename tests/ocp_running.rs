@@ -182,6 +182,7 @@ fn a_solve_is_bit_identical_across_processes() {
             .args(["--exact", "determinism_child", "--ignored", "--nocapture", "--test-threads", "1"])
             .env("MIDSOLE_DETERMINISM_CHILD", "1")
             .env_remove(midsole::ocp::solver::ORDERING_THREADS_ENV)
+            .stdout(std::process::Stdio::piped())
             .spawn()
             .unwrap()
     };
@@ -190,7 +191,8 @@ fn a_solve_is_bit_identical_across_processes() {
         let o = c.wait_with_output().unwrap();
         assert!(o.status.success());
         let s = String::from_utf8_lossy(&o.stdout).to_string();
-        s.lines().find(|l| l.starts_with("determinism:")).map(str::to_string).expect("child result line")
+        // The harness prints "test determinism_child ... " before the child's own output.
+        s.lines().find_map(|l| l.find("determinism:").map(|i| l[i..].to_string())).expect("child result line")
     };
     let (ra, rb) = (out(a), out(b));
     eprintln!("{ra}\n{rb}");
