@@ -588,9 +588,11 @@ fn polish(
 /// `only = Some(k)` solves just item k (earlier items must exist). With
 /// `spawn = Some(f)`, every missing item is instead solved by `f(k)` — the worker
 /// re-invoking itself with `--item k` — so that each solve runs in a fresh process
-/// whatever came before it (MUMPS keeps global state; a crash costs one item). The
-/// numbers are reproducible across processes once SCOTCH runs on one thread
-/// ([`crate::ocp::solver::pin_ordering_threads`]).
+/// whatever came before it: repeated solves within one process vary with its
+/// allocation history (rounding in MUMPS and the BLAS; measured in `benches/solve.rs`),
+/// while a fresh process, with SCOTCH on one thread
+/// ([`crate::ocp::solver::pin_ordering_threads`]), gives the same bits every time.
+/// A MUMPS crash then also costs one item only.
 pub fn run_chain(
     store: &Store,
     inp: &SolveInputs,
