@@ -81,7 +81,7 @@ impl Stage for Report {
         "report"
     }
     fn version(&self) -> &'static str {
-        "3"
+        "4"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["fit_contact", "tracking", "solve", "metabolics", "statistics"]
@@ -458,6 +458,17 @@ impl Stage for Report {
             .to_vec(),
             rows,
         );
+        let total_wall: f64 = swall.iter().sum();
+        let total_it: i64 = sit.iter().sum();
+        let polish_it: i64 = solves.i64("polish_iterations")?.iter().sum();
+        d.p(&format!(
+            "Solver time over the {} problems, every attempt and polish included: {} min summed ({} s per problem), {} IPOPT iterations of the accepted attempts and {} polish iterations (times from timings.parquet; the generic guess solutions are not counted).",
+            solves.n_rows(),
+            f(total_wall / 60.0, 1),
+            f(total_wall / solves.n_rows().max(1) as f64, 1),
+            total_it,
+            polish_it
+        ));
         let failed: Vec<String> = (0..solves.n_rows())
             .filter(|&i| !sok[i])
             .map(|i| {
