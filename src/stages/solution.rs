@@ -48,6 +48,9 @@ pub struct SolveRecord {
     pub duty_factor: f64,
     pub flight_nodes: usize,
     pub peak_grf_y_bw: f64,
+    /// Failed checks of the accepted solution, then notes on the other attempt
+    /// ("first attempt: …", "retry (cold) not better: …", "polish rejected: …");
+    /// `success` alone says whether the solution is used.
     pub check_issues: Vec<String>,
     /// Plausibility flags that do not disqualify the solution (peak GRF band; see
     /// `ocp::check_solution`). Flagged solutions are kept and counted in the report.
