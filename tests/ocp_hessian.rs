@@ -13,13 +13,11 @@
 //! (δ_w ≈ 1e9–1e10 for many iterations).
 
 mod common;
-use common::{model_of, subsample, tracking100};
+use common::{model_of, small_running_problem, subsample, tracking100};
 
 use midsole::model::{Model, NU, NX};
 use midsole::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
-use midsole::ocp::guess::{
-    RunningGuessOptions, StandingHooks, StandingOptions, running_guess, solve_standing, standing_start,
-};
+use midsole::ocp::guess::{RunningGuessOptions, StandingHooks, StandingOptions, running_guess, solve_standing};
 use midsole::ocp::solver::{HessianMode, Nlp, OptionValue, SolverOptions};
 use midsole::ocp::{InitialGuess, RunningSolution, check_solution, solve_running, warm_start_options};
 use rand::{RngExt, SeedableRng};
@@ -50,12 +48,7 @@ fn lagrangian_gradient<P: Nlp>(nlp: &mut P, z: &[f64], sigma: f64, lambda: &[f64
 fn nlp_hessian_matches_finite_differences() {
     let m = model();
     let n = 10;
-    let trk = subsample(&tracking100(), 100 / n);
-    let spec = ProblemSpec { n_intervals: n, effort_weight: 10.0, ..ProblemSpec::default() };
-    let low = |x: &[f64]| m.lowest_contact_height(x);
-    let hooks = StandingHooks { lowest_contact: Some(&low), accept: None };
-    let z0 = standing_start(&m, 0, &StandingOptions::default(), &hooks);
-    let guess = running_guess(&m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());
+    let (trk, spec, _, guess) = small_running_problem(&m, n);
     let mut nlp = Collocation::new(&m, &trk, spec, gait_bounds(), Symmetry::gait()).unwrap();
     let l = nlp.layout();
     let mut z = guess.pack(&l);

@@ -3,13 +3,12 @@
 //! Slow solves are `#[ignore]`d; run them with `cargo test --release --test ocp_running -- --ignored --nocapture`.
 
 mod common;
-use common::{model_of, subsample, tracking100};
+use common::{model_of, small_running_problem, subsample, tracking100};
 
-use midsole::model::{Model, NU, NX};
+use midsole::model::{Model, NU};
 use midsole::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
 use midsole::ocp::guess::{
-    RunningGuessOptions, StandingHooks, StandingOptions, StandingProblem, running_guess, solve_standing,
-    standing_start, vertical_grf,
+    RunningGuessOptions, StandingHooks, StandingOptions, StandingProblem, running_guess, solve_standing, vertical_grf,
 };
 use midsole::ocp::layout::Trajectory;
 use midsole::ocp::solver::{SolverOptions, Status, check_derivatives};
@@ -29,13 +28,8 @@ fn standing(m: &Model) -> midsole::ocp::guess::StandingSolution {
 #[test]
 fn real_model_derivatives_match_finite_differences() {
     let m = model();
-    let trk = subsample(&tracking100(), 10);
     let n = 10;
-    let spec = ProblemSpec { n_intervals: n, effort_weight: 10.0, ..ProblemSpec::default() };
-    let low = |x: &[f64]| m.lowest_contact_height(x);
-    let hooks = StandingHooks { lowest_contact: Some(&low), accept: None };
-    let z0 = standing_start(&m, 0, &StandingOptions::default(), &hooks);
-    let guess = running_guess(&m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());
+    let (trk, spec, z0, guess) = small_running_problem(&m, n);
     let mut nlp = Collocation::new(&m, &trk, spec, gait_bounds(), Symmetry::gait()).unwrap();
     let mut z = guess.pack(&nlp.layout());
     // Excitations away from 0 so the cubic effort has a gradient everywhere.

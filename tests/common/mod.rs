@@ -57,3 +57,22 @@ pub fn random_configuration(m: &Model, rng: &mut ChaCha8Rng) -> [f64; NQ] {
     q[1] = rng.random_range(-0.015..0.03) - lowest;
     q
 }
+
+/// The small derivative-check problem of RBDS001: N = `n`, W = 10, the tracking data
+/// subsampled to `n` nodes, the standing start point (x, u) and the running guess
+/// built from it.
+pub fn small_running_problem(
+    m: &Model,
+    n: usize,
+) -> (TrackingData, midsole::ocp::collocation::ProblemSpec, Vec<f64>, midsole::ocp::layout::Trajectory) {
+    use midsole::model::NX;
+    use midsole::ocp::collocation::ProblemSpec;
+    use midsole::ocp::guess::{RunningGuessOptions, StandingHooks, StandingOptions, running_guess, standing_start};
+    let trk = subsample(&tracking100(), 100 / n);
+    let spec = ProblemSpec { n_intervals: n, effort_weight: 10.0, ..ProblemSpec::default() };
+    let low = |x: &[f64]| m.lowest_contact_height(x);
+    let hooks = StandingHooks { lowest_contact: Some(&low), accept: None };
+    let z0 = standing_start(m, 0, &StandingOptions::default(), &hooks);
+    let guess = running_guess(m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());
+    (trk, spec, z0, guess)
+}
