@@ -9,16 +9,16 @@ use std::path::Path;
 
 /// `midsole run`: run a stage and what it needs; returns the summary line.
 pub fn run(study_file: &Path, stage: Option<&str>, force: bool) -> Result<String> {
-    let (study, _) = stages::load_study(study_file)?;
+    let (study, config) = stages::load_study(study_file)?;
     let reg = stages::registry();
     if let Some(s) = stage {
         reg.get(s)?;
     }
-    let summary = reg.run(&study, stage, force)?;
+    let summary = reg.run(&study, &config, stage, force)?;
     let mut out = summary.line();
     // A run that includes the report ends with its path and the headline numbers.
     if reg.closure(stage)?.contains(&"report") {
-        let plan = reg.plan(&study)?;
+        let plan = reg.plan(&study, &config)?;
         let key = &plan.iter().find(|p| p.stage == "report").expect("report is planned").key;
         let store = Store::open(&study.store_dir)?;
         if let Some(a) = store.lookup("report", false, key)? {
@@ -35,8 +35,8 @@ pub fn run(study_file: &Path, stage: Option<&str>, force: bool) -> Result<String
 
 /// `midsole status`.
 pub fn status(study_file: &Path, json: bool) -> Result<String> {
-    let (study, _) = stages::load_study(study_file)?;
-    let st = stages::registry().status(&study)?;
+    let (study, config) = stages::load_study(study_file)?;
+    let st = stages::registry().status(&study, &config)?;
     if json {
         return Ok(serde_json::to_string_pretty(&st)?);
     }
@@ -70,9 +70,9 @@ pub fn clean_unreferenced(studies_dir: &Path, store_override: Option<&Path>, dry
     let reg = stages::registry();
     let mut warnings = String::new();
     for f in &files {
-        let (study, _) = stages::load_study(f)?;
+        let (study, config) = stages::load_study(f)?;
         store_dir.get_or_insert_with(|| study.store_dir.clone());
-        match reg.plan(&study) {
+        match reg.plan(&study, &config) {
             Ok(plan) => {
                 for p in plan {
                     keep.entry(p.stage.to_string()).or_default().insert(p.key);
@@ -185,20 +185,23 @@ pub fn show(path: &Path, limit: Option<usize>, columns: Option<&str>) -> Result<
 }
 
 /// Build the solve stage's inputs (running the cheap upstream stages if needed).
-fn solve_inputs(study: &crate::pipeline::Study) -> Result<(Store, crate::stages::solve::SolveInputs)> {
-    use crate::stages::solve::{SolveInputs, SolveSection};
+fn solve_inputs(
+    study: &crate::pipeline::Study,
+    config: &stages::StudyConfig,
+) -> Result<(Store, crate::stages::solve::SolveInputs)> {
+    use crate::stages::solve::SolveInputs;
     let reg = stages::registry();
     let solve = reg.get("solve")?;
     for s in solve.inputs() {
-        reg.run(study, Some(s), false)?;
+        reg.run(study, config, Some(s), false)?;
     }
-    let plan = reg.plan(study)?;
+    let plan = reg.plan(study, config)?;
     let store = Store::open(&study.store_dir)?;
     let art = |stage: &str| -> Result<crate::pipeline::Artifact> {
         let key = &plan.iter().find(|p| p.stage == stage).expect("planned").key;
         store.lookup(stage, false, key)?.ok_or_else(|| anyhow::anyhow!("{stage} artifact missing"))
     };
-    let cfg: SolveSection = crate::pipeline::study::parse_section(study, "solve")?;
+    let cfg = config.solve.clone();
     let fit = if cfg.contact == "fitted" { Some(art("fit_contact")?) } else { None };
     let inp = SolveInputs::load(cfg, &art("cohort")?, &art("tracking")?, fit.as_ref())?;
     Ok((store, inp))
@@ -214,8 +217,8 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
 
 /// `midsole plan`: the solve chains (runner × material) with their keys and what is pending.
 pub fn plan(study_file: &Path, json: bool, shards: Option<usize>) -> Result<String> {
-    let (study, _) = stages::load_study(study_file)?;
-    let (store, inp) = solve_inputs(&study)?;
+    let (study, config) = stages::load_study(study_file)?;
+    let (store, inp) = solve_inputs(&study, &config)?;
     let chains = crate::stages::solve::plan_chains(&store, &inp, shards)?;
     if json {
         return Ok(serde_json::to_string_pretty(&chains)?);
@@ -237,8 +240,8 @@ pub fn plan(study_file: &Path, json: bool, shards: Option<usize>) -> Result<Stri
 
 /// `midsole run --stage solve --shard I/N`: solve shard I's chains only (no stage artifact).
 pub fn run_shard(study_file: &Path, shard: (usize, usize)) -> Result<String> {
-    let (study, _) = stages::load_study(study_file)?;
-    let (store, inp) = solve_inputs(&study)?;
+    let (study, config) = stages::load_study(study_file)?;
+    let (store, inp) = solve_inputs(&study, &config)?;
     let ran = crate::stages::solve::solve_pending(&store, &study.file, &inp, Some(shard))?;
     Ok(format!("shard {}/{}: ran {ran} solve jobs", shard.0, shard.1))
 }
@@ -258,9 +261,9 @@ pub struct SlurmOptions {
 /// stage) plus a dependent job (afterok) that runs the whole study, which then
 /// finds every problem solved and runs the downstream stages.
 pub fn slurm_submit(study_file: &Path, o: &SlurmOptions) -> Result<String> {
-    let (study, _) = stages::load_study(study_file)?;
+    let (study, config) = stages::load_study(study_file)?;
     // Validate everything (and build the cheap upstream stages) before submitting.
-    stages::registry().plan(&study)?;
+    stages::registry().plan(&study, &config)?;
     let exe = crate::pipeline::workers::worker_exe()?;
     let cwd = std::env::current_dir()?;
     let store = std::fs::canonicalize({

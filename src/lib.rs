@@ -5,14 +5,8 @@
 //! Modules follow the data flow; see `docs/ARCHITECTURE.md`.
 
 // Numerical code: `!(a > b)` deliberately treats NaN as failing the test, and
-// index loops mirror the equations' subscripts; stage glue accumulates table
-// columns in tuples of vectors.
-#![allow(
-    clippy::neg_cmp_op_on_partial_ord,
-    clippy::needless_range_loop,
-    clippy::too_many_arguments,
-    clippy::type_complexity
-)]
+// index loops mirror the equations' subscripts.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
 pub mod app;
 pub mod cohort;

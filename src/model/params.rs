@@ -19,6 +19,15 @@ pub const NJOINT: usize = 6;
 /// Contact points: heel_r, ball_r, heel_l, ball_l.
 pub const NCONTACT: usize = 4;
 
+/// Offsets of the state blocks in x = [q, q̇, L̃, a] (MODEL.md 3.4): x[X_Q + k] = q_k,
+/// x[X_QDOT + k] = q̇_k, x[X_LCE + m] = L̃_CE of muscle m, x[X_ACT + m] = a_m
+/// (muscles in [`MUSCLE_NAMES`] order, right leg first).
+pub const X_Q: usize = 0;
+pub const X_QDOT: usize = NQ;
+pub const X_LCE: usize = 2 * NQ;
+pub const X_ACT: usize = 2 * NQ + NU;
+const _: () = assert!(X_ACT + NU == NX);
+
 pub const COORD_NAMES: [&str; NQ] = [
     "pelvis_tx",
     "pelvis_ty",

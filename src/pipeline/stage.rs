@@ -12,7 +12,6 @@ use super::store::{Artifact, Builder, RawFile, Spec, Store};
 use super::study::Study;
 use anyhow::{Context, Result, anyhow, bail};
 use serde::Serialize;
-use serde::de::DeserializeOwned;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 
@@ -26,7 +25,11 @@ pub struct RawInput {
 /// One step of the pipeline. Implementations are pure functions of their
 /// config section, their input artifacts, their raw files and their code
 /// version (bump `version` whenever the output for the same inputs changes).
-pub trait Stage: Send + Sync {
+///
+/// `C` is the study's typed configuration: a stage reads its section from it
+/// directly (never by name from JSON). The key hashes the same section as
+/// serialized in `Study::sections`, which is the serialization of `C`.
+pub trait Stage<C>: Send + Sync {
     fn name(&self) -> &'static str;
     fn version(&self) -> &'static str;
     /// Upstream stages whose artifacts this stage reads.
@@ -36,11 +39,11 @@ pub trait Stage: Send + Sync {
         &[]
     }
     /// Raw files read by the stage, hashed by content. Errors name the study key.
-    fn raw_inputs(&self, _study: &Study) -> Result<Vec<RawInput>> {
+    fn raw_inputs(&self, _study: &Study, _config: &C) -> Result<Vec<RawInput>> {
         Ok(vec![])
     }
     /// Build the artifact.
-    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()>;
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &C) -> Result<()>;
 }
 
 /// Everything a stage's key is made of, computed without running anything.
@@ -53,8 +56,8 @@ pub struct Planned {
 }
 
 /// The ordered list of stages of a study.
-pub struct Registry {
-    stages: Vec<Box<dyn Stage>>,
+pub struct Registry<C> {
+    stages: Vec<Box<dyn Stage<C>>>,
 }
 
 /// Outcome of a run.
@@ -90,8 +93,6 @@ pub struct RunCtx<'a> {
     pub store: &'a Store,
     pub stage: &'static str,
     pub version: &'static str,
-    /// The stage's full config section (including location keys).
-    pub config: &'a serde_json::Value,
     inputs: BTreeMap<String, Artifact>,
     raw: Vec<(RawFile, PathBuf)>,
     pub out: Builder,
@@ -105,12 +106,6 @@ impl<'a> RunCtx<'a> {
     /// The verified artifact of an upstream stage.
     pub fn input(&self, stage: &str) -> Result<&Artifact> {
         self.inputs.get(stage).ok_or_else(|| anyhow!("stage `{}` did not declare input `{stage}`", self.stage))
-    }
-
-    /// The stage's config section as a typed value.
-    pub fn config<T: DeserializeOwned>(&self) -> Result<T> {
-        serde_json::from_value(self.config.clone())
-            .with_context(|| format!("{}: section [{}]", self.study.file.display(), self.stage))
     }
 
     /// Path of a raw input by label.
@@ -206,8 +201,8 @@ fn strip_keys(config: &serde_json::Value, keys: &[&str]) -> serde_json::Value {
     }
 }
 
-impl Registry {
-    pub fn new(stages: Vec<Box<dyn Stage>>) -> Result<Registry> {
+impl<C> Registry<C> {
+    pub fn new(stages: Vec<Box<dyn Stage<C>>>) -> Result<Registry<C>> {
         let mut seen = BTreeSet::new();
         for s in &stages {
             for i in s.inputs() {
@@ -226,7 +221,7 @@ impl Registry {
         self.stages.iter().map(|s| s.name()).collect()
     }
 
-    pub fn get(&self, name: &str) -> Result<&dyn Stage> {
+    pub fn get(&self, name: &str) -> Result<&dyn Stage<C>> {
         self.stages
             .iter()
             .find(|s| s.name() == name)
@@ -248,15 +243,14 @@ impl Registry {
     }
 
     /// Compute the keys of every stage (all raw files hashed, nothing run, nothing written).
-    pub fn plan(&self, study: &Study) -> Result<Vec<Planned>> {
+    pub fn plan(&self, study: &Study, config: &C) -> Result<Vec<Planned>> {
         let mut keys: BTreeMap<&'static str, String> = BTreeMap::new();
         let mut out = Vec::new();
         for s in &self.stages {
-            let section = study.section(s.name());
-            let config = strip_keys(section, s.location_keys());
+            let section = strip_keys(study.section(s.name()), s.location_keys());
             let mut raw_files = Vec::new();
             let mut raw_paths = Vec::new();
-            for r in s.raw_inputs(study)? {
+            for r in s.raw_inputs(study, config)? {
                 let sha =
                     sha256_file(&r.path).with_context(|| format!("stage `{}`: raw input `{}`", s.name(), r.label))?;
                 raw_files.push(RawFile { label: r.label, path: r.path.display().to_string(), sha256: sha });
@@ -267,7 +261,7 @@ impl Registry {
             let raw_id: Vec<_> =
                 raw_files.iter().map(|r| serde_json::json!({"label": r.label, "sha256": r.sha256})).collect();
             let key = content_key(&serde_json::json!({
-                "stage": s.name(), "version": s.version(), "config": config, "inputs": inputs, "raw": raw_id,
+                "stage": s.name(), "version": s.version(), "config": section, "inputs": inputs, "raw": raw_id,
             }))?;
             keys.insert(s.name(), key.clone());
             out.push(Planned {
@@ -278,7 +272,7 @@ impl Registry {
                     item: None,
                     key,
                     version: s.version().to_string(),
-                    config,
+                    config: section,
                     inputs,
                     raw_files,
                 },
@@ -290,8 +284,8 @@ impl Registry {
 
     /// Run `target` (or every stage) and whatever it needs. `force` rebuilds the
     /// target stage (all stages when no target is given) even if cached.
-    pub fn run(&self, study: &Study, target: Option<&str>, force: bool) -> Result<RunSummary> {
-        let plan = self.plan(study)?;
+    pub fn run(&self, study: &Study, config: &C, target: Option<&str>, force: bool) -> Result<RunSummary> {
+        let plan = self.plan(study, config)?;
         let needed = self.closure(target)?;
         let store = Store::open(&study.store_dir)?;
         let mut built: BTreeMap<&'static str, Artifact> = BTreeMap::new();
@@ -312,7 +306,6 @@ impl Registry {
                 store: &store,
                 stage: p.stage,
                 version: stage.version(),
-                config: study.section(p.stage),
                 inputs,
                 raw: p.spec.raw_files.iter().cloned().zip(p.raw_paths.iter().cloned()).collect(),
                 out: store.begin(p.stage, false)?,
@@ -321,7 +314,7 @@ impl Registry {
                 items_ran: 0,
                 items_reused: 0,
             };
-            if let Err(e) = stage.run(&mut ctx) {
+            if let Err(e) = stage.run(&mut ctx, config) {
                 store.abort(ctx.out);
                 return Err(e.context(format!("stage `{}` failed", p.stage)));
             }
@@ -345,8 +338,8 @@ impl Registry {
     }
 
     /// Per-stage status of a study.
-    pub fn status(&self, study: &Study) -> Result<Vec<StageStatus>> {
-        let plan = self.plan(study)?;
+    pub fn status(&self, study: &Study, config: &C) -> Result<Vec<StageStatus>> {
+        let plan = self.plan(study, config)?;
         let store = Store::open(&study.store_dir)?;
         let mut v = Vec::new();
         for p in plan {

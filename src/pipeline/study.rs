@@ -5,7 +5,7 @@
 //! with file, line and column by the TOML parser. The typed value is then kept
 //! as JSON (with defaults filled in): each stage hashes its own section.
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Result, anyhow};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
@@ -74,10 +74,4 @@ impl Study {
             message: format!("key `{key}`: {message}"),
         })
     }
-}
-
-/// Read a typed value from a stage's section.
-pub fn parse_section<T: DeserializeOwned>(study: &Study, name: &str) -> Result<T> {
-    serde_json::from_value(study.section(name).clone())
-        .with_context(|| format!("{}: section [{name}]", study.file.display()))
 }

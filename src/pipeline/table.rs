@@ -1,8 +1,13 @@
 //! Column tables: the one data structure stages exchange, stored as Parquet.
 //!
-//! A small typed wrapper over Arrow record batches so that stage code builds and
-//! reads tables by column name, with a stable schema (column order and types as
-//! built) and Parquet key-value metadata (units, provenance).
+//! A small typed wrapper over Arrow record batches with a stable schema (column
+//! order and types as built) and Parquet key-value metadata (units, provenance).
+//!
+//! Artifact tables are defined once, as a row struct (`#[derive(Serialize,
+//! Deserialize)]`, one field per column, in column order) written with
+//! [`Table::from_rows`] and read back with [`Table::rows`]: the struct is the
+//! schema, so no column name is spelled twice. The conversion is serde_arrow's;
+//! scalar fields only (f64, i64, bool, String, and field-less enums as strings).
 
 use anyhow::{Context, Result, anyhow, bail};
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray};
@@ -11,6 +16,9 @@ use parquet::arrow::ArrowWriter;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use serde_arrow::schema::{SchemaLike, TracingOptions};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
@@ -190,44 +198,151 @@ impl Table {
                 }
             }
         }
-        let schema = builder.schema().clone();
+        // An empty table has no batch: its columns come from the schema.
+        let empty = RecordBatch::new_empty(builder.schema().clone());
         let reader = builder.build()?;
-        let mut cols: Vec<Column> = schema
-            .fields()
-            .iter()
-            .map(|f| match f.data_type() {
-                DataType::Float64 => Ok(Column::F64(vec![])),
-                DataType::Int64 => Ok(Column::I64(vec![])),
-                DataType::Utf8 => Ok(Column::Str(vec![])),
-                DataType::Boolean => Ok(Column::Bool(vec![])),
-                dt => Err(anyhow!("{}: unsupported column type {dt} for `{}`", path.display(), f.name())),
-            })
-            .collect::<Result<_>>()?;
+        let mut table: Option<Table> = None;
         for batch in reader {
             let batch = batch.with_context(|| format!("reading {}", path.display()))?;
-            for (i, col) in cols.iter_mut().enumerate() {
-                let a = batch.column(i);
-                match col {
-                    Column::F64(v) => v.extend(a.as_any().downcast_ref::<Float64Array>().unwrap().values().iter()),
-                    Column::I64(v) => v.extend(a.as_any().downcast_ref::<Int64Array>().unwrap().values().iter()),
-                    Column::Str(v) => {
-                        let s = a.as_any().downcast_ref::<StringArray>().unwrap();
-                        v.extend((0..s.len()).map(|k| s.value(k).to_string()))
-                    }
-                    Column::Bool(v) => {
-                        let b = a.as_any().downcast_ref::<BooleanArray>().unwrap();
-                        v.extend((0..b.len()).map(|k| b.value(k)))
-                    }
-                }
+            let t = Table::from_batch(&batch).with_context(|| path.display().to_string())?;
+            match &mut table {
+                None => table = Some(t),
+                Some(acc) => acc.extend(t)?,
             }
         }
-        Ok(Table { names: schema.fields().iter().map(|f| f.name().clone()).collect(), columns: cols, meta })
+        let mut table = match table {
+            Some(t) => t,
+            None => Table::from_batch(&empty).with_context(|| path.display().to_string())?,
+        };
+        table.meta = meta;
+        Ok(table)
     }
+
+    /// Columns of a record batch (the types [`Column`] supports).
+    fn from_batch(batch: &RecordBatch) -> Result<Table> {
+        let schema = batch.schema();
+        let mut t = Table::new();
+        for (f, a) in schema.fields().iter().zip(batch.columns()) {
+            let col = match f.data_type() {
+                DataType::Float64 => Column::F64(a.as_any().downcast_ref::<Float64Array>().unwrap().values().to_vec()),
+                DataType::Int64 => Column::I64(a.as_any().downcast_ref::<Int64Array>().unwrap().values().to_vec()),
+                DataType::Utf8 => {
+                    let s = a.as_any().downcast_ref::<StringArray>().unwrap();
+                    Column::Str((0..s.len()).map(|k| s.value(k).to_string()).collect())
+                }
+                DataType::Boolean => {
+                    let b = a.as_any().downcast_ref::<BooleanArray>().unwrap();
+                    Column::Bool((0..b.len()).map(|k| b.value(k)).collect())
+                }
+                dt => bail!("unsupported column type {dt} for `{}`", f.name()),
+            };
+            t.push(f.name(), col);
+        }
+        Ok(t)
+    }
+
+    /// Append the rows of a table with the same columns.
+    fn extend(&mut self, other: Table) -> Result<()> {
+        anyhow::ensure!(self.names == other.names, "record batches with different columns");
+        for (a, b) in self.columns.iter_mut().zip(other.columns) {
+            match (a, b) {
+                (Column::F64(a), Column::F64(b)) => a.extend(b),
+                (Column::I64(a), Column::I64(b)) => a.extend(b),
+                (Column::Str(a), Column::Str(b)) => a.extend(b),
+                (Column::Bool(a), Column::Bool(b)) => a.extend(b),
+                _ => bail!("record batches with different column types"),
+            }
+        }
+        Ok(())
+    }
+
+    /// A table with one row per element of `rows`, columns in field order.
+    pub fn from_rows<T: Serialize + DeserializeOwned>(rows: &[T]) -> Result<Table> {
+        let traced = Vec::<arrow_schema::FieldRef>::from_type::<T>(row_tracing())
+            .with_context(|| format!("row type {}", std::any::type_name::<T>()))?;
+        // Enum columns are traced as dictionaries; they are stored as plain strings.
+        let fields: Vec<arrow_schema::FieldRef> = traced
+            .into_iter()
+            .map(|f| match f.data_type() {
+                DataType::Dictionary(_, v) if **v == DataType::Utf8 => {
+                    Arc::new(Field::new(f.name(), DataType::Utf8, f.is_nullable()))
+                }
+                _ => f,
+            })
+            .collect();
+        let batch = serde_arrow::to_record_batch(&fields, &rows)
+            .with_context(|| format!("rows of {}", std::any::type_name::<T>()))?;
+        Table::from_batch(&batch)
+    }
+
+    /// The rows of this table as `T` (by column name; extra columns are an error
+    /// only where `T` denies unknown fields).
+    pub fn rows<T: Serialize + DeserializeOwned>(&self) -> Result<Vec<T>> {
+        let batch = self.to_batch()?;
+        serde_arrow::from_record_batch(&batch).with_context(|| {
+            format!("reading rows of {} from columns {}", std::any::type_name::<T>(), self.names.join(", "))
+        })
+    }
+}
+
+/// Schema tracing for row structs: plain UTF-8 strings (as [`Table`] writes
+/// them) and field-less enums as their serde names.
+fn row_tracing() -> TracingOptions {
+    TracingOptions::default().strings_as_large_utf8(false).enums_without_data_as_strings(true)
+}
+
+/// Test helper: rows → Parquet bytes → rows must give back the same rows.
+pub fn assert_round_trip<T: Serialize + DeserializeOwned + PartialEq + std::fmt::Debug>(rows: &[T]) {
+    let t = Table::from_rows(rows).expect("rows convert to a table");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let p = dir.path().join("t.parquet");
+    std::fs::write(&p, t.to_parquet_bytes().expect("table serializes")).expect("write");
+    let back: Vec<T> = Table::read_parquet(&p).expect("read back").rows().expect("rows");
+    assert_eq!(back, rows);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(Debug, PartialEq, Serialize, serde::Deserialize)]
+    #[serde(rename_all = "lowercase")]
+    enum Kind {
+        Soft,
+        Control,
+    }
+
+    #[derive(Debug, PartialEq, Serialize, serde::Deserialize)]
+    struct Row {
+        runner: String,
+        #[serde(rename = "W")]
+        w: f64,
+        n: i64,
+        ok: bool,
+        kind: Kind,
+    }
+
+    #[test]
+    fn row_structs_round_trip_with_their_field_names_as_columns() {
+        let rows = vec![
+            Row { runner: "S001-M00".into(), w: 0.1, n: -3, ok: true, kind: Kind::Soft },
+            Row { runner: "S001-M01".into(), w: f64::MAX, n: 7, ok: false, kind: Kind::Control },
+        ];
+        assert_round_trip(&rows);
+        let t = Table::from_rows(&rows).unwrap();
+        assert_eq!(t.names(), ["runner", "W", "n", "ok", "kind"]);
+        assert_eq!(t.str("kind").unwrap(), ["soft", "control"]);
+        // Written by hand with the same columns, the Parquet bytes are the same.
+        let by_hand = Table::new()
+            .with("runner", vec!["S001-M00", "S001-M01"])
+            .with("W", vec![0.1, f64::MAX])
+            .with("n", vec![-3i64, 7])
+            .with("ok", vec![true, false])
+            .with("kind", vec!["soft", "control"]);
+        assert_eq!(t.to_parquet_bytes().unwrap(), by_hand.to_parquet_bytes().unwrap());
+        assert_round_trip::<Row>(&[]);
+        assert!(t.rows::<Kind>().is_err());
+    }
 
     #[test]
     fn parquet_round_trip_is_exact_and_deterministic() {

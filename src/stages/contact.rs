@@ -53,7 +53,7 @@ fn region(s: &str) -> Result<Region> {
 /// and sign-normalised, as one long table.
 pub struct IngestInstron;
 
-impl Stage for IngestInstron {
+impl Stage<super::StudyConfig> for IngestInstron {
     fn name(&self) -> &'static str {
         "ingest_instron"
     }
@@ -66,8 +66,8 @@ impl Stage for IngestInstron {
     fn location_keys(&self) -> &'static [&'static str] {
         &["dir"]
     }
-    fn raw_inputs(&self, study: &Study) -> Result<Vec<RawInput>> {
-        let sec: IngestInstronSection = crate::pipeline::study::parse_section(study, "ingest_instron")?;
+    fn raw_inputs(&self, study: &Study, config: &super::StudyConfig) -> Result<Vec<RawInput>> {
+        let sec = &config.ingest_instron;
         let dir = study.resolve(&sec.dir);
         let mpath = dir.join("manifest.toml");
         let text = std::fs::read_to_string(&mpath)
@@ -86,8 +86,8 @@ impl Stage for IngestInstron {
         }
         Ok(v)
     }
-    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
-        let sec: IngestInstronSection = ctx.config()?;
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
+        let sec = &config.ingest_instron;
         let recs = read_dataset(&ctx.study.resolve(&sec.dir))?;
         let mut t: (Vec<String>, Vec<String>, Vec<i64>, Vec<i64>, Vec<f64>, Vec<f64>, Vec<f64>) = Default::default();
         let mut files: (Vec<String>, Vec<String>, Vec<i64>) = Default::default();
@@ -125,7 +125,7 @@ impl Stage for IngestInstron {
 /// (Table 2-like), per-setup quality, hysteresis energy and Fig. 5.
 pub struct FitContact;
 
-impl Stage for FitContact {
+impl Stage<super::StudyConfig> for FitContact {
     fn name(&self) -> &'static str {
         "fit_contact"
     }
@@ -135,8 +135,8 @@ impl Stage for FitContact {
     fn inputs(&self) -> &'static [&'static str] {
         &["ingest_instron"]
     }
-    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
-        let sec: FitContactSection = ctx.config()?;
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
+        let sec = &config.fit_contact;
         let mut opts = FitOptions::default();
         if let Some(f) = sec.onset_fraction {
             opts.onset_fraction = f;

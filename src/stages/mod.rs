@@ -112,8 +112,8 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
 }
 
 /// All stages of a study, in data-flow order.
-pub fn registry() -> Registry {
-    let stages: Vec<Box<dyn Stage>> = vec![
+pub fn registry() -> Registry<StudyConfig> {
+    let stages: Vec<Box<dyn Stage<StudyConfig>>> = vec![
         Box::new(contact::IngestInstron),
         Box::new(contact::FitContact),
         Box::new(runners::Tracking),

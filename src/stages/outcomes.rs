@@ -1,8 +1,8 @@
 //! Stages `metabolics` and `statistics`: from solved problems to the paper's
 //! findings (P Sec. 2.2.4 and 3; MODEL.md 10).
 
+use super::MetabolicsSection;
 use super::solution::{Solution, SolveRecord, read_solution};
-use super::{MetabolicsSection, StatisticsSection};
 use crate::contact::energy::{dissipation_j, loop_area_trapezoid_j};
 use crate::metabolics::{NodeMuscles, cycle_measures};
 use crate::model::MuscleParams;
@@ -178,7 +178,7 @@ fn solves_of(solve: &Artifact) -> Result<Vec<ItemRef>> {
 /// energy loss and gait descriptors; plus the curves behind Fig. 7.
 pub struct Metabolics;
 
-impl Stage for Metabolics {
+impl Stage<super::StudyConfig> for Metabolics {
     fn name(&self) -> &'static str {
         "metabolics"
     }
@@ -188,8 +188,8 @@ impl Stage for Metabolics {
     fn inputs(&self) -> &'static [&'static str] {
         &["cohort", "solve"]
     }
-    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
-        let cfg: MetabolicsSection = ctx.config()?;
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
+        let cfg = &config.metabolics;
         let cohort = ctx.input("cohort")?.clone();
         let solve = ctx.input("solve")?.clone();
         let muscles_by_runner = super::runners::muscles_by_runner(&cohort)?;
@@ -316,7 +316,7 @@ const MEASURES: [(&str, &str); 5] = [
     ("peak_knee_extension_moment_nm", "peak_knee_moment"),
 ];
 
-impl Stage for Statistics {
+impl Stage<super::StudyConfig> for Statistics {
     fn name(&self) -> &'static str {
         "statistics"
     }
@@ -326,8 +326,8 @@ impl Stage for Statistics {
     fn inputs(&self) -> &'static [&'static str] {
         &["cohort", "metabolics"]
     }
-    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
-        let cfg: StatisticsSection = ctx.config()?;
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
+        let cfg = &config.statistics;
         let runners = ctx.input("cohort")?.table("runners")?;
         let strike: BTreeMap<String, String> =
             runners.str("runner")?.iter().cloned().zip(runners.str("foot_strike_right")?.iter().cloned()).collect();

@@ -76,7 +76,7 @@ pub fn headline(tests: &Table) -> Result<Vec<String>> {
 
 pub struct Report;
 
-impl Stage for Report {
+impl Stage<super::StudyConfig> for Report {
     fn name(&self) -> &'static str {
         "report"
     }
@@ -86,8 +86,8 @@ impl Stage for Report {
     fn inputs(&self) -> &'static [&'static str] {
         &["fit_contact", "tracking", "solve", "metabolics", "statistics"]
     }
-    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
-        let cfg: ReportSection = ctx.config()?;
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
+        let cfg = &config.report;
         let fit = ctx.input("fit_contact")?.clone();
         let tracking = ctx.input("tracking")?.clone();
         let solve = ctx.input("solve")?.clone();

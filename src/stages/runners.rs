@@ -93,12 +93,11 @@ impl Default for CohortSection {
 }
 
 /// The data folder of a study: `MIDSOLE_DATA_DIR`, else `[tracking] data_dir`.
-pub fn data_dir(study: &Study) -> Result<PathBuf> {
-    if let Some(p) = std::env::var_os("MIDSOLE_DATA_DIR") {
-        return Ok(PathBuf::from(p));
+pub fn data_dir(study: &Study, sec: &TrackingSection) -> PathBuf {
+    match std::env::var_os("MIDSOLE_DATA_DIR") {
+        Some(p) => PathBuf::from(p),
+        None => study.resolve(&sec.data_dir),
     }
-    let sec: TrackingSection = crate::pipeline::study::parse_section(study, "tracking")?;
-    Ok(study.resolve(&sec.data_dir))
 }
 
 fn strike(s: Option<FootStrike>) -> String {
@@ -108,7 +107,7 @@ fn strike(s: Option<FootStrike>) -> String {
 /// Stage `tracking`.
 pub struct Tracking;
 
-impl Stage for Tracking {
+impl Stage<super::StudyConfig> for Tracking {
     fn name(&self) -> &'static str {
         "tracking"
     }
@@ -121,9 +120,9 @@ impl Stage for Tracking {
     fn location_keys(&self) -> &'static [&'static str] {
         &["data_dir"]
     }
-    fn raw_inputs(&self, study: &Study) -> Result<Vec<RawInput>> {
-        let sec: TrackingSection = crate::pipeline::study::parse_section(study, "tracking")?;
-        let dir = data_dir(study)?;
+    fn raw_inputs(&self, study: &Study, config: &super::StudyConfig) -> Result<Vec<RawInput>> {
+        let sec = &config.tracking;
+        let dir = data_dir(study, sec);
         let table = participant_table_candidates(&dir).into_iter().find(|p| p.is_file()).ok_or_else(|| {
             study.key_error(
                 "tracking.data_dir",
@@ -158,9 +157,9 @@ impl Stage for Tracking {
         }
         Ok(v)
     }
-    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
-        let sec: TrackingSection = ctx.config()?;
-        let dir = data_dir(ctx.study)?;
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
+        let sec = &config.tracking;
+        let dir = data_dir(ctx.study, sec);
         let participants = read_participants(&dir)?;
         let mut t: (Vec<i64>, Vec<i64>, Vec<f64>, Vec<String>, Vec<f64>, Vec<f64>) = Default::default();
         let mut subj: (Vec<i64>, Vec<f64>, Vec<f64>, Vec<String>, Vec<String>, Vec<String>) = Default::default();
@@ -285,7 +284,7 @@ fn muscle_values(m: &MuscleParams) -> [f64; 17] {
     ]
 }
 
-impl Stage for Cohort {
+impl Stage<super::StudyConfig> for Cohort {
     fn name(&self) -> &'static str {
         "cohort"
     }
@@ -295,8 +294,8 @@ impl Stage for Cohort {
     fn inputs(&self) -> &'static [&'static str] {
         &["tracking"]
     }
-    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
-        let sec: CohortSection = ctx.config()?;
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
+        let sec = &config.cohort;
         let list = match sec.parameters.as_str() {
             "toolbox" => ParamList::Toolbox,
             "paper" => ParamList::Paper,

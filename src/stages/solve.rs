@@ -827,13 +827,13 @@ pub fn solve_pending(
 pub struct Solve;
 
 /// Load the solve inputs from the stage's input artifacts.
-pub fn inputs_from(ctx: &RunCtx<'_>) -> Result<SolveInputs> {
-    let cfg: SolveSection = ctx.config()?;
+pub fn inputs_from(ctx: &RunCtx<'_>, cfg: &SolveSection) -> Result<SolveInputs> {
+    let cfg = cfg.clone();
     let fit = if cfg.contact == "fitted" { Some(ctx.input("fit_contact")?) } else { None };
     SolveInputs::load(cfg, ctx.input("cohort")?, ctx.input("tracking")?, fit)
 }
 
-impl Stage for Solve {
+impl Stage<super::StudyConfig> for Solve {
     fn name(&self) -> &'static str {
         "solve"
     }
@@ -848,8 +848,8 @@ impl Stage for Solve {
     fn location_keys(&self) -> &'static [&'static str] {
         &["workers"]
     }
-    fn run(&self, ctx: &mut RunCtx<'_>) -> Result<()> {
-        let inp = inputs_from(ctx)?;
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
+        let inp = inputs_from(ctx, &config.solve)?;
         let chains = inp.chains();
         let total = solve_pending(ctx.store, &ctx.study.file, &inp, None)?;
         // Assemble the solves table from the (now complete) items.
@@ -917,7 +917,7 @@ pub fn worker(
     chain: Option<&str>,
     item: Option<usize>,
 ) -> Result<()> {
-    let (study, _) = super::load_study(study_file)?;
+    let (_, config) = super::load_study(study_file)?;
     let store = Store::open(store_dir)?;
     let mut keys = BTreeMap::new();
     for kv in inputs.split(',').filter(|s| !s.is_empty()) {
@@ -932,7 +932,7 @@ pub fn worker(
             None => Ok(None),
         }
     };
-    let cfg: SolveSection = crate::pipeline::study::parse_section(&study, "solve")?;
+    let cfg = config.solve;
     let inp = SolveInputs::load(
         cfg,
         &get("cohort")?.ok_or_else(|| anyhow!("--inputs lacks cohort"))?,
