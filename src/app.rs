@@ -33,6 +33,41 @@ pub fn run(study_file: &Path, stage: Option<&str>, force: bool) -> Result<String
     Ok(out)
 }
 
+/// `midsole run`, with `--shard I/N` (only with `--stage solve`) solving one shard's chains.
+pub fn run_command(study_file: &Path, stage: Option<&str>, force: bool, shard: Option<&str>) -> Result<String> {
+    match shard {
+        None => run(study_file, stage, force),
+        Some(_) if stage != Some("solve") => anyhow::bail!("--shard needs --stage solve"),
+        Some(s) => run_shard(study_file, parse_shard(s)?),
+    }
+}
+
+/// `midsole gen-instron`: write the synthetic Instron data set.
+pub fn gen_instron(out: &Path, seed: u64) -> Result<String> {
+    let s = crate::contact::generator::generate_instron(out, seed)?;
+    Ok(format!(
+        "wrote {} files ({} Bluehill, {} WaveMatrix, {} bytes) to {} with seed {}",
+        s.n_files,
+        s.n_bluehill,
+        s.n_wavematrix,
+        s.bytes,
+        s.out_dir.display(),
+        s.seed
+    ))
+}
+
+/// `midsole worker solve`: one unit of the solve stage in this process (prints nothing).
+pub fn worker_solve(
+    study_file: &Path,
+    store_dir: &Path,
+    inputs: &str,
+    subject: Option<i64>,
+    chain: Option<&str>,
+    item: Option<usize>,
+) -> Result<String> {
+    crate::stages::solve::worker(study_file, store_dir, inputs, subject, chain, item).map(|_| String::new())
+}
+
 /// `midsole status`.
 pub fn status(study_file: &Path, json: bool) -> Result<String> {
     let (study, config) = stages::load_study(study_file)?;

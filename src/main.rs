@@ -162,13 +162,8 @@ fn main() {
     midsole::ocp::solver::pin_ordering_threads();
     let cli = Cli::parse();
     let out = match cli.cmd {
-        Cmd::Run { study, stage, force, shard: None } => midsole::app::run(&study, stage.as_deref(), force),
-        Cmd::Run { study, stage, force: _, shard: Some(shard) } => {
-            if stage.as_deref() != Some("solve") {
-                Err(anyhow::anyhow!("--shard needs --stage solve"))
-            } else {
-                midsole::app::parse_shard(&shard).and_then(|s| midsole::app::run_shard(&study, s))
-            }
+        Cmd::Run { study, stage, force, shard } => {
+            midsole::app::run_command(&study, stage.as_deref(), force, shard.as_deref())
         }
         Cmd::Plan { study, json, shards } => midsole::app::plan(&study, json, shards),
         Cmd::Slurm { cmd: SlurmCmd::Submit { study, tasks, partition, time, cpus_per_task, dry_run } } => {
@@ -177,26 +172,13 @@ fn main() {
         }
         Cmd::Status { study, json } => midsole::app::status(&study, json),
         Cmd::Audit { key_or_path, store, json } => midsole::app::audit(&store, &key_or_path, json),
-        Cmd::GenInstron { out, seed } => midsole::contact::generator::generate_instron(&out, seed)
-            .map(|s| {
-                format!(
-                    "wrote {} files ({} Bluehill, {} WaveMatrix, {} bytes) to {} with seed {}",
-                    s.n_files,
-                    s.n_bluehill,
-                    s.n_wavematrix,
-                    s.bytes,
-                    s.out_dir.display(),
-                    s.seed
-                )
-            })
-            .map_err(anyhow::Error::from),
+        Cmd::GenInstron { out, seed } => midsole::app::gen_instron(&out, seed),
         Cmd::Show { file, rows, columns } => midsole::app::show(&file, rows, columns.as_deref()),
         Cmd::Model { cmd: ModelCmd::Eval { runner, material, state } } => {
             midsole::app::model_eval(runner.as_deref(), &material, &state)
         }
         Cmd::Worker { cmd: WorkerCmd::Solve { study, store, inputs, subject, chain, item } } => {
-            midsole::stages::solve::worker(&study, &store, &inputs, subject, chain.as_deref(), item)
-                .map(|_| String::new())
+            midsole::app::worker_solve(&study, &store, &inputs, subject, chain.as_deref(), item)
         }
         Cmd::Clean { unreferenced: _, studies, store, dry_run } => {
             midsole::app::clean_unreferenced(&studies, store.as_deref(), dry_run)
