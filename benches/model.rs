@@ -5,6 +5,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use midsole::model::params::{X_ACT, X_LCE};
 use midsole::model::{DynJacobian, ImplicitDynamics, Model, ModelDefaults, NU, NX};
 use std::hint::black_box;
 
@@ -19,8 +20,8 @@ fn reference_state(m: &Model) -> ([f64; NX], [f64; NX], [f64; NU]) {
     let qd = [3.5, -0.3, 0.4, -2.0, 3.0, -1.0, 4.0, -2.0, 1.0];
     x[9..18].copy_from_slice(&qd);
     for k in 0..NU {
-        x[18 + k] = 0.8 + 0.02 * k as f64;
-        x[34 + k] = 0.1 + 0.03 * k as f64;
+        x[X_LCE + k] = 0.8 + 0.02 * k as f64;
+        x[X_ACT + k] = 0.1 + 0.03 * k as f64;
     }
     let mut xdot = [0.0; NX];
     xdot[..9].copy_from_slice(&qd);

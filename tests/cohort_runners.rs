@@ -203,7 +203,7 @@ fn randomisation_statistics_paper() {
 fn reject_and_redraw_keeps_signs_and_time_constants() {
     // at 50 % SD rejections are frequent; every accepted set must satisfy the constraints
     let defaults = ModelDefaults::builtin().muscles();
-    let opts = CohortOptions { rel_sd: 0.5, ..CohortOptions::default() };
+    let opts = CohortOptions { relative_sd: 0.5, ..CohortOptions::default() };
     let mut redraws = 0;
     for model in 1..=300 {
         let (set, _, r) = runner_muscles(&defaults, RunnerId { subject: 9, model }, &opts).unwrap();
@@ -215,10 +215,10 @@ fn reject_and_redraw_keeps_signs_and_time_constants() {
             assert!(m.l_see_slack > 0.0 && m.t_deact >= m.t_act);
         }
     }
-    println!("rel_sd 0.5: {redraws} rejected draws over 300 models");
+    println!("relative_sd 0.5: {redraws} rejected draws over 300 models");
     assert!(redraws > 0);
     // an impossible demand fails with a named error
-    let opts = CohortOptions { rel_sd: 5.0, max_redraws: 3, ..CohortOptions::default() };
+    let opts = CohortOptions { relative_sd: 5.0, max_redraws: 3, ..CohortOptions::default() };
     let e = runner_muscles(&defaults, RunnerId { subject: 9, model: 1 }, &opts).unwrap_err();
     assert!(matches!(e, CohortError::TooManyRedraws { .. }) && e.to_string().contains("S009-M01"), "{e}");
 }
@@ -255,17 +255,12 @@ fn streams_are_per_runner() {
         assert_ne!(s, &def);
         assert!(sets[i + 1..].iter().all(|t| t != s));
     }
-    // the derived columns are those of the parameter methods
-    for m in &a.muscles {
-        let p = m.to_params();
-        assert_eq!((m.k_see, m.c1, m.c2, m.c3, m.mass), (p.k_see(), p.c1(), p.c2(), p.c3(), p.mass()));
-    }
     // seed column
     let r = &a.runners[13];
     assert_eq!(r.seed, hex::encode(runner_seed(opts.seed, RunnerId { subject: r.subject, model: r.model_index })));
 
     // K = 9 → K = 10 keeps models 0..9
-    let k10 = build_cohort(&ps, &d, &CohortOptions { n_random: 10, ..opts.clone() }).unwrap();
+    let k10 = build_cohort(&ps, &d, &CohortOptions { randomized_per_subject: 10, ..opts.clone() }).unwrap();
     assert_eq!(k10.runners.len(), 33);
     for r in &a.runners {
         let same = |x: &str| k10.runners.iter().find(|q| q.runner == x).unwrap() == r;
@@ -285,7 +280,7 @@ fn streams_are_per_runner() {
 
     // option validation
     assert!(matches!(
-        build_cohort(&ps, &d, &CohortOptions { n_random: 100, ..opts.clone() }),
+        build_cohort(&ps, &d, &CohortOptions { randomized_per_subject: 100, ..opts.clone() }),
         Err(CohortError::Options(_))
     ));
     assert!(matches!(build_cohort(&[ps[0].clone(), ps[0].clone()], &d, &opts), Err(CohortError::DuplicateSubject(1))));

@@ -34,9 +34,10 @@
 //! the μ-hysteresis onto β, so raising μ raises the fitted β, the loop lowers the
 //! viscous terms, and the measured energy hardly moves while R² falls below 0.99.
 
-use midsole::contact::fit::{ContactFitReport, FitOptions, Repetition, fit_contact};
+use midsole::contact::Eq1Params;
+use midsole::contact::fit::{ContactFitReport, FitOptions, fit_contact};
 use midsole::contact::generator::{VirtualMaterial, generate_in_memory_with};
-use midsole::contact::{Eq1Params, Material, Region};
+use midsole::ingest::recording::{Material, Region, Repetition};
 
 fn target(m: Material, r: Region) -> Eq1Params {
     match (m, r) {

@@ -1,11 +1,12 @@
 //! Eq. 1 identification: exact recovery, standard errors, the whole pipeline on
 //! Eq. 1 data, and the shipped synthetic data set.
 
-use midsole::contact::fit::{FitOptions, Repetition, fit_contact, least_squares_eq1};
+use midsole::contact::fit::{FitOptions, fit_contact, least_squares_eq1};
 use midsole::contact::generator::{Machine, VirtualMaterial, simulate};
-use midsole::contact::plot::{FitCurve, plot_fit_png, plot_fit_svg, render_fit_png};
-use midsole::contact::{Eq1Params, LoadSetup, Material, Region};
+use midsole::contact::{Eq1Params, LoadSetup};
 use midsole::ingest::instron::read_dataset;
+use midsole::ingest::recording::{Material, Region, Repetition};
+use midsole::report::fit_plot::{FitCurve, plot_fit_png, plot_fit_svg, render_fit_png};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};

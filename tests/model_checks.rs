@@ -8,6 +8,7 @@
 mod common;
 
 use midsole::contact::Eq1Params;
+use midsole::model::params::{X_ACT, X_LCE};
 use midsole::model::symmetry::{mirror_controls, mirror_state};
 use midsole::model::{DynJacobian, Effects, ImplicitDynamics, Model, ModelDefaults, NQ, NU, NX};
 use nalgebra::{DMatrix, DVector};
@@ -157,8 +158,8 @@ fn state(q: &[f64; NQ], qd: &[f64; NQ], l: &[f64; NU], a: &[f64; NU]) -> [f64; N
     let mut x = [0.0; NX];
     x[..NQ].copy_from_slice(q);
     x[NQ..2 * NQ].copy_from_slice(qd);
-    x[18..34].copy_from_slice(l);
-    x[34..].copy_from_slice(a);
+    x[X_LCE..X_ACT].copy_from_slice(l);
+    x[X_ACT..].copy_from_slice(a);
     x
 }
 
@@ -212,7 +213,7 @@ fn muscle_and_activation_check_values_through_model() {
         q[1] = 1.2;
         let x = state(&q, &[0.0; NQ], &ls, &a);
         let o = m.outputs(&x, &[0.0; NX], &[0.0; NU]);
-        close(o.residuals[18 + mm], 0.0, 1e-10, "contraction residual");
+        close(o.residuals[X_LCE + mm], 0.0, 1e-10, "contraction residual");
         close(o.f_see[mm], fsee1[k], 6e-3, &m.muscles()[mm].name);
         // hip 0.5, knee -0.8, ankle 0.2, a = 0.5, L̃̇ = -1
         let th = [0.5, -0.8, 0.2];
@@ -222,9 +223,9 @@ fn muscle_and_activation_check_values_through_model() {
         q[3 + 3 * side..6 + 3 * side].copy_from_slice(&th);
         let x = state(&q, &[0.0; NQ], &ls, &a);
         let mut xdot = [0.0; NX];
-        xdot[18 + mm] = -1.0;
+        xdot[X_LCE + mm] = -1.0;
         let o = m.outputs(&x, &xdot, &[0.0; NU]);
-        close(o.residuals[18 + mm], 0.0, 1e-10, "contraction residual");
+        close(o.residuals[X_LCE + mm], 0.0, 1e-10, "contraction residual");
         close(o.f_see[mm], slow[k], 6e-3, &m.muscles()[mm].name);
         close(o.p_ce[mm], p_slow[k], 6e-4, &m.muscles()[mm].name);
         close(o.v_ce[mm], -m.muscles()[mm].l_opt, 1e-15, "v_ce");
@@ -600,11 +601,11 @@ fn standing_equilibrium_carries_body_weight() {
     let xdot = [0.0; NX];
     let build = |q: &[f64; NQ], l: &[f64; NU], sv: &[f64; 6]| state(q, &[0.0; NQ], l, &activations(sv));
     // equations: EoM rows 1..9 and the contraction rows; unknowns q1, q2, s (6), L̃ (16)
-    let rows: Vec<usize> = (10..18).chain(18..34).collect();
+    let rows: Vec<usize> = (10..18).chain(X_LCE..X_ACT).collect();
     let n = rows.len();
     let residual = |x: &[f64; NX]| {
         let mut f = [0.0; NX];
-        let u: [f64; NU] = std::array::from_fn(|k| x[34 + k]);
+        let u: [f64; NU] = std::array::from_fn(|k| x[X_ACT + k]);
         m.eval(x, &xdot, &u, &mut f, None);
         DVector::from_fn(n, |i, _| f[rows[i]])
     };
@@ -616,7 +617,7 @@ fn standing_equilibrium_carries_body_weight() {
             converged = true;
             break;
         }
-        let u: [f64; NU] = std::array::from_fn(|k| x[34 + k]);
+        let u: [f64; NU] = std::array::from_fn(|k| x[X_ACT + k]);
         let jac = dense_jacobian(&m, &x, &xdot, &u);
         let jm = DMatrix::from_fn(n, n, |i, k| {
             let row = rows[i];
@@ -633,7 +634,7 @@ fn standing_equilibrium_carries_body_weight() {
                     }
                     v
                 }
-                _ => jac[0][(row, 18 + k - 8)],
+                _ => jac[0][(row, X_LCE + k - 8)],
             }
         });
         let dz = jm.lu().solve(&r).expect("regular Jacobian");
@@ -658,7 +659,7 @@ fn standing_equilibrium_carries_body_weight() {
     }
     assert!(converged, "standing equilibrium not found");
     let x = build(&q, &l, &sv);
-    let u: [f64; NU] = std::array::from_fn(|k| x[34 + k]);
+    let u: [f64; NU] = std::array::from_fn(|k| x[X_ACT + k]);
     let o = m.outputs(&x, &xdot, &u);
     let fy: f64 = o.grf_feet.iter().map(|g| g[1]).sum();
     let bw = 75.0 * 9.81;

@@ -6,6 +6,7 @@
 
 mod common;
 
+use midsole::model::params::{X_ACT, X_LCE};
 use midsole::model::{DynJacobian, ImplicitDynamics, Model, ModelDefaults, NQ, NU, NX, NZ};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -25,8 +26,8 @@ fn random_z(m: &Model, rng: &mut ChaCha8Rng) -> [f64; NZ] {
     }
     z[NQ] = rng.random_range(-1.0..5.0);
     for k in 0..NU {
-        z[18 + k] = rng.random_range(0.5..1.5);
-        z[34 + k] = rng.random_range(0.0..1.0);
+        z[X_LCE + k] = rng.random_range(0.5..1.5);
+        z[X_ACT + k] = rng.random_range(0.0..1.0);
         z[2 * NX + k] = rng.random_range(0.0..1.0);
     }
     for k in 0..NX {

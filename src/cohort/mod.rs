@@ -51,11 +51,11 @@ pub struct CohortOptions {
     /// Study seed; with (subject, model index) it determines each runner's stream.
     pub seed: u64,
     /// Randomised models per subject K (MODEL.md 9: 9).
-    pub n_random: usize,
+    pub randomized_per_subject: usize,
     pub params: ParamList,
     pub see_rule: SeeSlackRule,
     /// SD of each draw relative to |default| (MODEL.md 9: 10 %).
-    pub rel_sd: f64,
+    pub relative_sd: f64,
     /// Give up after this many rejected draws of one model.
     pub max_redraws: u32,
 }
@@ -64,10 +64,10 @@ impl Default for CohortOptions {
     fn default() -> Self {
         Self {
             seed: 2019,
-            n_random: 9,
+            randomized_per_subject: 9,
             params: ParamList::Toolbox,
             see_rule: SeeSlackRule::Toolbox,
-            rel_sd: 0.1,
+            relative_sd: 0.1,
             max_redraws: 1000,
         }
     }
@@ -183,7 +183,7 @@ pub fn runner_seed(study_seed: u64, id: RunnerId) -> [u8; 32] {
 
 /// Draw one randomised muscle set (right leg; the left leg uses the same values,
 /// MODEL.md 9) from `rng`. Each listed parameter of each muscle ~ Normal(default,
-/// rel_sd·|default|), independently; zero defaults (moment arms at other joints) are
+/// relative_sd·|default|), independently; zero defaults (moment arms at other joints) are
 /// not drawn and stay zero. The SEE slack length follows L_0 by `see_rule`. A set with
 /// a value of the wrong sign (including a derived L_SEE,slack ≤ 0) or T_deact < T_act
 /// (c1 < 0, MODEL.md 5.4) is rejected and redrawn from the same stream (MODEL.md 9).
@@ -193,7 +193,7 @@ pub fn draw_muscles(
     rng: &mut ChaCha20Rng,
     list: ParamList,
     see_rule: SeeSlackRule,
-    rel_sd: f64,
+    relative_sd: f64,
     max_redraws: u32,
 ) -> Option<(Vec<MuscleParams>, u32)> {
     let std = Normal::new(0.0, 1.0).ok()?;
@@ -207,7 +207,7 @@ pub fn draw_muscles(
                 if def == 0.0 {
                     continue;
                 }
-                let v = def + rel_sd * def.abs() * std.sample(rng);
+                let v = def + relative_sd * def.abs() * std.sample(rng);
                 ok &= v.signum() == def.signum() && v != 0.0;
                 *p.field(m) = v;
             }
@@ -242,87 +242,12 @@ pub struct Runner {
 }
 
 /// Muscle parameters of one muscle of one runner (right-leg name; the left muscle is
-/// identical). Includes the derived constants (MODEL.md 5.2, 5.4, 10.3).
+/// identical). The derived constants (k_SEE, c1–c3, mass) are the methods of
+/// [`MuscleParams`] (MODEL.md 5.2, 5.4, 10.3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunnerMuscle {
     pub runner: String,
-    pub muscle: String,
-    pub f_max: f64,
-    pub l_opt: f64,
-    pub width: f64,
-    pub l_pee_slack: f64,
-    pub l_see_slack: f64,
-    pub l0: f64,
-    pub arm_hip: f64,
-    pub arm_knee: f64,
-    pub arm_ankle: f64,
-    pub ft: f64,
-    pub k_pee: f64,
-    pub u_max: f64,
-    pub v_max: f64,
-    pub t_act: f64,
-    pub t_deact: f64,
-    pub g_max: f64,
-    pub a_rel: f64,
-    pub k_see: f64,
-    pub c1: f64,
-    pub c2: f64,
-    pub c3: f64,
-    pub mass: f64,
-}
-
-impl RunnerMuscle {
-    fn new(runner: &str, m: &MuscleParams) -> Self {
-        Self {
-            runner: runner.into(),
-            muscle: m.name.clone(),
-            f_max: m.f_max,
-            l_opt: m.l_opt,
-            width: m.width,
-            l_pee_slack: m.l_pee_slack,
-            l_see_slack: m.l_see_slack,
-            l0: m.l0,
-            arm_hip: m.arms[0],
-            arm_knee: m.arms[1],
-            arm_ankle: m.arms[2],
-            ft: m.ft,
-            k_pee: m.k_pee,
-            u_max: m.u_max,
-            v_max: m.v_max,
-            t_act: m.t_act,
-            t_deact: m.t_deact,
-            g_max: m.g_max,
-            a_rel: m.a_rel,
-            k_see: m.k_see(),
-            c1: m.c1(),
-            c2: m.c2(),
-            c3: m.c3(),
-            mass: m.mass(),
-        }
-    }
-
-    /// Back to the model's parameter type (drops the derived columns, which
-    /// [`MuscleParams`] recomputes).
-    pub fn to_params(&self) -> MuscleParams {
-        MuscleParams {
-            name: self.muscle.clone(),
-            f_max: self.f_max,
-            l_opt: self.l_opt,
-            width: self.width,
-            l_pee_slack: self.l_pee_slack,
-            l_see_slack: self.l_see_slack,
-            l0: self.l0,
-            arms: [self.arm_hip, self.arm_knee, self.arm_ankle],
-            ft: self.ft,
-            k_pee: self.k_pee,
-            u_max: self.u_max,
-            v_max: self.v_max,
-            t_act: self.t_act,
-            t_deact: self.t_deact,
-            g_max: self.g_max,
-            a_rel: self.a_rel,
-        }
-    }
+    pub params: MuscleParams,
 }
 
 /// Winter-scaled segment of one runner (MODEL.md 4.1); identical for left and right.
@@ -355,7 +280,7 @@ impl Cohort {
     /// The muscle set of a runner (right-leg order), or None for an unknown id.
     pub fn muscles_of(&self, runner: &str) -> Option<Vec<MuscleParams>> {
         let v: Vec<MuscleParams> =
-            self.muscles.iter().filter(|m| m.runner == runner).map(RunnerMuscle::to_params).collect();
+            self.muscles.iter().filter(|m| m.runner == runner).map(|m| m.params.clone()).collect();
         (!v.is_empty()).then_some(v)
     }
 }
@@ -372,7 +297,7 @@ pub fn runner_muscles(
         return Ok((defaults.to_vec(), seed, 0));
     }
     let mut rng = ChaCha20Rng::from_seed(seed);
-    draw_muscles(defaults, &mut rng, opts.params, opts.see_rule, opts.rel_sd, opts.max_redraws)
+    draw_muscles(defaults, &mut rng, opts.params, opts.see_rule, opts.relative_sd, opts.max_redraws)
         .map(|(m, r)| (m, seed, r))
         .ok_or(CohortError::TooManyRedraws { runner: id.to_string(), redraws: opts.max_redraws })
 }
@@ -385,14 +310,14 @@ pub fn build_cohort(
     defaults: &ModelDefaults,
     opts: &CohortOptions,
 ) -> Result<Cohort, CohortError> {
-    if !(opts.rel_sd.is_finite() && opts.rel_sd >= 0.0) {
-        return Err(CohortError::Options(format!("rel_sd = {} must be a non-negative number", opts.rel_sd)));
+    if !(opts.relative_sd.is_finite() && opts.relative_sd >= 0.0) {
+        return Err(CohortError::Options(format!("relative_sd = {} must be a non-negative number", opts.relative_sd)));
     }
-    let model_count = u32::try_from(opts.n_random).ok().and_then(|k| k.checked_add(1));
+    let model_count = u32::try_from(opts.randomized_per_subject).ok().and_then(|k| k.checked_add(1));
     let Some(model_count) = model_count.filter(|&c| c <= 100) else {
         return Err(CohortError::Options(format!(
-            "n_random = {} must be at most 99 (model index has two digits)",
-            opts.n_random
+            "randomized_per_subject = {} must be at most 99 (model index has two digits)",
+            opts.randomized_per_subject
         )));
     };
     let mut subjects: Vec<&Participant> = participants.iter().collect();
@@ -425,7 +350,7 @@ pub fn build_cohort(
                 seed: hex::encode(seed),
                 redraws,
             });
-            cohort.muscles.extend(muscles.iter().map(|m| RunnerMuscle::new(&name, m)));
+            cohort.muscles.extend(muscles.into_iter().map(|params| RunnerMuscle { runner: name.clone(), params }));
             cohort.segments.extend(SEGMENT_NAMES.iter().zip(&segs).map(|(s, g)| RunnerSegment {
                 runner: name.clone(),
                 segment: s.to_string(),

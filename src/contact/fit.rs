@@ -33,7 +33,8 @@
 
 use crate::contact::energy::{dissipation_j, loop_area_trapezoid_j};
 use crate::contact::law::Eq1Params;
-use crate::contact::protocol::{LoadSetup, Material, Region};
+use crate::contact::protocol::LoadSetup;
+use crate::ingest::recording::{Material, N_SETUPS, Region, Repetition};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -69,22 +70,6 @@ impl Default for FitOptions {
             sg_order: 3,
         }
     }
-}
-
-/// One recorded repetition, borrowed from wherever it was read.
-#[derive(Debug, Clone, Copy)]
-pub struct Repetition<'a> {
-    pub material: Material,
-    pub region: Region,
-    pub setup: u32,
-    pub repetition: u32,
-    /// Where it came from (file name), for error messages.
-    pub source: &'a str,
-    pub t_s: &'a [f64],
-    /// Deformation, positive in compression [mm].
-    pub d_mm: &'a [f64],
-    /// Force, positive in compression [N].
-    pub f_n: &'a [f64],
 }
 
 /// Errors of the fit, naming the recording or the data set concerned.
@@ -566,7 +551,7 @@ pub fn fit_averaged(avg: &[AveragedSetup], opts: &FitOptions) -> Result<ContactF
     }
     let mut steps = Vec::new();
     for material in Material::ALL {
-        for id in 1..=crate::contact::protocol::N_SETUPS {
+        for id in 1..=N_SETUPS {
             let rf = setups.iter().find(|s| s.material == material && s.region == Region::Rf && s.setup == id);
             let ff = setups.iter().find(|s| s.material == material && s.region == Region::Ff && s.setup == id);
             if let (Some(rf), Some(ff)) = (rf, ff) {

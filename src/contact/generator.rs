@@ -37,8 +37,9 @@
 //! the energy losses of MODEL.md 11, adjust, repeat.
 
 use crate::contact::law::Eq1Params;
-use crate::contact::protocol::{LoadSetup, Material, N_REPETITIONS, Region};
+use crate::contact::protocol::LoadSetup;
 use crate::ingest::instron::{InstronCurve, InstronFormat, Manifest, ManifestEntry, write_bluehill, write_wavematrix};
+use crate::ingest::recording::{Material, N_REPETITIONS, Region};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

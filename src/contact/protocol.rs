@@ -2,76 +2,9 @@
 //! load setups of P Tab. 1 (MODEL.md 12.2) and the haversine load pattern
 //! (MODEL.md 12.3, proposal adopted).
 
+use crate::ingest::recording::{N_SETUPS, Region};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
-use std::fmt;
-
-/// Midsole material (MODEL.md 12.1): SOFT = BOOST, CONTROL = EVA.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Material {
-    Soft,
-    Control,
-}
-
-/// Loaded region of the shoe: rearfoot (heel contact points) or forefoot (ball points).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Region {
-    Rf,
-    Ff,
-}
-
-impl Material {
-    pub const ALL: [Material; 2] = [Material::Soft, Material::Control];
-    /// Lower-case name as used in file names and the manifest.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Material::Soft => "soft",
-            Material::Control => "control",
-        }
-    }
-    /// Upper-case label used in the paper's tables.
-    pub fn label(self) -> &'static str {
-        match self {
-            Material::Soft => "SOFT",
-            Material::Control => "CONTROL",
-        }
-    }
-}
-
-impl Region {
-    pub const ALL: [Region; 2] = [Region::Rf, Region::Ff];
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Region::Rf => "rf",
-            Region::Ff => "ff",
-        }
-    }
-    pub fn label(self) -> &'static str {
-        match self {
-            Region::Rf => "RF",
-            Region::Ff => "FF",
-        }
-    }
-}
-
-impl fmt::Display for Material {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.label())
-    }
-}
-
-impl fmt::Display for Region {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.label())
-    }
-}
-
-/// Number of load setups per region (P Tab. 1).
-pub const N_SETUPS: u32 = 10;
-/// Repetitions per setup (P Sec. 2.1.1).
-pub const N_REPETITIONS: u32 = 20;
 
 /// One load setup of P Tab. 1: peak force `f_max_n` [N] reached at `t_load_s`
 /// [s] after onset, back to zero at `t_unload_s` [s] after onset.

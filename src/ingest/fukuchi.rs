@@ -89,6 +89,16 @@ impl FootStrike {
             other => Err(format!("unknown foot strike `{other}` (expected Rearfoot, Midfoot or Forefoot)")),
         }
     }
+    /// The lower-case name that [`FootStrike::parse`] reads back; "" for not
+    /// recorded (the form of the artifact tables' foot-strike columns).
+    pub fn name(s: Option<Self>) -> &'static str {
+        match s {
+            None => "",
+            Some(Self::Rearfoot) => "rearfoot",
+            Some(Self::Midfoot) => "midfoot",
+            Some(Self::Forefoot) => "forefoot",
+        }
+    }
 }
 
 impl fmt::Display for FootStrike {

@@ -5,8 +5,7 @@
 //! Reading never writes anything. Every error on user input names the file and,
 //! where there is one, the 1-based line.
 
-use crate::contact::fit::Repetition;
-use crate::contact::protocol::{Material, N_SETUPS, Region};
+use crate::ingest::recording::{Material, N_SETUPS, Region, Repetition};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::fmt::Write as _;
@@ -446,7 +445,7 @@ pub struct Recording {
 }
 
 impl Recording {
-    /// A borrowed view for [`crate::contact::fit`].
+    /// A borrowed view for the contact fit.
     pub fn repetition(&self) -> Repetition<'_> {
         Repetition {
             material: self.entry.material,

@@ -3,4 +3,5 @@
 
 pub mod fukuchi;
 pub mod instron;
+pub mod recording;
 pub mod tracking;

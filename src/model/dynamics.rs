@@ -13,17 +13,15 @@
 //! pattern order through an index table built once in [`Model::new`].
 
 use super::dual::{Dual, Real};
-use super::hessian::HessianTables;
+use super::hessian::{HessianInputs, HessianTables};
+use super::layout::{EOM_SCALE, N_OUTPUTS, coord_leg};
 use super::multibody::{ContactState, Effects, Multibody};
 use super::muscle::MuscleEval;
-use super::params::{CONTACT_NAMES, JOINT_NAMES, ModelParams, MuscleParams, NCONTACT, NJOINT, NMUS_LEG, NQ, NU, NX};
+use super::params::{
+    CONTACT_NAMES, JOINT_NAMES, ModelParams, MuscleParams, NCONTACT, NJOINT, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE,
+};
 use super::{DynHessianPattern, DynJacobian, DynPattern, ImplicitDynamics};
 use serde_json::json;
-
-/// Row scaling of the equations of motion (MODEL.md 4.4, 7).
-pub const EOM_SCALE: f64 = 0.01;
-/// Number of auxiliary outputs: [GRF_x_r, GRF_y_r, GRF_x_l, GRF_y_l] in BW.
-pub const N_OUTPUTS: usize = 4;
 
 type D18 = Dual<18>;
 
@@ -48,15 +46,6 @@ const BXD_MUS: usize = BXD_KIN + NQ;
 /// ∂f/∂ẋ: activation rows × ȧ (value 1).
 const BXD_ACT: usize = BXD_MUS + NU;
 const NBXD: usize = BXD_ACT + NU;
-
-/// Leg of a coordinate: 0 trunk (q0–q2), 1 right (q3–q5), 2 left (q6–q8).
-pub(super) fn coord_leg(k: usize) -> usize {
-    match k {
-        0..=2 => 0,
-        3..=5 => 1,
-        _ => 2,
-    }
-}
 
 /// The musculoskeletal model of one runner and material.
 #[derive(Debug, Clone)]
@@ -124,6 +113,16 @@ struct MuscleBlock {
 }
 
 impl Model {
+    /// The parts of the model its second derivatives are built from (`hessian.rs`).
+    fn hessian_inputs(&self) -> HessianInputs<'_> {
+        HessianInputs {
+            mb: &self.mb,
+            joints: &self.params.joints,
+            muscles: &self.muscles,
+            body_weight: self.body_weight(),
+        }
+    }
+
     /// Build the model and its Jacobian pattern (MODEL.md 7).
     ///
     /// # Panics
@@ -192,7 +191,7 @@ impl Model {
                         let s = lj - 1;
                         for m in 0..NMUS_LEG {
                             let mm = NMUS_LEG * s + m;
-                            xs.push((18 + mm, BX_EOM_L + j * NU + mm));
+                            xs.push((X_LCE + mm, BX_EOM_L + j * NU + mm));
                         }
                     }
                     for k in 0..NQ {
@@ -207,14 +206,14 @@ impl Model {
                     for k in 0..3 {
                         xs.push((3 + 3 * s + k, BX_MUS + 5 * m + k));
                     }
-                    xs.push((18 + m, BX_MUS + 5 * m + 3));
-                    xs.push((34 + m, BX_MUS + 5 * m + 4));
-                    xds.push((18 + m, BXD_MUS + m));
+                    xs.push((X_LCE + m, BX_MUS + 5 * m + 3));
+                    xs.push((X_ACT + m, BX_MUS + 5 * m + 4));
+                    xds.push((X_LCE + m, BXD_MUS + m));
                 }
                 _ => {
                     let m = row - 34;
-                    xs.push((34 + m, BX_ACT + m));
-                    xds.push((34 + m, BXD_ACT + m));
+                    xs.push((X_ACT + m, BX_ACT + m));
+                    xds.push((X_ACT + m, BXD_ACT + m));
                     us.push((m, m));
                 }
             }
@@ -320,7 +319,7 @@ impl Model {
 
     fn muscle_block(&self, x: &[f64], xdot: &[f64]) -> MuscleBlock {
         let eval: [MuscleEval; NU] = std::array::from_fn(|m| {
-            self.muscles[m].evaluate(&Self::leg_angles(x, m), x[18 + m], xdot[18 + m], x[34 + m])
+            self.muscles[m].evaluate(&Self::leg_angles(x, m), x[X_LCE + m], xdot[X_LCE + m], x[X_ACT + m])
         });
         let mut tau_muscle = [0.0; NJOINT];
         for (m, e) in eval.iter().enumerate() {
@@ -359,9 +358,9 @@ impl Model {
         // rows 18-49: contraction and activation dynamics
         let mut act = [(0.0, 0.0, 0.0); NU];
         for m in 0..NU {
-            f[18 + m] = mb.eval[m].g;
-            act[m] = self.muscles[m].activation_residual(x[34 + m], xdot[34 + m], u[m]);
-            f[34 + m] = act[m].0;
+            f[X_LCE + m] = mb.eval[m].g;
+            act[m] = self.muscles[m].activation_residual(x[X_ACT + m], xdot[X_ACT + m], u[m]);
+            f[X_ACT + m] = act[m].0;
         }
         let q: [f64; NQ] = std::array::from_fn(|k| x[k]);
         let qd: [f64; NQ] = std::array::from_fn(|k| x[NQ + k]);
@@ -471,7 +470,7 @@ impl Model {
             let mp = &self.muscles[m];
             f_see[m] = mp.f_max * mb.eval[m].f_see;
             f_ce[m] = mp.f_max * mb.eval[m].f_ce;
-            v_ce[m] = xdot[18 + m] * mp.l_opt;
+            v_ce[m] = xdot[X_LCE + m] * mp.l_opt;
             p_ce[m] = -f_ce[m] * v_ce[m];
         }
         Outputs {
@@ -546,10 +545,10 @@ impl ImplicitDynamics for Model {
         Some(&self.hess.pattern)
     }
     fn residual_hessian(&self, x: &[f64], xdot: &[f64], u: &[f64], mu: &[f64], vals: &mut [f64]) {
-        self.residual_hessian_impl(x, xdot, u, mu, vals);
+        self.hess.residual_hessian(&self.hessian_inputs(), x, xdot, u, mu, vals);
     }
     fn output_hessian(&self, x: &[f64], nu: &[f64], vals: &mut [f64]) {
-        self.output_hessian_impl(x, nu, vals);
+        self.hess.output_hessian(&self.hessian_inputs(), x, nu, vals);
     }
     /// GRF per foot in body weights [GRF_x_r, GRF_y_r, GRF_x_l, GRF_y_l] (MODEL.md 6.7,
     /// 8.4) and the dense ∂y/∂x (4 × 50, row-major; non-zero only in the q, q̇ columns).

@@ -40,9 +40,9 @@
 
 use super::DynHessianPattern;
 use super::dual::{Dual, HDual, Real, packed};
-use super::dynamics::{EOM_SCALE, Model, N_OUTPUTS, coord_leg};
-use super::multibody::Effects;
-use super::params::{NMUS_LEG, NQ, NU, NX};
+use super::layout::{EOM_SCALE, N_OUTPUTS, coord_leg};
+use super::multibody::{Effects, Multibody};
+use super::params::{JointParams, MuscleParams, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE};
 
 /// Number of Hessian variables z = (x, ẋ, u).
 pub const NZ: usize = 2 * NX + NU;
@@ -118,13 +118,13 @@ impl HessianTables {
         }
         let see_vars = |m: usize| {
             let o = 3 + 3 * (m / NMUS_LEG);
-            [o, o + 1, o + 2, 18 + m]
+            [o, o + 1, o + 2, X_LCE + m]
         };
         let ce_pairs = |m: usize| {
-            let (l, a, v) = (18 + m, 34 + m, zxd(18 + m));
+            let (l, a, v) = (X_LCE + m, X_ACT + m, zxd(X_LCE + m));
             [(l, l), (a, l), (v, l), (v, a), (v, v)]
         };
-        let act_pairs = |m: usize| [(zu(m), zu(m)), (zu(m), 34 + m)];
+        let act_pairs = |m: usize| [(zu(m), zu(m)), (zu(m), X_ACT + m)];
         for m in 0..NU {
             let v = see_vars(m);
             for i in 0..4 {
@@ -182,10 +182,30 @@ fn seeded(x: &[f64]) -> ([H17; NQ], [H17; NQ]) {
     (q, qd)
 }
 
-impl Model {
+/// What the second derivatives read from the model (borrowed from
+/// [`super::Model`], which owns them): keeps this module independent of the
+/// dynamics module that calls it.
+pub(super) struct HessianInputs<'a> {
+    pub(super) mb: &'a Multibody,
+    pub(super) joints: &'a [JointParams; 3],
+    /// The 16 muscles in MODEL.md 3.5 order.
+    pub(super) muscles: &'a [MuscleParams],
+    /// Body weight M g [N].
+    pub(super) body_weight: f64,
+}
+
+impl HessianTables {
     /// ∇²_z (μᵀf) in `hessian_pattern().z` order (see the module documentation).
-    pub(super) fn residual_hessian_impl(&self, x: &[f64], xdot: &[f64], u: &[f64], mu: &[f64], vals: &mut [f64]) {
-        let t = &self.hess;
+    pub(super) fn residual_hessian(
+        &self,
+        model: &HessianInputs<'_>,
+        x: &[f64],
+        xdot: &[f64],
+        u: &[f64],
+        mu: &[f64],
+        vals: &mut [f64],
+    ) {
+        let t = self;
         assert!(
             x.len() == NX && xdot.len() == NX && u.len() == NU && mu.len() == NX && vals.len() == t.pattern.z.len(),
             "residual_hessian: wrong lengths"
@@ -196,7 +216,7 @@ impl Model {
         if w.iter().any(|&v| v != 0.0) {
             let (q, qd) = seeded(x);
             let qdd: [H17; NQ] = std::array::from_fn(|k| H17::cst(xdot[NQ + k]));
-            let (r, _) = self.mb.residual(&q, &qd, &qdd, Effects::ALL);
+            let (r, _) = model.mb.residual(&q, &qd, &qdd, Effects::ALL);
             for p in 0..NH {
                 let mut v = 0.0;
                 for j in 0..NQ {
@@ -213,7 +233,7 @@ impl Model {
             let qv: [Dual<NQ>; NQ] = std::array::from_fn(|k| Dual::var(x[k], k));
             let zero = [Dual::<NQ>::cst(0.0); NQ];
             let wv: [Dual<NQ>; NQ] = std::array::from_fn(|k| Dual::cst(w[k]));
-            let (mw, _) = self.mb.residual(&qv, &zero, &wv, Effects::NONE);
+            let (mw, _) = model.mb.residual(&qv, &zero, &wv, Effects::NONE);
             for k in 0..NQ {
                 for l in 0..NQ {
                     let pos = t.mq[k][l];
@@ -227,16 +247,16 @@ impl Model {
         }
         // passive moments (subtracted in the EoM rows)
         for jj in 0..6 {
-            let c = self.params.joints[jj % 3].passive_moment_curvature(x[3 + jj]);
+            let c = model.joints[jj % 3].passive_moment_curvature(x[3 + jj]);
             vals[t.mb[packed(2 + jj, 2 + jj)]] -= w[3 + jj] * c;
         }
         // muscles: SEE (EoM and contraction rows), CE and PEE, activation
         for m in 0..NU {
-            let mp = &self.muscles[m];
+            let mp = &model.muscles[m];
             let o = 3 + 3 * (m / NMUS_LEG);
             let th = [x[o], x[o + 1], x[o + 2]];
-            let c = mp.curvature(&th, x[18 + m], xdot[18 + m], x[34 + m]);
-            let mg = mu[18 + m];
+            let c = mp.curvature(&th, x[X_LCE + m], xdot[X_LCE + m], x[X_ACT + m]);
+            let mg = mu[X_LCE + m];
             // τ_j = Σ d_mj F_max F̃_SEE enters row 9 + j as −τ_j/100
             let w_see = mg - mp.f_max * (w[o] * mp.arms[0] + w[o + 1] * mp.arms[1] + w[o + 2] * mp.arms[2]);
             let cs = w_see * c.d2fsee_dlm2;
@@ -256,15 +276,15 @@ impl Model {
             vals[e[3]] += mg * c.g_va;
             vals[e[4]] += mg * c.g_vv;
             let (uu, ua) = mp.activation_curvature();
-            let ma = mu[34 + m];
+            let ma = mu[X_ACT + m];
             vals[t.act[m][0]] += ma * uu;
             vals[t.act[m][1]] += ma * ua;
         }
     }
 
     /// ∇²_x (νᵀy) of the GRF outputs (in BW) in `hessian_pattern().y` order.
-    pub(super) fn output_hessian_impl(&self, x: &[f64], nu: &[f64], vals: &mut [f64]) {
-        let t = &self.hess;
+    pub(super) fn output_hessian(&self, model: &HessianInputs<'_>, x: &[f64], nu: &[f64], vals: &mut [f64]) {
+        let t = self;
         assert!(
             x.len() == NX && nu.len() == N_OUTPUTS && vals.len() == t.pattern.y.len(),
             "output_hessian: wrong lengths"
@@ -274,8 +294,8 @@ impl Model {
             return;
         }
         let (q, qd) = seeded(x);
-        let c = self.mb.contacts(&q, &qd);
-        let inv = 1.0 / self.body_weight();
+        let c = model.mb.contacts(&q, &qd);
+        let inv = 1.0 / model.body_weight;
         let wt: [f64; N_OUTPUTS] = std::array::from_fn(|k| nu[k] * inv);
         for p in 0..NH {
             let mut v = 0.0;

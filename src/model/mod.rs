@@ -5,6 +5,7 @@
 pub mod dual;
 pub mod dynamics;
 pub mod hessian;
+pub mod layout;
 pub mod multibody;
 pub mod muscle;
 pub mod params;

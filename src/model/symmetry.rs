@@ -1,7 +1,7 @@
 //! Left/right mirror operators Π_x and Π_u (MODEL.md 3.7), used by the
 //! periodicity constraint (P Eq. 6) and for mirrored data.
 
-use super::params::{NU, NX};
+use super::params::{NMUS_LEG, NU, NX, X_ACT, X_LCE};
 
 /// π of MODEL.md 3.7: `(Π_x x)_k = x[STATE_MIRROR[k]]`. An involution; fixes
 /// the first three coordinates (pelvis_tx, pelvis_ty, pelvis_tilt) and their velocities.
@@ -24,10 +24,10 @@ pub const STATE_MIRROR: [usize; NX] = {
     // CE lengths 18+m ↔ 26+m and activations 34+m ↔ 42+m
     let mut m = 0;
     while m < 8 {
-        p[18 + m] = 26 + m;
-        p[26 + m] = 18 + m;
-        p[34 + m] = 42 + m;
-        p[42 + m] = 34 + m;
+        p[X_LCE + m] = X_LCE + NMUS_LEG + m;
+        p[X_LCE + NMUS_LEG + m] = X_LCE + m;
+        p[X_ACT + m] = X_ACT + NMUS_LEG + m;
+        p[X_ACT + NMUS_LEG + m] = X_ACT + m;
         m += 1;
     }
     p

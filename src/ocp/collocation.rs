@@ -20,6 +20,7 @@ use super::hessian::CollocationHessian;
 use super::layout::{Layout, Trajectory};
 use super::solver::Nlp;
 use super::tracking::{SignalKind, TrackingData};
+use crate::model::params::{X_ACT, X_LCE, X_QDOT};
 use crate::model::symmetry::{CONTROL_MIRROR, STATE_MIRROR, TRANSLATED_STATE};
 use crate::model::{DynJacobian, ImplicitDynamics, NU, NX};
 
@@ -81,12 +82,12 @@ pub fn gait_bounds() -> Bounds {
     for (k, &(l, u)) in q.iter().enumerate() {
         xl[k] = l;
         xu[k] = u;
-        xl[9 + k] = -30.0;
-        xu[9 + k] = 30.0;
+        xl[X_QDOT + k] = -30.0;
+        xu[X_QDOT + k] = 30.0;
     }
     for m in 0..16 {
-        (xl[18 + m], xu[18 + m]) = (-1.0, 3.0);
-        (xl[34 + m], xu[34 + m]) = (0.0, 5.0);
+        (xl[X_LCE + m], xu[X_LCE + m]) = (-1.0, 3.0);
+        (xl[X_ACT + m], xu[X_ACT + m]) = (0.0, 5.0);
     }
     Bounds {
         x_lower: xl,

@@ -3,4 +3,5 @@
 
 pub mod doc;
 pub mod figures;
+pub mod fit_plot;
 pub mod fonts;

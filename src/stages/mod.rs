@@ -2,12 +2,14 @@
 //! study's stages in data-flow order. The science lives in the domain modules;
 //! the files here only move data between artifacts and those modules.
 
-pub mod contact;
+pub mod cohort;
+pub mod fit_contact;
+pub mod ingest_instron;
 pub mod outcomes;
 pub mod report;
-pub mod runners;
 pub mod solution;
 pub mod solve;
+pub mod tracking;
 
 use crate::pipeline::{Registry, Stage, Study};
 use anyhow::Result;
@@ -89,13 +91,13 @@ impl Default for StatisticsSection {
 pub struct StudyConfig {
     pub study: StudySection,
     #[serde(default)]
-    pub ingest_instron: contact::IngestInstronSection,
+    pub ingest_instron: ingest_instron::IngestInstronSection,
     #[serde(default)]
-    pub fit_contact: contact::FitContactSection,
+    pub fit_contact: fit_contact::FitContactSection,
     #[serde(default)]
-    pub tracking: runners::TrackingSection,
+    pub tracking: tracking::TrackingSection,
     #[serde(default)]
-    pub cohort: runners::CohortSection,
+    pub cohort: cohort::CohortSection,
     #[serde(default)]
     pub solve: solve::SolveSection,
     #[serde(default)]
@@ -114,10 +116,10 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
 /// All stages of a study, in data-flow order.
 pub fn registry() -> Registry<StudyConfig> {
     let stages: Vec<Box<dyn Stage<StudyConfig>>> = vec![
-        Box::new(contact::IngestInstron),
-        Box::new(contact::FitContact),
-        Box::new(runners::Tracking),
-        Box::new(runners::Cohort),
+        Box::new(ingest_instron::IngestInstron),
+        Box::new(fit_contact::FitContact),
+        Box::new(tracking::Tracking),
+        Box::new(cohort::Cohort),
         Box::new(solve::Solve),
         Box::new(outcomes::Metabolics),
         Box::new(outcomes::Statistics),

@@ -192,7 +192,7 @@ impl Stage<super::StudyConfig> for Metabolics {
         let cfg = &config.metabolics;
         let cohort = ctx.input("cohort")?.clone();
         let solve = ctx.input("solve")?.clone();
-        let muscles_by_runner = super::runners::muscles_by_runner(&cohort)?;
+        let muscles_by_runner = super::cohort::muscles_by_runner(&cohort)?;
         let items = solves_of(&solve)?;
         let store_items = solve.dir.parent().context("no parent")?.join("items");
         let rows: Vec<Result<_>> = {

@@ -19,7 +19,7 @@
 //! Concurrency: chains run in worker processes (`midsole worker solve …`),
 //! because MUMPS is not thread-safe (coin-or/Ipopt#733).
 
-use super::runners::{RunnerRow, muscles_by_runner, runners};
+use super::cohort::{RunnerRow, muscles_by_runner, runners};
 use super::solution::{Solution, SolveRecord, solution_table};
 use crate::contact::Eq1Params;
 use crate::ingest::fukuchi::TRACKING_VARIABLES;
@@ -274,7 +274,7 @@ impl SolveInputs {
                 ("paper", "soft", _) => (Eq1Params::PAPER_SOFT_RF, Eq1Params::PAPER_SOFT_FF),
                 ("paper", "control", _) => (Eq1Params::PAPER_CONTROL_RF, Eq1Params::PAPER_CONTROL_FF),
                 ("paper", o, _) => bail!("material `{o}` has no P Tab. 2 parameters (use contact = \"fitted\")"),
-                ("fitted", _, Some(f)) => super::contact::fitted_parameters(f, m)?,
+                ("fitted", _, Some(f)) => super::fit_contact::fitted_parameters(f, m)?,
                 ("fitted", _, None) => bail!("contact = \"fitted\" needs the fit_contact stage"),
                 (o, _, _) => bail!("[solve] contact = `{o}` (expected \"paper\" or \"fitted\")"),
             };

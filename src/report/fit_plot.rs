@@ -54,7 +54,7 @@ fn check_nonempty(curves: &[FitCurve]) -> Result<(), PlotError> {
 /// curve into an SVG file of `size` pixels (P Fig. 5 shows RF-1 of both materials).
 pub fn plot_fit_svg(path: &Path, title: &str, curves: &[FitCurve], size: (u32, u32)) -> Result<(), PlotError> {
     check_nonempty(curves)?;
-    crate::report::fonts::ensure();
+    super::fonts::ensure();
     let err = |e: &dyn std::fmt::Display| PlotError::Draw { path: path.display().to_string(), msg: e.to_string() };
     let root = SVGBackend::new(path, size).into_drawing_area();
     draw_fit(&root, title, curves).map_err(|e| err(&e))?;
@@ -66,7 +66,7 @@ pub fn plot_fit_svg(path: &Path, title: &str, curves: &[FitCurve], size: (u32, u
 /// returned as the encoded file's bytes. An empty `title` draws no caption.
 pub fn render_fit_png(title: &str, curves: &[FitCurve], size: (u32, u32)) -> Result<Vec<u8>, PlotError> {
     check_nonempty(curves)?;
-    crate::report::fonts::ensure();
+    super::fonts::ensure();
     let err = |e: &dyn std::fmt::Display| PlotError::Draw { path: "<png>".into(), msg: e.to_string() };
     let (w, h) = size;
     let mut rgb = vec![0u8; 3 * w as usize * h as usize];
