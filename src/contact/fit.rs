@@ -192,6 +192,17 @@ pub struct EnergySummary {
     pub fitted_sd_j: f64,
 }
 
+/// The (SOFT, CONTROL) steps of the same setup, in the order of the SOFT steps
+/// (setup order as [`fit_contact`] builds them): the pairs of the paired
+/// comparisons of the energy loss (MODEL.md 12.5).
+pub fn step_pairs(steps: &[StepEnergy]) -> Vec<(&StepEnergy, &StepEnergy)> {
+    steps
+        .iter()
+        .filter(|s| s.material == Material::Soft)
+        .filter_map(|s| steps.iter().find(|c| c.material == Material::Control && c.setup == s.setup).map(|c| (s, c)))
+        .collect()
+}
+
 /// Paired SOFT vs CONTROL relative change of the step energy loss,
 /// 100·(SOFT − CONTROL)/CONTROL per setup, mean ± SD [%].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -586,11 +597,9 @@ pub fn fit_averaged(avg: &[AveragedSetup], opts: &FitOptions) -> Result<ContactF
         .collect();
     let mut pm = Vec::new();
     let mut pf = Vec::new();
-    for s in steps.iter().filter(|s| s.material == Material::Soft) {
-        if let Some(c) = steps.iter().find(|c| c.material == Material::Control && c.setup == s.setup) {
-            pm.push(100.0 * (s.measured_j - c.measured_j) / c.measured_j);
-            pf.push(100.0 * (s.fitted_j - c.fitted_j) / c.fitted_j);
-        }
+    for (s, c) in step_pairs(&steps) {
+        pm.push(100.0 * (s.measured_j - c.measured_j) / c.measured_j);
+        pf.push(100.0 * (s.fitted_j - c.fitted_j) / c.fitted_j);
     }
     let soft_vs_control = if pm.is_empty() {
         None
@@ -669,6 +678,21 @@ fn mean_sd(x: &[f64]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn steps_pair_by_setup_in_soft_order() {
+        let s = |material, setup, j| StepEnergy { material, setup, measured_j: j, fitted_j: -j };
+        let steps = [
+            s(Material::Soft, 1, 1.0),
+            s(Material::Soft, 2, 2.0),
+            s(Material::Control, 2, 5.0),
+            s(Material::Control, 1, 4.0),
+        ];
+        let p: Vec<(u32, f64, f64)> =
+            step_pairs(&steps).iter().map(|(a, b)| (a.setup, a.measured_j, b.measured_j)).collect();
+        assert_eq!(p, [(1, 1.0, 4.0), (2, 2.0, 5.0)]);
+        assert!(step_pairs(&steps[..2]).is_empty());
+    }
 
     #[test]
     fn savgol_exact_on_cubics() {

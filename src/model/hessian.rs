@@ -8,7 +8,7 @@
 //! * ∇²_x (νᵀy(x)).
 //!
 //! Both as lower triangles in the fixed structure [`DynHessianPattern`], built once in
-//! [`Model::new`].
+//! [`Model::new`](super::Model::new).
 //!
 //! How each part is obtained:
 //!

@@ -4,7 +4,9 @@
 
 use super::ingest_instron::read_curves;
 use crate::contact::Eq1Params;
-use crate::contact::fit::{ContactFitReport, FitOptions, RegionFit, SetupResult, StepEnergy, fit_contact};
+use crate::contact::fit::{
+    AveragedSetup, ContactFitReport, FitOptions, RegionFit, SetupResult, StepEnergy, fit_contact, step_pairs,
+};
 use crate::ingest::recording::{Material, Region, Repetition};
 use crate::pipeline::{Artifact, RunCtx, Stage, Table};
 use crate::report::fit_plot::{FitCurve, plot_fit_svg, render_fit_png};
@@ -144,17 +146,6 @@ impl EnergyRow {
     }
 }
 
-/// Step energies of one material ordered by setup, so that SOFT and CONTROL pair by setup.
-fn step_energies(steps: &[StepEnergy], material: Material, fitted: bool) -> Vec<f64> {
-    let mut v: Vec<(u32, f64)> = steps
-        .iter()
-        .filter(|x| x.material == material)
-        .map(|x| (x.setup, if fitted { x.fitted_j } else { x.measured_j }))
-        .collect();
-    v.sort_by_key(|x| x.0);
-    v.into_iter().map(|x| x.1).collect()
-}
-
 /// Stage `fit_contact`.
 pub struct FitContact;
 
@@ -185,13 +176,12 @@ impl Stage<super::StudyConfig> for FitContact {
         let energy: Vec<EnergyRow> = report.steps.iter().map(EnergyRow::new).collect();
         ctx.out.write_table("energy", &Table::from_rows(&energy)?)?;
         // The paired test SOFT < CONTROL of the energy loss per step (MODEL.md 12.5).
-        let test = |fitted: bool| {
-            paired_t_test(
-                &step_energies(&report.steps, Material::Soft, fitted),
-                &step_energies(&report.steps, Material::Control, fitted),
-            )
+        let pairs = step_pairs(&report.steps);
+        let test = |j: fn(&StepEnergy) -> f64| {
+            let (soft, control): (Vec<f64>, Vec<f64>) = pairs.iter().map(|&(s, c)| (j(s), j(c))).unzip();
+            paired_t_test(&soft, &control)
         };
-        let (test_measured, test_fitted) = (test(false), test(true));
+        let (test_measured, test_fitted) = (test(|x| x.measured_j), test(|x| x.fitted_j));
         ctx.out.write_json(
             "summary",
             &serde_json::json!({
@@ -205,11 +195,7 @@ impl Stage<super::StudyConfig> for FitContact {
 }
 
 /// Fig. 5: measured vs fitted force–deformation, RF-1, both materials.
-fn write_fig5(
-    ctx: &mut RunCtx<'_>,
-    report: &ContactFitReport,
-    averaged: &[crate::contact::fit::AveragedSetup],
-) -> Result<()> {
+fn write_fig5(ctx: &mut RunCtx<'_>, report: &ContactFitReport, averaged: &[AveragedSetup]) -> Result<()> {
     let curves: Vec<FitCurve> = averaged
         .iter()
         .filter(|a| a.region == Region::Rf && a.setup == 1)
@@ -309,14 +295,5 @@ mod tests {
             energy_fitted_j: 1.4,
         }]);
         assert_round_trip(&[EnergyRow { material: Material::Soft, setup: 1, measured_j: 2.0, fitted_j: 1.9 }]);
-    }
-
-    #[test]
-    fn step_energies_pair_by_setup() {
-        let s = |material, setup, j| StepEnergy { material, setup, measured_j: j, fitted_j: -j };
-        let steps = [s(Material::Soft, 2, 2.0), s(Material::Control, 1, 5.0), s(Material::Soft, 1, 1.0)];
-        assert_eq!(step_energies(&steps, Material::Soft, false), [1.0, 2.0]);
-        assert_eq!(step_energies(&steps, Material::Soft, true), [-1.0, -2.0]);
-        assert_eq!(step_energies(&steps, Material::Control, false), [5.0]);
     }
 }
