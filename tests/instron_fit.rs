@@ -2,7 +2,7 @@
 //! Eq. 1 data, and the shipped synthetic data set.
 
 use midsole::contact::fit::{FitOptions, fit_contact, least_squares_eq1};
-use midsole::contact::generator::{Machine, VirtualMaterial, simulate};
+use midsole::contact::generator::{Machine, Sampling, Scale, VirtualMaterial, simulate};
 use midsole::contact::{Eq1Params, LoadSetup};
 use midsole::ingest::instron::read_dataset;
 use midsole::ingest::recording::{Material, Region, Repetition};
@@ -101,7 +101,7 @@ fn pipeline_recovers_eq1_material() {
     for setup in LoadSetup::all(Region::Rf) {
         for rep in 0..3u32 {
             let pre = 0.012 + 0.001 * f64::from(rep) + 0.00013;
-            let r = simulate(&vm, &machine, &setup, 1.0, 1.0, 5e-4, pre, 0.02);
+            let r = simulate(&vm, &machine, &setup, Scale::ONE, Sampling { dt: 5e-4, pre, post: 0.02 });
             let t: Vec<f64> = r.t_s.iter().map(|t| t + pre + 3.0).collect();
             curves.push((setup.id, rep + 1, t, r.x_mm, r.f_n));
         }

@@ -95,8 +95,8 @@ impl VirtualMaterial {
     /// Solves g(x) = κE(x)(1 + μ(x) tanh r) + c x (x − x_n)/h + (s_n + k_m x (x − x_n))/(1 + h/τ) − f = 0,
     /// r = (x − x_n)/(h v_h), by Newton's method safeguarded with bisection on a
     /// bracket; x ≥ 0 (the stamp cannot pull the midsole).
-    #[allow(clippy::too_many_arguments)]
-    fn step(&self, kappa: f64, damp: f64, xn: f64, sn: f64, f: f64, h: f64, guess: f64) -> (f64, f64) {
+    fn step(&self, scale: Scale, xn: f64, sn: f64, f: f64, h: f64, guess: f64) -> (f64, f64) {
+        let Scale { kappa, damp } = scale;
         let relax = 1.0 / (1.0 + h / self.tau);
         let c_h = damp * self.c / h;
         let km = damp * self.k_m * relax;
@@ -193,19 +193,41 @@ pub struct Response {
     pub f_n: Vec<f64>,
 }
 
+/// Per-repetition scaling of the virtual material.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scale {
+    /// Factor of the elastic law.
+    pub kappa: f64,
+    /// Factor of the viscous terms (Kelvin–Voigt and the Prony branch).
+    pub damp: f64,
+}
+
+impl Scale {
+    /// The material as calibrated.
+    pub const ONE: Scale = Scale { kappa: 1.0, damp: 1.0 };
+}
+
+/// Sampling of one simulated repetition [s].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sampling {
+    /// Output interval.
+    pub dt: f64,
+    /// Recorded time before the load onset.
+    pub pre: f64,
+    /// Recorded time after the unloading.
+    pub post: f64,
+}
+
 /// Integrates the specimen under the servo-filtered haversine load of `setup`
-/// (module docs). `kappa` scales the elastic law, `damp` the viscous terms.
-#[allow(clippy::too_many_arguments)]
+/// (module docs), with the material scaled by `scale`.
 pub fn simulate(
     mat: &VirtualMaterial,
     machine: &Machine,
     setup: &LoadSetup,
-    kappa: f64,
-    damp: f64,
-    dt: f64,
-    pre: f64,
-    post: f64,
+    scale: Scale,
+    sampling: Sampling,
 ) -> Response {
+    let Sampling { dt, pre, post } = sampling;
     const SUB: usize = 50;
     let h = dt / SUB as f64;
     let n_out = ((pre + setup.t_unload_s + post) / dt).round() as usize + 1;
@@ -226,7 +248,7 @@ pub fn simulate(
             // implicit Euler on F̈ = ω²(F_c − F) − 2ζωḞ
             va = (va + h * w * w * (fc - fa)) / (1.0 + 2.0 * z * w * h + w * w * h * h);
             fa += h * va;
-            let (xn1, sn1) = mat.step(kappa, damp, x, s, fa, h, x + dx);
+            let (xn1, sn1) = mat.step(scale, x, s, fa, h, x + dx);
             dx = xn1 - x;
             x = xn1;
             s = sn1;
@@ -379,7 +401,7 @@ pub fn synthesize_with<R: Rng>(
     let pre = PRE_S + TRIGGER_JITTER_S * rng.random::<f64>();
     let phase = std::f64::consts::TAU * rng.random::<f64>();
     let dt = sample_interval(setup.region);
-    let resp = simulate(vm, machine, setup, kappa, damp, dt, pre, POST_S);
+    let resp = simulate(vm, machine, setup, Scale { kappa, damp }, Sampling { dt, pre, post: POST_S });
     let n = resp.t_s.len();
     let mut curve =
         InstronCurve { t_s: Vec::with_capacity(n), d_mm: Vec::with_capacity(n), f_n: Vec::with_capacity(n) };
@@ -618,7 +640,7 @@ mod tests {
         let machine = Machine { servo_hz: 5e3, servo_zeta: 1.0, ..Machine::default() };
         let setup = LoadSetup::get(Region::Ff, 1).unwrap();
         let dt = 1e-3;
-        let r = simulate(&vm, &machine, &setup, 1.0, 1.0, dt, 0.01, 0.02);
+        let r = simulate(&vm, &machine, &setup, Scale::ONE, Sampling { dt, pre: 0.01, post: 0.02 });
         let mut worst: f64 = 0.0;
         for i in 1..r.t_s.len() - 1 {
             let v = (r.x_mm[i + 1] - r.x_mm[i - 1]) / (2.0 * dt);

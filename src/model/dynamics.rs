@@ -18,7 +18,7 @@ use super::layout::{EOM_SCALE, N_OUTPUTS, coord_leg};
 use super::multibody::{ContactState, Effects, Multibody};
 use super::muscle::MuscleEval;
 use super::params::{
-    CONTACT_NAMES, JOINT_NAMES, ModelParams, MuscleParams, NCONTACT, NJOINT, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE,
+    CONTACT_NAMES, JOINT_NAMES, ModelParams, MuscleParams, NCONTACT, NJOINT, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE, X_QDOT,
 };
 use super::{DynHessianPattern, DynJacobian, DynPattern, ImplicitDynamics};
 use serde_json::json;
@@ -46,6 +46,15 @@ const BXD_MUS: usize = BXD_KIN + NQ;
 /// ∂f/∂ẋ: activation rows × ȧ (value 1).
 const BXD_ACT: usize = BXD_MUS + NU;
 const NBXD: usize = BXD_ACT + NU;
+
+/// The Jacobian pattern and, per entry of each block, its position in the dense
+/// block buffers it is gathered from (built once in [`Model::new`]).
+struct JacobianGather {
+    pattern: DynPattern,
+    src_x: Vec<usize>,
+    src_xdot: Vec<usize>,
+    src_u: Vec<usize>,
+}
 
 /// The musculoskeletal model of one runner and material.
 #[derive(Debug, Clone)]
@@ -143,7 +152,7 @@ impl Model {
         }
         let mb = Multibody::new(&params);
         let body_weight = mb.total_mass() * params.gravity;
-        let (pattern, src_x, src_xdot, src_u) = Self::build_pattern();
+        let JacobianGather { pattern, src_x, src_xdot, src_u } = Self::build_pattern();
         let hess = HessianTables::new();
         Model { params, mb, muscles, pattern, hess, src_x, src_xdot, src_u, body_weight }
     }
@@ -157,8 +166,7 @@ impl Model {
     /// y_c, ẋ_c, ẏ_c); M01 = M10 = 0. Muscle entries use all three joints of the
     /// muscle's leg, so the pattern does not depend on parameter values
     /// (randomised moment arms keep the same pattern).
-    #[allow(clippy::type_complexity)]
-    fn build_pattern() -> (DynPattern, Vec<usize>, Vec<usize>, Vec<usize>) {
+    fn build_pattern() -> JacobianGather {
         let mut p = DynPattern::default();
         let (mut sx, mut sxd, mut su) = (Vec::new(), Vec::new(), Vec::new());
         for row in 0..NX {
@@ -167,7 +175,7 @@ impl Model {
             let mut us: Vec<(usize, usize)> = Vec::new();
             match row {
                 0..=8 => {
-                    xs.push((9 + row, BX_KIN + row));
+                    xs.push((X_QDOT + row, BX_KIN + row));
                     xds.push((row, BXD_KIN + row));
                 }
                 9..=17 => {
@@ -232,7 +240,7 @@ impl Model {
                 su.push(s);
             }
         }
-        (p, sx, sxd, su)
+        JacobianGather { pattern: p, src_x: sx, src_xdot: sxd, src_u: su }
     }
 
     /// Height y_c of the lowest contact point at state `x` [m] (standing start, MODEL.md 8.9).
