@@ -33,7 +33,8 @@
 
 use crate::contact::energy::{dissipation_j, loop_area_trapezoid_j};
 use crate::contact::law::Eq1Params;
-use crate::contact::protocol::{LoadSetup, Material, Region};
+use crate::contact::protocol::LoadSetup;
+use crate::ingest::recording::{Material, N_SETUPS, Region, Repetition};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -69,22 +70,6 @@ impl Default for FitOptions {
             sg_order: 3,
         }
     }
-}
-
-/// One recorded repetition, borrowed from wherever it was read.
-#[derive(Debug, Clone, Copy)]
-pub struct Repetition<'a> {
-    pub material: Material,
-    pub region: Region,
-    pub setup: u32,
-    pub repetition: u32,
-    /// Where it came from (file name), for error messages.
-    pub source: &'a str,
-    pub t_s: &'a [f64],
-    /// Deformation, positive in compression [mm].
-    pub d_mm: &'a [f64],
-    /// Force, positive in compression [N].
-    pub f_n: &'a [f64],
 }
 
 /// Errors of the fit, naming the recording or the data set concerned.
@@ -205,6 +190,17 @@ pub struct EnergySummary {
     pub measured_sd_j: f64,
     pub fitted_mean_j: f64,
     pub fitted_sd_j: f64,
+}
+
+/// The (SOFT, CONTROL) steps of the same setup, in the order of the SOFT steps
+/// (setup order as [`fit_contact`] builds them): the pairs of the paired
+/// comparisons of the energy loss (MODEL.md 12.5).
+pub fn step_pairs(steps: &[StepEnergy]) -> Vec<(&StepEnergy, &StepEnergy)> {
+    steps
+        .iter()
+        .filter(|s| s.material == Material::Soft)
+        .filter_map(|s| steps.iter().find(|c| c.material == Material::Control && c.setup == s.setup).map(|c| (s, c)))
+        .collect()
 }
 
 /// Paired SOFT vs CONTROL relative change of the step energy loss,
@@ -566,7 +562,7 @@ pub fn fit_averaged(avg: &[AveragedSetup], opts: &FitOptions) -> Result<ContactF
     }
     let mut steps = Vec::new();
     for material in Material::ALL {
-        for id in 1..=crate::contact::protocol::N_SETUPS {
+        for id in 1..=N_SETUPS {
             let rf = setups.iter().find(|s| s.material == material && s.region == Region::Rf && s.setup == id);
             let ff = setups.iter().find(|s| s.material == material && s.region == Region::Ff && s.setup == id);
             if let (Some(rf), Some(ff)) = (rf, ff) {
@@ -601,11 +597,9 @@ pub fn fit_averaged(avg: &[AveragedSetup], opts: &FitOptions) -> Result<ContactF
         .collect();
     let mut pm = Vec::new();
     let mut pf = Vec::new();
-    for s in steps.iter().filter(|s| s.material == Material::Soft) {
-        if let Some(c) = steps.iter().find(|c| c.material == Material::Control && c.setup == s.setup) {
-            pm.push(100.0 * (s.measured_j - c.measured_j) / c.measured_j);
-            pf.push(100.0 * (s.fitted_j - c.fitted_j) / c.fitted_j);
-        }
+    for (s, c) in step_pairs(&steps) {
+        pm.push(100.0 * (s.measured_j - c.measured_j) / c.measured_j);
+        pf.push(100.0 * (s.fitted_j - c.fitted_j) / c.fitted_j);
     }
     let soft_vs_control = if pm.is_empty() {
         None
@@ -684,6 +678,21 @@ fn mean_sd(x: &[f64]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn steps_pair_by_setup_in_soft_order() {
+        let s = |material, setup, j| StepEnergy { material, setup, measured_j: j, fitted_j: -j };
+        let steps = [
+            s(Material::Soft, 1, 1.0),
+            s(Material::Soft, 2, 2.0),
+            s(Material::Control, 2, 5.0),
+            s(Material::Control, 1, 4.0),
+        ];
+        let p: Vec<(u32, f64, f64)> =
+            step_pairs(&steps).iter().map(|(a, b)| (a.setup, a.measured_j, b.measured_j)).collect();
+        assert_eq!(p, [(1, 1.0, 4.0), (2, 2.0, 5.0)]);
+        assert!(step_pairs(&steps[..2]).is_empty());
+    }
 
     #[test]
     fn savgol_exact_on_cubics() {
