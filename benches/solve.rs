@@ -28,7 +28,7 @@ fn bench(c: &mut Criterion) {
     let cfg = SolveSection::default();
     // The stage's settings: L-BFGS from the standing-based guess, exact Hessian after.
     let opts = cfg.solver();
-    let warm = cfg.warm_solver().expect("solver settings");
+    let warm = cfg.warm_solver();
     let cold = SolverOptions { hessian: HessianMode::Exact, ..cfg.solver() };
     let low = |x: &[f64]| m.lowest_contact_height(x);
     let flat = |x: &[f64], u: &[f64]| m.is_flat_footed(x, u);

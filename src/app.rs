@@ -202,7 +202,7 @@ fn solve_inputs(
         store.lookup(stage, false, key)?.ok_or_else(|| anyhow::anyhow!("{stage} artifact missing"))
     };
     let cfg = config.solve.clone();
-    let fit = if cfg.contact == "fitted" { Some(art("fit_contact")?) } else { None };
+    let fit = if cfg.contact == crate::stages::solve::ContactSource::Fitted { Some(art("fit_contact")?) } else { None };
     let inp = SolveInputs::load(cfg, &art("cohort")?, &art("tracking")?, fit.as_ref())?;
     Ok((store, inp))
 }
@@ -226,7 +226,15 @@ pub fn plan(study_file: &Path, json: bool, shards: Option<usize>) -> Result<Stri
     let mut s = format!("{:<12} {:<9} {:>6} {:>8} {:>6}  key\n", "runner", "material", "items", "pending", "shard");
     for c in &chains {
         let shard = c.shard.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
-        s += &format!("{:<12} {:<9} {:>6} {:>8} {:>6}  {}\n", c.runner, c.material, c.items, c.pending, shard, c.key);
+        s += &format!(
+            "{:<12} {:<9} {:>6} {:>8} {:>6}  {}\n",
+            c.runner,
+            c.material.as_str(),
+            c.items,
+            c.pending,
+            shard,
+            c.key
+        );
     }
     let pending: usize = chains.iter().map(|c| c.pending).sum();
     s += &format!(

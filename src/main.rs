@@ -140,21 +140,7 @@ enum SlurmCmd {
 #[derive(Subcommand)]
 enum WorkerCmd {
     /// Solve one subject's generic guess (--subject) or one chain (--chain RUNNER/MATERIAL).
-    Solve {
-        #[arg(long)]
-        study: PathBuf,
-        #[arg(long)]
-        store: PathBuf,
-        #[arg(long)]
-        inputs: String,
-        #[arg(long)]
-        subject: Option<i64>,
-        #[arg(long)]
-        chain: Option<String>,
-        /// With --chain: solve only this item (index into the W list) in this process.
-        #[arg(long)]
-        item: Option<usize>,
-    },
+    Solve(midsole::stages::solve::WorkerArgs),
 }
 
 fn main() {
@@ -194,10 +180,7 @@ fn main() {
         Cmd::Model { cmd: ModelCmd::Eval { runner, material, state } } => {
             midsole::app::model_eval(runner.as_deref(), &material, &state)
         }
-        Cmd::Worker { cmd: WorkerCmd::Solve { study, store, inputs, subject, chain, item } } => {
-            midsole::stages::solve::worker(&study, &store, &inputs, subject, chain.as_deref(), item)
-                .map(|_| String::new())
-        }
+        Cmd::Worker { cmd: WorkerCmd::Solve(args) } => midsole::stages::solve::worker(&args).map(|_| String::new()),
         Cmd::Clean { unreferenced: _, studies, store, dry_run } => {
             midsole::app::clean_unreferenced(&studies, store.as_deref(), dry_run)
         }

@@ -7,16 +7,21 @@
 //! * [`tracking`] — tracked signals and tracking data (MODEL.md 8.4).
 //! * [`guess`] — standing problem and running guess (MODEL.md 8.9).
 //! * [`hessian`] — exact Hessian of the Lagrangian of the collocation problem.
+//! * [`continuation`] — the W continuation with its warm-start, retry and polish
+//!   policy (MODEL.md 8.9–8.10), storage-agnostic.
 //!
 //! The API is single-threaded per solve; MUMPS is not thread-safe, so parallel
 //! solves must run in separate processes.
 
 pub mod collocation;
+pub mod continuation;
 pub mod guess;
 pub mod hessian;
 pub mod layout;
 pub mod solver;
 pub mod tracking;
+
+pub use continuation::{polish_options, warm_start_options};
 
 use collocation::{Bounds, Collocation, ObjectiveTerms, ProblemSpec, Symmetry, gait_bounds};
 use guess::GRF_Y_OUTPUTS;
@@ -106,59 +111,6 @@ pub fn solve_running_with<D: ImplicitDynamics>(
         outputs.push(y);
     }
     Ok(RunningSolution { report, trajectory, terms, outputs, periodicity_residual, spec: spec.clone() })
-}
-
-/// Options for a warm-started solve of the continuation (MODEL.md 8.9 (c)):
-/// start from the previous multipliers (`warm_start_init_point`), a small
-/// initial barrier parameter and small bound push/fraction so that IPOPT does
-/// not move the previous solution away from its bounds (which can make it hop
-/// to a neighbouring minimum, MODEL.md 8.9).
-pub fn warm_start_options(base: &SolverOptions) -> SolverOptions {
-    SolverOptions { warm_start: true, mu_init: Some(1e-4), bound_push: 1e-6, bound_frac: 1e-6, ..base.clone() }
-}
-
-/// Options of the exact-Hessian polish of a converged solution (MODEL.md 8.10:
-/// "converge tightly before computing costs"): warm start, monotone μ with
-/// μ_init = bound_push = bound_frac = 1e-9, tol 1e-10. It takes 6–8 iterations
-/// and does not move J measurably, but removes the 0.3–0.8 % scatter of
-/// solutions stopped at tol 5e-4 (MODEL.md 8.9).
-pub fn polish_options(base: &SolverOptions) -> SolverOptions {
-    SolverOptions {
-        hessian: solver::HessianMode::Exact,
-        tol: 1e-10,
-        mu_strategy: "monotone".into(),
-        mu_init: Some(1e-9),
-        bound_push: 1e-9,
-        bound_frac: 1e-9,
-        warm_start: true,
-        max_iter: 200,
-        ..base.clone()
-    }
-}
-
-/// The W continuation (MODEL.md 8.9 (c)): solve for each W in `weights` in turn,
-/// the first from `guess` with `first`, each further one warm-started from the
-/// previous solution with `warm`. Stops after the first solve that returns an
-/// error (not after a failed status: the record says what happened).
-pub fn continuation<D: ImplicitDynamics>(
-    dynamics: &D,
-    tracking: &TrackingData,
-    spec: &ProblemSpec,
-    weights: &[f64],
-    first: &SolverOptions,
-    warm: &SolverOptions,
-    guess: &InitialGuess,
-) -> anyhow::Result<Vec<RunningSolution>> {
-    let mut out: Vec<RunningSolution> = Vec::with_capacity(weights.len());
-    for &w in weights {
-        let s = ProblemSpec { effort_weight: w, ..spec.clone() };
-        let sol = match out.last() {
-            None => solve_running(dynamics, tracking, &s, first, guess)?,
-            Some(prev) => solve_running(dynamics, tracking, &s, warm, &prev.as_guess())?,
-        };
-        out.push(sol);
-    }
-    Ok(out)
 }
 
 /// Vertical GRF threshold for stance (MODEL.md 10.7 [PROPOSAL]): 0.05 BW.

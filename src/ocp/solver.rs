@@ -64,8 +64,10 @@ pub trait Nlp {
     }
 }
 
-/// Hessian choice for IPOPT's `hessian_approximation`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Hessian choice for IPOPT's `hessian_approximation`. Serialized as in the
+/// study file and the solve item keys: "exact", "limited-memory".
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum HessianMode {
     /// Exact Hessian of the Lagrangian from [`Nlp::hessian_values`].
     Exact,

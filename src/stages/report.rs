@@ -388,7 +388,7 @@ impl Stage<super::StudyConfig> for Report {
             serde_json::from_value(ctx.study.section("solve").clone()).unwrap_or_default();
         d.p(&format!(
             "Contact parameters used by the simulations: {}.",
-            if solve_cfg.contact == "fitted" { "this fit" } else { "P Tab. 2" }
+            if solve_cfg.contact == super::solve::ContactSource::Fitted { "this fit" } else { "P Tab. 2" }
         ));
         d.p(&source(&fit, "parameters.parquet"));
         ctx.out.write_bytes("fig5.svg", &std::fs::read(fit.path("fig5.svg")).context("fit_contact fig5.svg")?, None)?;

@@ -1,0 +1,405 @@
+//! The W continuation of the running problem and the policy around each of its
+//! solves (MODEL.md 8.9–8.10):
+//!
+//! * the generic solution of a subject: a standing solution, a running guess from
+//!   it and the tracked angles, solved cold at the first W (MODEL.md 8.9);
+//! * each W of a chain warm-started (primal and dual values) from the previous
+//!   successful solution, the first from the generic solution (MODEL.md 8.9 (c));
+//! * one cold limited-memory retry of a failed or flagged solve from the same
+//!   primal point (MODEL.md 8.9: "Optimal Solution Found is not enough");
+//! * the exact-Hessian polish of an accepted solution (MODEL.md 8.10: "converge
+//!   tightly before computing costs").
+//!
+//! Nothing here knows about storage: the caller's [`ChainCache`] says which
+//! solutions already exist, stores new ones and turns a stored solution back
+//! into a warm start, so a resumed chain continues exactly as an uninterrupted one.
+
+use super::collocation::{ProblemSpec, gait_bounds};
+use super::guess::{
+    RunningGuessOptions, StandingHooks, StandingOptions, StandingSolution, running_guess, solve_standing,
+};
+use super::solver::{HessianMode, SolverOptions};
+use super::tracking::TrackingData;
+use super::{InitialGuess, RunningSolution, SolutionCheck, check_solution, solve_running};
+use crate::model::{ImplicitDynamics, Model};
+use anyhow::Result;
+
+/// Iteration budget of the retry of a valid but flagged solution: it is already a
+/// local optimum, the retry only looks for a neighbouring one.
+pub const FLAG_RETRY_MAX_ITER: i32 = 1000;
+
+/// Options for a warm-started solve of the continuation (MODEL.md 8.9 (c)):
+/// start from the previous multipliers (`warm_start_init_point`), a small
+/// initial barrier parameter and small bound push/fraction so that IPOPT does
+/// not move the previous solution away from its bounds (which can make it hop
+/// to a neighbouring minimum, MODEL.md 8.9).
+pub fn warm_start_options(base: &SolverOptions) -> SolverOptions {
+    SolverOptions { warm_start: true, mu_init: Some(1e-4), bound_push: 1e-6, bound_frac: 1e-6, ..base.clone() }
+}
+
+/// Options of the exact-Hessian polish of a converged solution (MODEL.md 8.10:
+/// "converge tightly before computing costs"): warm start, monotone μ with
+/// μ_init = bound_push = bound_frac = 1e-9, tol 1e-10. It takes 6–8 iterations
+/// and does not move J measurably, but removes the 0.3–0.8 % scatter of
+/// solutions stopped at tol 5e-4 (MODEL.md 8.9).
+pub fn polish_options(base: &SolverOptions) -> SolverOptions {
+    SolverOptions {
+        hessian: HessianMode::Exact,
+        tol: 1e-10,
+        mu_strategy: "monotone".into(),
+        mu_init: Some(1e-9),
+        bound_push: 1e-9,
+        bound_frac: 1e-9,
+        warm_start: true,
+        max_iter: 200,
+        ..base.clone()
+    }
+}
+
+/// Solver settings of a continuation (MODEL.md 8.9–8.10).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContinuationOptions {
+    /// Cold solves: the generic solution and the retries.
+    pub base: SolverOptions,
+    /// Hessian of the warm starts from the previous W of the same chain.
+    pub hessian: HessianMode,
+    /// Hessian of a chain's first solve, from the subject's generic solution.
+    pub start_hessian: HessianMode,
+    /// Iteration limit of the exact-Hessian warm starts: one that does not converge
+    /// in tens of iterations is cut short and retried cold instead.
+    pub warm_max_iter: i32,
+    /// Polish every accepted solution (MODEL.md 8.10).
+    pub polish: bool,
+}
+
+impl ContinuationOptions {
+    /// Options of the warm-started continuation steps (W_k from W_{k−1}).
+    pub fn warm(&self) -> SolverOptions {
+        self.warm_with(self.hessian)
+    }
+    /// Options of a chain's first solve (from the generic solution).
+    pub fn start(&self) -> SolverOptions {
+        self.warm_with(self.start_hessian)
+    }
+    fn warm_with(&self, hessian: HessianMode) -> SolverOptions {
+        let max_iter =
+            if hessian == HessianMode::Exact { self.warm_max_iter.min(self.base.max_iter) } else { self.base.max_iter };
+        warm_start_options(&SolverOptions { hessian, max_iter, ..self.base.clone() })
+    }
+    /// Options of the cold retry; a valid (only flagged) first attempt gets a
+    /// bounded budget ([`FLAG_RETRY_MAX_ITER`]).
+    pub fn retry(&self, first_valid: bool) -> SolverOptions {
+        if first_valid {
+            SolverOptions { max_iter: self.base.max_iter.min(FLAG_RETRY_MAX_ITER), ..self.base.clone() }
+        } else {
+            self.base.clone()
+        }
+    }
+}
+
+/// What the retry choice looks at in one attempt.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verdict {
+    /// No disqualifying issue ([`SolutionCheck::passed`]).
+    pub valid: bool,
+    /// No plausibility flag.
+    pub unflagged: bool,
+    /// J at the solution.
+    pub objective: f64,
+}
+
+/// Whether the retry `b` replaces the first attempt `a` (MODEL.md 8.9): a valid
+/// solution beats an invalid one, an unflagged one a flagged one; otherwise the
+/// lower objective wins and a tie keeps the first attempt.
+pub fn prefer_retry(a: Verdict, b: Verdict) -> bool {
+    let rank = |v: Verdict| (u8::from(v.valid) << 1) | u8::from(v.unflagged);
+    match rank(b).cmp(&rank(a)) {
+        std::cmp::Ordering::Greater => true,
+        std::cmp::Ordering::Less => false,
+        std::cmp::Ordering::Equal => b.objective < a.objective,
+    }
+}
+
+/// One solve and its checks (MODEL.md 8.9).
+struct Attempt {
+    solution: RunningSolution,
+    check: SolutionCheck,
+}
+
+impl Attempt {
+    fn new(solution: RunningSolution) -> Self {
+        let check = check_solution(&solution, &gait_bounds());
+        Attempt { solution, check }
+    }
+    fn verdict(&self) -> Verdict {
+        Verdict {
+            valid: self.check.passed(),
+            unflagged: self.check.flags.is_empty(),
+            objective: self.solution.terms.total(),
+        }
+    }
+    /// Status and every issue and flag, for the notes of the other attempt.
+    fn summary(&self) -> String {
+        format!(
+            "{} {:?}",
+            self.solution.report.status_str(),
+            self.check.issues.iter().chain(&self.check.flags).collect::<Vec<_>>()
+        )
+    }
+}
+
+/// Iterations and status of an item's polish solve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolishSummary {
+    pub iterations: usize,
+    pub status: String,
+}
+
+/// The accepted result of one item of a chain (or of a generic solution).
+#[derive(Debug, Clone)]
+pub struct ItemOutcome {
+    /// The solution to keep: the accepted attempt, polished when the polish passed.
+    pub solution: RunningSolution,
+    /// Checks of `solution`.
+    pub check: SolutionCheck,
+    /// IPOPT status and iterations of the accepted attempt (before any polish).
+    pub status: String,
+    pub iterations: usize,
+    /// The accepted attempt passed every disqualifying check.
+    pub valid: bool,
+    /// Failed checks of the accepted attempt, then notes on the other attempt
+    /// ("first attempt: …", "retry (cold) not better: …", "polish rejected: …").
+    pub issues: Vec<String>,
+    /// 1, or 2 after a retry.
+    pub attempts: usize,
+    /// What the accepted attempt started from.
+    pub started_from: String,
+    /// Wall and CPU time of every attempt and of an accepted polish [s].
+    pub wall_s: f64,
+    pub cpu_s: f64,
+    /// The polish, when one ran (accepted or not).
+    pub polish: Option<PolishSummary>,
+}
+
+impl ItemOutcome {
+    fn from_attempt(a: Attempt, attempts: usize, started_from: String) -> Self {
+        let r = &a.solution.report;
+        ItemOutcome {
+            status: r.status_str().to_string(),
+            iterations: r.iterations,
+            wall_s: r.wall_time,
+            cpu_s: r.cpu_time,
+            valid: a.check.passed(),
+            issues: a.check.issues.clone(),
+            attempts,
+            started_from,
+            polish: None,
+            solution: a.solution,
+            check: a.check,
+        }
+    }
+    /// The outcome of a single solve (no retry, no polish).
+    pub fn single(solution: RunningSolution, started_from: &str) -> Self {
+        Self::from_attempt(Attempt::new(solution), 1, started_from.to_string())
+    }
+}
+
+/// Where a chain's next solve starts.
+#[derive(Debug, Clone)]
+pub struct ChainStart {
+    pub guess: InitialGuess,
+    /// The start is the subject's generic solution (first solve of a chain), not
+    /// the previous W of the same chain; it gets [`ContinuationOptions::start`].
+    pub generic: bool,
+    /// What it is, recorded as `started_from`.
+    pub description: String,
+}
+
+/// The problem solved along a chain, without its W.
+pub struct ChainProblem<'a, D: ImplicitDynamics> {
+    pub dynamics: &'a D,
+    pub tracking: &'a TrackingData,
+    /// N, v and w_reg; the effort weight is set per item.
+    pub spec: ProblemSpec,
+}
+
+/// Solve one item of a chain from `start` (MODEL.md 8.9–8.10): a warm start, one
+/// cold retry if the solution fails a check or is flagged (keeping the better of
+/// the two, [`prefer_retry`]), then the polish of a valid solution, which replaces
+/// it only if it passes the same checks.
+pub fn solve_item<D: ImplicitDynamics>(
+    problem: &ChainProblem<'_, D>,
+    w: f64,
+    options: &ContinuationOptions,
+    start: &ChainStart,
+) -> Result<ItemOutcome> {
+    let (dynamics, tracking) = (problem.dynamics, problem.tracking);
+    let spec = ProblemSpec { effort_weight: w, ..problem.spec.clone() };
+    let opts = if start.generic { options.start() } else { options.warm() };
+    let first = Attempt::new(solve_running(dynamics, tracking, &spec, &opts, &start.guess)?);
+    let mut out = if first.check.clean() {
+        ItemOutcome::from_attempt(first, 1, start.description.clone())
+    } else {
+        // The alternative start: the same primal point, without multipliers.
+        let alt = InitialGuess::cold(start.guess.trajectory.clone());
+        let retry_opts = options.retry(first.check.passed());
+        let second = Attempt::new(solve_running(dynamics, tracking, &spec, &retry_opts, &alt)?);
+        // The item's times are those of both attempts.
+        let wall = first.solution.report.wall_time + second.solution.report.wall_time;
+        let cpu = first.solution.report.cpu_time + second.solution.report.cpu_time;
+        let mut o = if prefer_retry(first.verdict(), second.verdict()) {
+            let note = format!("first attempt: {}", first.summary());
+            let mut o = ItemOutcome::from_attempt(second, 2, format!("retry (cold) of {}", start.description));
+            o.issues.insert(0, note);
+            o
+        } else {
+            let note = format!("retry (cold) not better: {} J = {:.6}", second.summary(), second.verdict().objective);
+            let mut o = ItemOutcome::from_attempt(first, 2, start.description.clone());
+            o.issues.push(note);
+            o
+        };
+        (o.wall_s, o.cpu_s) = (wall, cpu);
+        o
+    };
+    if options.polish && out.valid {
+        out = polish(dynamics, tracking, &spec, &options.base, out)?;
+    }
+    Ok(out)
+}
+
+/// Exact-Hessian polish of an accepted solution (MODEL.md 8.10). The polished
+/// solution replaces the original only if it passes the same checks; the outcome
+/// keeps the main solve's status and iterations and notes the polish.
+fn polish<D: ImplicitDynamics>(
+    dynamics: &D,
+    tracking: &TrackingData,
+    spec: &ProblemSpec,
+    base: &SolverOptions,
+    mut out: ItemOutcome,
+) -> Result<ItemOutcome> {
+    let p = solve_running(dynamics, tracking, spec, &polish_options(base), &out.solution.as_guess())?;
+    let chk = check_solution(&p, &gait_bounds());
+    out.polish = Some(PolishSummary { iterations: p.report.iterations, status: p.report.status_str().to_string() });
+    if chk.passed() {
+        out.wall_s += p.report.wall_time;
+        out.cpu_s += p.report.cpu_time;
+        out.solution = p;
+        out.check = chk;
+    } else {
+        out.issues.push(format!("polish rejected: {} {:?}", p.report.status_str(), chk.issues));
+    }
+    Ok(out)
+}
+
+/// Storage of a chain's solutions, supplied by the caller of [`run_chain`].
+pub trait ChainCache {
+    /// A stored solution (e.g. an artifact).
+    type Item;
+    /// Item `k` if it already exists (or was solved elsewhere on request).
+    fn find(&self, k: usize) -> Result<Option<Self::Item>>;
+    /// Run `solve` for item `k` here and store its outcome.
+    fn solve_and_store(&self, k: usize, solve: &dyn Fn() -> Result<ItemOutcome>) -> Result<Self::Item>;
+    /// The warm start a stored item gives the next W, or `None` when it is not a
+    /// valid solution (the chain then continues from the previous start).
+    fn next_start(&self, k: usize, item: &Self::Item) -> Result<Option<ChainStart>>;
+}
+
+/// The W continuation of one chain (MODEL.md 8.9 (c)): item k solves W =
+/// `weights[k]`, the first from `start`, each further one from the last valid
+/// solution. Items found in `cache` are reused, so a resumed chain continues
+/// from the same stored primal and dual values.
+pub fn run_chain<D: ImplicitDynamics, C: ChainCache>(
+    problem: &ChainProblem<'_, D>,
+    weights: &[f64],
+    options: &ContinuationOptions,
+    start: ChainStart,
+    cache: &C,
+) -> Result<Vec<C::Item>> {
+    let mut start = start;
+    let mut out = Vec::with_capacity(weights.len());
+    for (k, &w) in weights.iter().enumerate() {
+        let item = match cache.find(k)? {
+            Some(item) => item,
+            None => cache.solve_and_store(k, &|| solve_item(problem, w, options, &start))?,
+        };
+        if let Some(next) = cache.next_start(k, &item)? {
+            start = next;
+        }
+        out.push(item);
+    }
+    Ok(out)
+}
+
+/// A subject's generic solution (MODEL.md 8.9 proposal): a flat-footed standing
+/// solution of `model`, a running guess of duration `guess.duration` from it and
+/// the tracked angles, solved cold with `solver` at `spec`.
+pub struct GenericSolution {
+    pub standing: StandingSolution,
+    pub outcome: ItemOutcome,
+}
+
+/// Solve a subject's [`GenericSolution`].
+pub fn generic_solution(
+    model: &Model,
+    tracking: &TrackingData,
+    spec: &ProblemSpec,
+    solver: &SolverOptions,
+    guess: &RunningGuessOptions,
+) -> Result<GenericSolution> {
+    let low = |x: &[f64]| model.lowest_contact_height(x);
+    let flat = |x: &[f64], u: &[f64]| model.is_flat_footed(x, u);
+    let hooks = StandingHooks { lowest_contact: Some(&low), accept: Some(&flat) };
+    let standing = solve_standing(model, &StandingOptions::default(), &hooks)?;
+    let g = running_guess(model, &standing.x, &standing.u, tracking, spec, guess);
+    let sol = solve_running(model, tracking, spec, solver, &InitialGuess::cold(g))?;
+    Ok(GenericSolution { standing, outcome: ItemOutcome::single(sol, "standing + tracked angles") })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v(valid: bool, flagged: bool, objective: f64) -> Verdict {
+        Verdict { valid, unflagged: !flagged, objective }
+    }
+
+    #[test]
+    fn retry_is_preferred_by_validity_then_flags_then_objective() {
+        // valid beats invalid whatever the objective
+        assert!(prefer_retry(v(false, false, 1.0), v(true, true, 9.0)));
+        assert!(!prefer_retry(v(true, true, 9.0), v(false, false, 1.0)));
+        // unflagged beats flagged
+        assert!(prefer_retry(v(true, true, 1.0), v(true, false, 2.0)));
+        assert!(!prefer_retry(v(true, false, 2.0), v(true, true, 1.0)));
+        // same class: the lower objective; a tie keeps the first attempt
+        assert!(prefer_retry(v(true, true, 2.0), v(true, true, 1.0)));
+        assert!(!prefer_retry(v(true, true, 1.0), v(true, true, 2.0)));
+        assert!(!prefer_retry(v(true, true, 1.0), v(true, true, 1.0)));
+        assert!(prefer_retry(v(false, false, 2.0), v(false, false, 1.0)));
+    }
+
+    fn options() -> ContinuationOptions {
+        ContinuationOptions {
+            base: SolverOptions { tol: 5e-4, max_iter: 5000, ..SolverOptions::default() },
+            hessian: HessianMode::Exact,
+            start_hessian: HessianMode::LimitedMemory,
+            warm_max_iter: 300,
+            polish: true,
+        }
+    }
+
+    #[test]
+    fn chain_start_is_a_limited_memory_warm_start_and_exact_warm_starts_are_cut_short() {
+        let o = options();
+        let start = o.start();
+        assert_eq!(start.hessian, HessianMode::LimitedMemory);
+        assert!(start.warm_start);
+        assert_eq!(start.max_iter, 5000);
+        let warm = o.warm();
+        assert_eq!(warm.hessian, HessianMode::Exact);
+        assert!(warm.warm_start);
+        assert_eq!(warm.max_iter, 300);
+        assert_eq!(o.retry(true).max_iter, FLAG_RETRY_MAX_ITER);
+        assert_eq!(o.retry(false), o.base);
+    }
+}

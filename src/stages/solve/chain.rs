@@ -1,0 +1,207 @@
+//! Solving items into the store: a subject's generic guess and one chain, each
+//! item an artifact. The policy (what starts from what, retries, polish) is
+//! [`crate::ocp::continuation`]'s; this file only finds, stores and reads items.
+
+use super::VERSION;
+use super::inputs::SolveInputs;
+use super::item::outputs_table;
+use super::key::SolveItem;
+use super::record::{RecordContext, SolveRecord, multiplier_tables, read_multipliers};
+use crate::contact::protocol::Material;
+use crate::model::Model;
+use crate::ocp::InitialGuess;
+use crate::ocp::collocation::ProblemSpec;
+use crate::ocp::continuation::{ChainCache, ChainProblem, ChainStart, ItemOutcome, generic_solution, run_chain};
+use crate::ocp::guess::RunningGuessOptions;
+use crate::ocp::layout::Trajectory;
+use crate::pipeline::stage::cached_item;
+use crate::pipeline::{Artifact, Builder, Store};
+use crate::stages::solution::{Solution, read_solution, solution_table};
+use anyhow::{Context, Result, anyhow, bail};
+use std::collections::BTreeMap;
+
+fn trajectory_table(tr: &Trajectory) -> Solution {
+    Solution {
+        duration: tr.duration,
+        x: tr.x.iter().map(|x| std::array::from_fn(|k| x[k])).collect(),
+        u: tr.u.iter().map(|u| std::array::from_fn(|k| u[k])).collect(),
+    }
+}
+
+/// Read the warm start (trajectory and multipliers) stored in an item.
+fn read_guess(a: &Artifact) -> Result<InitialGuess> {
+    let sol = read_solution(&a.table("solution")?)?;
+    let trajectory = Trajectory {
+        x: sol.x.iter().map(|x| x.to_vec()).collect(),
+        u: sol.u.iter().map(|u| u.to_vec()).collect(),
+        duration: sol.duration,
+    };
+    let multipliers = read_multipliers(&a.table("multipliers_g")?, &a.table("multipliers_x")?)?;
+    Ok(InitialGuess { trajectory, multipliers: Some(multipliers) })
+}
+
+/// Write an item's tables and record; returns the manifest notes.
+fn write_solution_item(
+    b: &mut Builder,
+    model: &Model,
+    o: &ItemOutcome,
+    rec: &SolveRecord,
+) -> Result<BTreeMap<String, serde_json::Value>> {
+    let sol = &o.solution;
+    let s = trajectory_table(&sol.trajectory);
+    b.write_table("solution", &solution_table(&s))?;
+    b.write_table("outputs", &outputs_table(model, &s, sol.spec.speed))?;
+    let (g, x) = multiplier_tables(&sol.report.multipliers)?;
+    b.write_table("multipliers_g", &g)?;
+    b.write_table("multipliers_x", &x)?;
+    b.write_json("record", rec)?;
+    Ok(BTreeMap::from([
+        ("status".to_string(), serde_json::json!(rec.status)),
+        ("success".to_string(), serde_json::json!(rec.success)),
+        ("iterations".to_string(), serde_json::json!(rec.iterations)),
+        ("objective".to_string(), serde_json::json!(rec.objective)),
+    ]))
+}
+
+impl SolveInputs {
+    /// N, v and w_reg of every running problem; `effort_weight` is set to `w`.
+    fn spec(&self, w: f64) -> ProblemSpec {
+        ProblemSpec { n_intervals: self.n_intervals, speed: self.cfg.speed, effort_weight: w, w_reg: self.cfg.w_reg }
+    }
+}
+
+/// Solve (or reuse) the generic guess of a subject. Returns the artifact.
+pub fn ensure_guess(store: &Store, inp: &SolveInputs, subject: i64) -> Result<Artifact> {
+    let item = inp.guess_item(subject)?;
+    let r = inp.default_runner(subject)?.clone();
+    let material = inp.cfg.guess_material;
+    let (a, _) = cached_item(store, "solve", VERSION, &item.id, &item.description, inp.input_keys.clone(), |b| {
+        let model = inp.model(&r, material)?;
+        let tracking = &inp.tracking(subject)?.data;
+        let spec = inp.spec(inp.first_weight()?);
+        let guess = RunningGuessOptions { duration: inp.cfg.guess_duration, ..RunningGuessOptions::default() };
+        let g = generic_solution(&model, tracking, &spec, &inp.cfg.solver(), &guess)?;
+        let ctx = RecordContext {
+            runner: &r,
+            material: material.as_str(),
+            w: spec.effort_weight,
+            contact: inp.contact(material)?,
+        };
+        let rec = SolveRecord::new(&g.outcome, &ctx);
+        let mut notes = write_solution_item(b, &model, &g.outcome, &rec)?;
+        notes.insert("standing_status".into(), serde_json::json!(g.standing.report.status_str()));
+        notes.insert("standing_flat_footed".into(), serde_json::json!(g.standing.accepted));
+        notes.insert("standing_objective".into(), serde_json::json!(g.standing.report.objective));
+        Ok(notes)
+    })?;
+    Ok(a)
+}
+
+/// How a chain's items are found: solved here, or each in a fresh worker process.
+pub enum ChainMode<'a> {
+    /// Solve every missing item in this process.
+    Here,
+    /// Solve only item k here; earlier items must exist.
+    Only(usize),
+    /// Solve every missing item k by `f(k)` (another process), then read it.
+    Spawn(&'a dyn Fn(usize) -> Result<()>),
+}
+
+/// The store as the chain's [`ChainCache`].
+struct StoreChain<'a> {
+    store: &'a Store,
+    inp: &'a SolveInputs,
+    items: &'a [SolveItem],
+    model: &'a Model,
+    ctx: RecordContext<'a>,
+    mode: &'a ChainMode<'a>,
+}
+
+impl ChainCache for StoreChain<'_> {
+    type Item = Artifact;
+
+    fn find(&self, k: usize) -> Result<Option<Artifact>> {
+        let SolveItem { id, key, .. } = &self.items[k];
+        if let Some(a) = self.store.lookup("solve", true, key)? {
+            return Ok(Some(a));
+        }
+        match self.mode {
+            ChainMode::Spawn(f) => {
+                f(k).with_context(|| format!("solving {id} in a worker process"))?;
+                let a = self.store.lookup("solve", true, key)?;
+                Ok(Some(a.ok_or_else(|| anyhow!("{id} missing after its worker finished"))?))
+            }
+            ChainMode::Only(o) if k < *o => bail!("{id} (item {k}) must be solved before item {o}"),
+            _ => Ok(None),
+        }
+    }
+
+    fn solve_and_store(&self, k: usize, solve: &dyn Fn() -> Result<ItemOutcome>) -> Result<Artifact> {
+        let item = &self.items[k];
+        let w = self.inp.cfg.weights[k];
+        let (a, _) =
+            cached_item(self.store, "solve", VERSION, &item.id, &item.description, self.inp.input_keys.clone(), |b| {
+                let o = solve()?;
+                let rec = SolveRecord::new(&o, &RecordContext { w, ..self.ctx });
+                if !rec.success {
+                    eprintln!("warning: {}: {} {:?} (recorded)", item.id, rec.status, rec.check_issues);
+                }
+                write_solution_item(b, self.model, &o, &rec)
+            })?;
+        Ok(a)
+    }
+
+    fn next_start(&self, k: usize, a: &Artifact) -> Result<Option<ChainStart>> {
+        let rec: SolveRecord = a.json("record").with_context(|| format!("item {}", self.items[k].key))?;
+        // Continue the chain from the last successful solution.
+        if !rec.success {
+            return Ok(None);
+        }
+        let description = format!("{} ({})", self.items[k].id, a.manifest.key);
+        Ok(Some(ChainStart { guess: read_guess(a)?, generic: false, description }))
+    }
+}
+
+/// Solve (or reuse) the items of one chain, in W order (all of them, or up to
+/// item k with [`ChainMode::Only`]). Returns the item artifacts.
+///
+/// [`ChainMode::Spawn`] is the worker re-invoking itself with `--item k`, so that
+/// each solve runs in a fresh process whatever came before it: repeated solves
+/// within one process vary with its allocation history (rounding in MUMPS and
+/// the BLAS; measured in `benches/solve.rs`), while a fresh process, with SCOTCH
+/// on one thread ([`crate::ocp::solver::pin_ordering_threads`]), gives the same
+/// bits every time. A MUMPS crash then also costs one item only.
+pub fn solve_chain(
+    store: &Store,
+    inp: &SolveInputs,
+    runner: &str,
+    material: Material,
+    mode: &ChainMode<'_>,
+) -> Result<Vec<Artifact>> {
+    let r = inp.runner(runner)?.clone();
+    let guess_art = ensure_guess(store, inp, r.subject)?;
+    let mut items = inp.chain_items(runner, material)?;
+    if let ChainMode::Only(k) = mode {
+        items.truncate(k + 1);
+    }
+    let model = inp.model(&r, material)?;
+    let tracking = &inp.tracking(r.subject)?.data;
+    // The generic solution's primal and dual values are a warm start for every runner
+    // and material of the subject (same problem structure); SOFT and CONTROL of a runner
+    // start from exactly the same point.
+    let start = ChainStart {
+        guess: read_guess(&guess_art)?,
+        generic: true,
+        description: format!("generic guess {}", guess_art.manifest.key),
+    };
+    let problem = ChainProblem { dynamics: &model, tracking, spec: inp.spec(0.0) };
+    let cache = StoreChain {
+        store,
+        inp,
+        items: &items,
+        model: &model,
+        ctx: RecordContext { runner: &r, material: material.as_str(), w: 0.0, contact: inp.contact(material)? },
+        mode,
+    };
+    run_chain(&problem, &inp.cfg.weights[..items.len()], &inp.cfg.continuation(), start, &cache)
+}

@@ -1,0 +1,248 @@
+//! What the solve items are made of, loaded from the input artifacts, and the
+//! items' ids and keys (all known before anything is solved).
+
+use super::key::{ProblemKey, SolveItem, SolveItemKey};
+use super::{ContactSource, SolveSection};
+use crate::contact::Eq1Params;
+use crate::contact::protocol::Material;
+use crate::ingest::fukuchi::TRACKING_VARIABLES;
+use crate::model::{Model, ModelDefaults, MuscleParams};
+use crate::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
+use crate::pipeline::Artifact;
+use crate::stages::runners::{RunnerRow, muscles_by_runner, runners};
+use anyhow::{Context, Result, anyhow, bail};
+use std::collections::BTreeMap;
+
+/// The OCP's tracking data from prepared rows (variable, node, mean, variance),
+/// signals in [`TRACKING_VARIABLES`] order, nodes ascending.
+pub fn tracking_data<'a>(rows: impl Iterator<Item = (&'a str, usize, f64, f64)>) -> Result<TrackingData> {
+    let mut vars: BTreeMap<&str, Vec<(usize, f64, f64)>> = BTreeMap::new();
+    for (v, n, m, s2) in rows {
+        vars.entry(v).or_default().push((n, m, s2));
+    }
+    let mut signals = Vec::new();
+    for name in TRACKING_VARIABLES {
+        let mut rows = vars.remove(name).ok_or_else(|| anyhow!("no tracked `{name}`"))?;
+        rows.sort_by_key(|r| r.0);
+        anyhow::ensure!(rows.iter().enumerate().all(|(i, r)| r.0 == i), "`{name}`: nodes are not 0..N-1");
+        let kind = gait_signal_kind(name).ok_or_else(|| anyhow!("unknown tracked signal `{name}`"))?;
+        signals.push(TrackedSignal {
+            name: name.to_string(),
+            kind,
+            mean: rows.iter().map(|r| r.1).collect(),
+            var: rows.iter().map(|r| r.2).collect(),
+        });
+    }
+    Ok(TrackingData { signals })
+}
+
+/// A subject's tracking data in the OCP's form, and its content hash.
+pub struct SubjectTracking {
+    pub data: TrackingData,
+    pub hash: String,
+}
+
+/// Everything a worker needs, loaded from the input artifacts.
+pub struct SolveInputs {
+    pub cfg: SolveSection,
+    pub runners: Vec<RunnerRow>,
+    pub muscles: BTreeMap<String, Vec<MuscleParams>>,
+    pub tracking: BTreeMap<i64, SubjectTracking>,
+    /// Per material: (RF, FF) Eq. 1 parameters.
+    pub contact: BTreeMap<Material, (Eq1Params, Eq1Params)>,
+    pub n_intervals: usize,
+    /// Input artifact keys (recorded in item manifests).
+    pub input_keys: BTreeMap<String, String>,
+}
+
+fn model_file_hash() -> String {
+    crate::pipeline::hash::sha256_hex(include_str!("../../../data/model/gait2d_paper.toml").as_bytes())
+}
+
+/// The (RF, FF) Eq. 1 parameters of `material`: P Tab. 2, or the fit's.
+pub fn contact_parameters(
+    source: ContactSource,
+    material: Material,
+    fitted: impl Fn(Material) -> Result<(Eq1Params, Eq1Params)>,
+) -> Result<(Eq1Params, Eq1Params)> {
+    Ok(match (source, material) {
+        (ContactSource::Paper, Material::Soft) => (Eq1Params::PAPER_SOFT_RF, Eq1Params::PAPER_SOFT_FF),
+        (ContactSource::Paper, Material::Control) => (Eq1Params::PAPER_CONTROL_RF, Eq1Params::PAPER_CONTROL_FF),
+        (ContactSource::Fitted, m) => fitted(m)?,
+    })
+}
+
+impl SolveInputs {
+    /// `fit` is needed (and read) only with `contact = "fitted"`.
+    pub fn load(cfg: SolveSection, cohort: &Artifact, tracking: &Artifact, fit: Option<&Artifact>) -> Result<Self> {
+        let runners = runners(cohort)?;
+        let muscles = muscles_by_runner(cohort)?;
+        let t = tracking.table("tracking")?;
+        let (subj, var, node, mean, vv) =
+            (t.i64("subject")?, t.str("variable")?, t.i64("node")?, t.f64("mean")?, t.f64("var")?);
+        let mut by: BTreeMap<i64, Vec<usize>> = BTreeMap::new();
+        for i in 0..t.n_rows() {
+            by.entry(subj[i]).or_default().push(i);
+        }
+        let mut tr = BTreeMap::new();
+        let mut n_intervals = 0;
+        for (s, rows) in by {
+            let data = tracking_data(rows.iter().map(|&i| (var[i].as_str(), node[i] as usize, mean[i], vv[i])))
+                .with_context(|| format!("tracking data of subject {s}"))?;
+            n_intervals = data.signals[0].mean.len();
+            let hash = crate::pipeline::hash::content_key(
+                &data.signals.iter().map(|s| (&s.name, &s.mean, &s.var)).collect::<Vec<_>>(),
+            )?;
+            tr.insert(s, SubjectTracking { data, hash });
+        }
+        let fitted = |m: Material| match fit {
+            Some(f) => crate::stages::contact::fitted_parameters(f, m.as_str()),
+            None => bail!("contact = \"fitted\" needs the fit_contact stage"),
+        };
+        let mut contact = BTreeMap::new();
+        for &m in &cfg.materials {
+            contact.insert(m, contact_parameters(cfg.contact, m, fitted)?);
+        }
+        let mut input_keys = BTreeMap::from([
+            ("cohort".to_string(), cohort.manifest.key.clone()),
+            ("tracking".to_string(), tracking.manifest.key.clone()),
+        ]);
+        if let Some(f) = fit {
+            input_keys.insert("fit_contact".into(), f.manifest.key.clone());
+        }
+        Ok(SolveInputs { cfg, runners, muscles, tracking: tr, contact, n_intervals, input_keys })
+    }
+
+    pub fn runner(&self, id: &str) -> Result<&RunnerRow> {
+        self.runners.iter().find(|r| r.runner == id).ok_or_else(|| anyhow!("runner `{id}` is not in the cohort"))
+    }
+
+    pub fn contact(&self, material: Material) -> Result<(Eq1Params, Eq1Params)> {
+        self.contact.get(&material).copied().ok_or_else(|| anyhow!("material `{}` not configured", material.as_str()))
+    }
+
+    pub fn tracking(&self, subject: i64) -> Result<&SubjectTracking> {
+        self.tracking.get(&subject).ok_or_else(|| anyhow!("no tracking for subject {subject}"))
+    }
+
+    fn muscles(&self, r: &RunnerRow) -> Result<&Vec<MuscleParams>> {
+        self.muscles.get(&r.runner).ok_or_else(|| anyhow!("no muscles for {}", r.runner))
+    }
+
+    pub fn model(&self, r: &RunnerRow, material: Material) -> Result<Model> {
+        let (rf, ff) = self.contact(material)?;
+        let muscles = self.muscles(r)?.clone();
+        Ok(Model::new(ModelDefaults::builtin().instantiate(r.height_m, r.mass_kg, muscles, rf, ff)))
+    }
+
+    /// The description of `r`'s problem with `material`, without W.
+    pub fn problem_key(&self, r: &RunnerRow, material: Material) -> Result<ProblemKey> {
+        let (rf, ff) = self.contact(material)?;
+        Ok(ProblemKey {
+            runner: r.clone(),
+            muscles: self.muscles(r)?.clone(),
+            material,
+            contact: [rf, ff],
+            tracking: self.tracking(r.subject)?.hash.clone(),
+            n_intervals: self.n_intervals,
+            model_file: model_file_hash(),
+            solve: self.cfg.guess_settings(),
+        })
+    }
+
+    /// The default runner (model index 0) of a subject.
+    pub fn default_runner(&self, subject: i64) -> Result<&RunnerRow> {
+        self.runners
+            .iter()
+            .find(|r| r.subject == subject && r.model_index == 0)
+            .ok_or_else(|| anyhow!("subject {subject} has no default model in the cohort"))
+    }
+
+    /// The first W, at which the generic guesses are solved.
+    pub fn first_weight(&self) -> Result<f64> {
+        self.cfg.weights.first().copied().ok_or_else(|| anyhow!("[solve] weights is empty"))
+    }
+
+    /// The description of a subject's generic guess.
+    pub fn guess_key(&self, subject: i64) -> Result<SolveItemKey> {
+        let r = self.default_runner(subject)?;
+        Ok(SolveItemKey::Guess { w: self.first_weight()?, base: self.problem_key(r, self.cfg.guess_material)? })
+    }
+
+    /// A subject's generic guess item (`guess/S00k`).
+    pub fn guess_item(&self, subject: i64) -> Result<SolveItem> {
+        SolveItem::new(format!("guess/S{subject:03}"), &self.guess_key(subject)?)
+    }
+
+    /// The chains (runner, material) in deterministic order.
+    pub fn chains(&self) -> Vec<(String, Material)> {
+        let mut v = Vec::new();
+        for r in &self.runners {
+            for &m in &self.cfg.materials {
+                v.push((r.runner.clone(), m));
+            }
+        }
+        v
+    }
+
+    /// The items of one chain, in W order; each key includes the previous one.
+    pub fn chain_items(&self, runner: &str, material: Material) -> Result<Vec<SolveItem>> {
+        let r = self.runner(runner)?;
+        let mut prev = self.guess_item(r.subject)?.key;
+        let base = self.problem_key(r, material)?;
+        let mut out = Vec::new();
+        for &w in &self.cfg.weights {
+            let id = format!("{runner}/{}/W{w}", material.as_str());
+            let desc = SolveItemKey::Solve {
+                w,
+                start: prev,
+                base: base.clone(),
+                chain_solver: self.cfg.chain_solver_settings(),
+            };
+            let item = SolveItem::new(id, &desc)?;
+            prev = item.key.clone();
+            out.push(item);
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+pub(super) mod tests {
+    use super::*;
+
+    /// Inputs of one subject with two runners, without artifacts; fitted contact
+    /// parameters differ from P Tab. 2 so that `contact` changes the keys as it does
+    /// with a real fit.
+    pub fn synthetic_inputs(cfg: SolveSection) -> SolveInputs {
+        let muscles = ModelDefaults::builtin().default_model(1.8, 70.0, "soft").unwrap().muscles;
+        let runners: Vec<RunnerRow> = (0..2)
+            .map(|k| RunnerRow {
+                runner: format!("S001-M{k:02}"),
+                subject: 1,
+                model_index: k,
+                height_m: 1.8,
+                mass_kg: 70.0,
+                foot_strike_right: "rearfoot".into(),
+            })
+            .collect();
+        let fitted = |m: Material| {
+            let (mut rf, ff) = contact_parameters(ContactSource::Paper, m, |_| unreachable!())?;
+            rf.alpha1 *= 1.01;
+            Ok((rf, ff))
+        };
+        let contact = cfg.materials.iter().map(|&m| (m, contact_parameters(cfg.contact, m, fitted).unwrap())).collect();
+        SolveInputs {
+            muscles: runners.iter().map(|r| (r.runner.clone(), muscles.clone())).collect(),
+            runners,
+            tracking: BTreeMap::from([(
+                1,
+                SubjectTracking { data: TrackingData { signals: vec![] }, hash: "h".into() },
+            )]),
+            contact,
+            n_intervals: 100,
+            input_keys: BTreeMap::new(),
+            cfg,
+        }
+    }
+}

@@ -1,0 +1,243 @@
+//! The description of a solve item: one struct holding everything that changes
+//! a solution, whose serialization is the item's content key. A field added
+//! here enters every key; a `[solve]` setting that changes a solution must be
+//! a field here (the tests below fail otherwise).
+
+use super::{SolveSection, VERSION};
+use crate::contact::Eq1Params;
+use crate::contact::protocol::Material;
+use crate::model::MuscleParams;
+use crate::ocp::solver::HessianMode;
+use crate::pipeline::stage::item_key;
+use crate::stages::runners::RunnerRow;
+use anyhow::Result;
+use serde::{Deserialize, Serialize};
+
+/// What of `[solve]` the generic guess solve uses (and so every item, whose
+/// chain starts from it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GuessSettings {
+    pub speed: f64,
+    pub w_reg: f64,
+    pub tol: f64,
+    pub max_iter: i32,
+    pub guess_duration: f64,
+    pub guess_material: Material,
+}
+
+/// What of `[solve]` only the chain solves use (MODEL.md 8.9–8.10 policy).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChainSolverSettings {
+    pub hessian: HessianMode,
+    pub start_hessian: HessianMode,
+    pub warm_max_iter: i32,
+    pub polish: bool,
+}
+
+impl SolveSection {
+    /// The section's share of every item key; `workers` (execution only) is not in it.
+    pub fn guess_settings(&self) -> GuessSettings {
+        GuessSettings {
+            speed: self.speed,
+            w_reg: self.w_reg,
+            tol: self.tol,
+            max_iter: self.max_iter,
+            guess_duration: self.guess_duration,
+            guess_material: self.guess_material,
+        }
+    }
+    /// The section's further share of the chain items' keys.
+    pub fn chain_solver_settings(&self) -> ChainSolverSettings {
+        ChainSolverSettings {
+            hessian: self.hessian,
+            start_hessian: self.start_hessian,
+            warm_max_iter: self.warm_max_iter,
+            polish: self.polish,
+        }
+    }
+}
+
+/// One runner × material problem without its W: the model, the tracking data
+/// and the settings of the generic guess.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProblemKey {
+    pub runner: RunnerRow,
+    pub muscles: Vec<MuscleParams>,
+    pub material: Material,
+    /// Eq. 1 parameters of the heel (RF) and ball (FF) points, as used.
+    pub contact: [Eq1Params; 2],
+    /// Content hash of the subject's tracking data.
+    pub tracking: String,
+    pub n_intervals: usize,
+    /// Hash of the built-in model file.
+    pub model_file: String,
+    pub solve: GuessSettings,
+}
+
+/// The description of a solve item (its JSON is the item's `config`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum SolveItemKey {
+    /// A subject's generic solution, solved at the first W.
+    Guess { w: f64, base: ProblemKey },
+    /// One W of a chain, started from the item keyed `start` (the previous W or
+    /// the generic guess), so a change early in a chain re-solves what follows.
+    Solve { w: f64, start: String, base: ProblemKey, chain_solver: ChainSolverSettings },
+}
+
+/// A solve item: its id, description and content key.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveItem {
+    pub id: String,
+    pub description: serde_json::Value,
+    pub key: String,
+}
+
+impl SolveItem {
+    pub fn new(id: String, desc: &SolveItemKey) -> Result<Self> {
+        let description = serde_json::to_value(desc)?;
+        let key = item_key("solve", VERSION, &id, &description)?;
+        Ok(SolveItem { id, description, key })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::inputs::tests::synthetic_inputs;
+    use super::*;
+    use serde_json::Value;
+
+    /// Paths of every leaf of a JSON value.
+    fn leaves(v: &Value, path: String, out: &mut Vec<String>) {
+        match v {
+            Value::Object(m) => m.iter().for_each(|(k, x)| leaves(x, format!("{path}/{k}"), out)),
+            Value::Array(a) => a.iter().enumerate().for_each(|(i, x)| leaves(x, format!("{path}/{i}"), out)),
+            _ => out.push(path),
+        }
+    }
+
+    /// A different value of the same type: numbers changed, bools flipped,
+    /// strings replaced by the first candidate that still deserializes.
+    fn perturbed(v: &Value, candidates: &[&str]) -> Vec<Value> {
+        match v {
+            Value::Bool(b) => vec![Value::Bool(!b)],
+            Value::Number(n) if n.is_i64() || n.is_u64() => vec![serde_json::json!(n.as_i64().unwrap_or(0) + 1)],
+            Value::Number(n) => vec![serde_json::json!(n.as_f64().unwrap() * 1.5 + 0.25)],
+            Value::String(s) => candidates.iter().filter(|c| *c != s).map(|c| Value::String(c.to_string())).collect(),
+            _ => vec![],
+        }
+    }
+
+    /// Number of fields of each struct of the description, by JSON pointer: a new
+    /// field must be added here, i.e. looked at (every leaf is perturbed below).
+    const FIELDS: [(&str, usize); 4] = [("", 5), ("/base", 8), ("/base/solve", 6), ("/chain_solver", 4)];
+
+    #[test]
+    fn changing_any_field_of_the_item_description_changes_the_key() {
+        let inp = synthetic_inputs(SolveSection::default());
+        let guess = inp.guess_key(1).unwrap();
+        let base = inp.problem_key(inp.runner("S001-M00").unwrap(), Material::Soft).unwrap();
+        let chain_solver = inp.cfg.chain_solver_settings();
+        let item = SolveItemKey::Solve { w: 10.0, start: "abc".into(), base, chain_solver };
+        // Field values that stay valid after a change (enum names, other strings).
+        let candidates = ["exact", "limited-memory", "soft", "control", "other"];
+        for desc in [&guess, &item] {
+            let json = serde_json::to_value(desc).unwrap();
+            for (p, n) in FIELDS {
+                if let Some(obj) = json.pointer(p) {
+                    let n = if p.is_empty() && matches!(desc, SolveItemKey::Guess { .. }) { 3 } else { n };
+                    assert_eq!(obj.as_object().unwrap().len(), n, "fields of {p:?}");
+                }
+            }
+            let key = SolveItem::new("id".into(), desc).unwrap().key;
+            let mut paths = Vec::new();
+            leaves(&json, String::new(), &mut paths);
+            for p in paths.iter().filter(|p| *p != "/kind") {
+                let mut changed = false;
+                for alt in perturbed(json.pointer(p).unwrap(), &candidates) {
+                    let mut j = json.clone();
+                    *j.pointer_mut(p).unwrap() = alt;
+                    // Back through the struct: the field must exist and reach the key.
+                    let Ok(back) = serde_json::from_value::<SolveItemKey>(j) else { continue };
+                    assert_ne!(SolveItem::new("id".into(), &back).unwrap().key, key, "{p} does not change the key");
+                    changed = true;
+                    break;
+                }
+                assert!(changed, "no valid change of {p}");
+            }
+        }
+    }
+
+    /// Every item key of the synthetic inputs under `cfg`.
+    fn all_keys(cfg: SolveSection) -> Vec<String> {
+        let inp = synthetic_inputs(cfg);
+        let mut keys = vec![SolveItem::new("guess/S001".into(), &inp.guess_key(1).unwrap()).unwrap().key];
+        for (r, m) in inp.chains() {
+            keys.extend(inp.chain_items(&r, m).unwrap().into_iter().map(|i| i.key));
+        }
+        keys
+    }
+
+    /// `[solve]` settings that only say how to run, never what is solved.
+    const EXECUTION_ONLY: [&str; 1] = ["workers"];
+
+    #[test]
+    fn every_section_field_but_the_execution_only_ones_changes_the_keys() {
+        let base = SolveSection::default();
+        let json = serde_json::to_value(&base).unwrap();
+        let base_keys = all_keys(base);
+        let candidates = ["exact", "limited-memory", "soft", "control", "paper", "fitted"];
+        let fields = json.as_object().unwrap();
+        assert_eq!(fields.len(), 14, "a new [solve] field: is it in the key or execution-only?");
+        for (name, v) in fields {
+            let alts: Vec<Value> = match v {
+                // A list: one element fewer.
+                Value::Array(a) => vec![Value::Array(a[..a.len() - 1].to_vec())],
+                _ => perturbed(v, &candidates),
+            };
+            let mut seen = false;
+            for alt in alts {
+                let mut j = json.clone();
+                j[name] = alt;
+                let Ok(cfg) = serde_json::from_value::<SolveSection>(j) else { continue };
+                let changed = all_keys(cfg) != base_keys;
+                assert_eq!(changed, !EXECUTION_ONLY.contains(&name.as_str()), "[solve] {name}");
+                seen = true;
+                break;
+            }
+            assert!(seen, "no valid change of [solve] {name}");
+        }
+    }
+
+    #[test]
+    fn workers_change_no_key() {
+        let keys = all_keys(SolveSection::default());
+        for w in [1, 2, 7] {
+            assert_eq!(all_keys(SolveSection { workers: w, ..SolveSection::default() }), keys);
+        }
+    }
+
+    #[test]
+    fn chain_solver_settings_enter_chain_keys_only() {
+        let base = synthetic_inputs(SolveSection::default());
+        let alt = |f: &dyn Fn(&mut SolveSection)| {
+            let mut s = SolveSection::default();
+            f(&mut s);
+            let inp = synthetic_inputs(s);
+            (
+                inp.guess_key(1).unwrap() != base.guess_key(1).unwrap(),
+                inp.cfg.chain_solver_settings() != base.cfg.chain_solver_settings(),
+            )
+        };
+        assert_eq!(alt(&|s| s.start_hessian = HessianMode::Exact), (false, true));
+        assert_eq!(alt(&|s| s.hessian = HessianMode::LimitedMemory), (false, true));
+        assert_eq!(alt(&|s| s.warm_max_iter = 100), (false, true));
+        assert_eq!(alt(&|s| s.polish = false), (false, true));
+        // what the generic guess solve uses changes its key (and so every chain's)
+        assert_eq!(alt(&|s| s.tol = 1e-3), (true, false));
+        assert_eq!(alt(&|s| s.guess_duration = 0.3), (true, false));
+    }
+}

@@ -1,0 +1,315 @@
+//! Stage `solve`: one optimal control problem (P Eq. 6, MODEL.md 8) per
+//! runner × material × W, each cached as its own item artifact.
+//!
+//! Initial guesses (MODEL.md 8.9 proposal, no external solution file): per
+//! tracked subject, a standing solution of the subject's default model, then a
+//! running guess from it and the tracking data, solved once at the first W
+//! (the "generic" solution, item `guess/S00k`). Every chain (runner, material)
+//! starts its first W from that generic solution — SOFT and CONTROL of a runner
+//! start from the same point, so the material is the only difference — and
+//! each further W is warm-started from the previous one (primal and dual
+//! values, which are stored with every item so that a resumed chain continues
+//! exactly as an uninterrupted one would).
+//!
+//! Item keys chain: the key of (runner, material, W_k) includes the key of
+//! W_{k−1} (or of the generic guess), so all keys are known before solving, a
+//! change early in a chain re-solves what follows, and adding a W at the end
+//! solves only the new problem.
+//!
+//! Concurrency: chains run in worker processes (`midsole worker solve …`),
+//! because MUMPS is not thread-safe (coin-or/Ipopt#733).
+//!
+//! Layout: [`key`] the item descriptions (one struct, the item key),
+//! [`inputs`] the loaded inputs and the items of each chain, [`chain`] the
+//! items solved into the store with [`crate::ocp::continuation`]'s policy,
+//! [`record`] the records and tables, [`item`] an item's tables, [`worker`]
+//! the worker command line. This file: the `[solve]` section and the stage.
+
+pub mod chain;
+pub mod inputs;
+pub mod item;
+pub mod key;
+pub mod record;
+pub mod worker;
+
+pub use chain::{ChainMode, ensure_guess, solve_chain};
+pub use inputs::{SolveInputs, tracking_data};
+pub use item::outputs_table;
+pub use record::SolveRecord;
+pub use worker::{WorkerArgs, worker};
+
+use crate::contact::protocol::Material;
+use crate::ocp::continuation::ContinuationOptions;
+use crate::ocp::solver::{HessianMode, SolverOptions};
+use crate::pipeline::workers::{Job, default_workers, run_jobs};
+use crate::pipeline::{RunCtx, Stage, Store, Table};
+use anyhow::{Result, anyhow, bail};
+use record::{SolveRow, TimingRow, timings_table};
+use serde::{Deserialize, Serialize};
+
+/// Code version of the solve items (one solved problem): bump when a solution
+/// for the same description would change. Bumping it re-solves everything.
+pub const VERSION: &str = "6";
+/// Version of the stage artifact (the solves and timings tables).
+pub const STAGE_VERSION: &str = "6";
+
+/// Where the Eq. 1 contact parameters come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ContactSource {
+    /// P Tab. 2.
+    Paper,
+    /// The fit_contact stage.
+    Fitted,
+}
+
+/// `[solve]`. Every field is in the solve item keys ([`key`]) except `workers`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolveSection {
+    pub materials: Vec<Material>,
+    /// Effort weights W, solved in this order (continuation).
+    pub weights: Vec<f64>,
+    /// Prescribed speed v [m/s].
+    pub speed: f64,
+    /// Regularisation weight w_reg (MODEL.md 8.3).
+    pub w_reg: f64,
+    /// Contact parameters: "paper" (P Tab. 2) or "fitted" (the fit_contact stage).
+    pub contact: ContactSource,
+    /// IPOPT tolerance (MODEL.md 8.10: running example 5e-4).
+    pub tol: f64,
+    pub max_iter: i32,
+    /// Duration T of the running guess [s].
+    pub guess_duration: f64,
+    /// Hessian of the warm-started continuation steps (W_k from the solution at
+    /// W_{k−1} of the same runner): "exact" (3× fewer iterations, measured) or
+    /// "limited-memory".
+    pub hessian: HessianMode,
+    /// Iteration limit of the exact-Hessian warm starts. They converge in 30–150
+    /// iterations when they work (measured); one that does not is stopped early and
+    /// retried cold with L-BFGS instead of running to `max_iter`.
+    pub warm_max_iter: i32,
+    /// Hessian of the first solve of a chain, which starts from the subject's generic
+    /// solution (another runner: default muscle parameters, `guess_material`).
+    /// Default "limited-memory": measured on S001-M02 SOFT W = 1, the exact Hessian from
+    /// that start ran > 15 min (≈ 1 s per iteration once far from the start, without
+    /// converging) while limited-memory converged in 439 iterations / 25 s; on chains
+    /// where both converge the exact start saves only a few seconds.
+    pub start_hessian: HessianMode,
+    /// Polish every solution with a short exact-Hessian solve at tol 1e-10 (MODEL.md 8.9–8.10).
+    pub polish: bool,
+    /// Material of the per-subject generic guess solution.
+    pub guess_material: Material,
+    /// Worker processes (execution only, not part of any key; 0 = number of cores).
+    pub workers: usize,
+}
+
+impl Default for SolveSection {
+    fn default() -> Self {
+        SolveSection {
+            materials: vec![Material::Soft, Material::Control],
+            weights: vec![1.0, 10.0, 100.0, 1000.0],
+            speed: 3.5,
+            w_reg: 1e-4,
+            contact: ContactSource::Paper,
+            tol: 5e-4,
+            max_iter: 5000,
+            guess_duration: 0.33,
+            hessian: HessianMode::Exact,
+            warm_max_iter: 300,
+            start_hessian: HessianMode::LimitedMemory,
+            polish: true,
+            guess_material: Material::Soft,
+            workers: 0,
+        }
+    }
+}
+
+impl SolveSection {
+    /// IPOPT options of the cold running solves.
+    pub fn solver(&self) -> SolverOptions {
+        SolverOptions { tol: self.tol, max_iter: self.max_iter, ..SolverOptions::default() }
+    }
+    /// The continuation's solver settings (MODEL.md 8.9–8.10).
+    pub fn continuation(&self) -> ContinuationOptions {
+        ContinuationOptions {
+            base: self.solver(),
+            hessian: self.hessian,
+            start_hessian: self.start_hessian,
+            warm_max_iter: self.warm_max_iter,
+            polish: self.polish,
+        }
+    }
+    /// Options of the warm-started continuation steps.
+    pub fn warm_solver(&self) -> SolverOptions {
+        self.continuation().warm()
+    }
+    /// Options of a chain's first solve (from the subject's generic solution).
+    pub fn start_solver(&self) -> SolverOptions {
+        self.continuation().start()
+    }
+}
+
+/// One chain (runner × material) of the solve stage and what is missing of it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ChainPlan {
+    pub runner: String,
+    pub material: Material,
+    /// Key of the chain's last item: it depends on every earlier item, so it
+    /// identifies the whole chain.
+    pub key: String,
+    pub items: usize,
+    pub pending: usize,
+    /// Shard of this chain for `--shard I/N` (filled by [`plan_chains`] when N is given).
+    pub shard: Option<usize>,
+}
+
+/// Deterministic shard of a chain: the first 64 bits of its key modulo `n`.
+pub fn shard_of(key: &str, n: usize) -> usize {
+    (u64::from_str_radix(&key[..16], 16).unwrap_or(0) % n.max(1) as u64) as usize
+}
+
+/// All chains with their keys and pending item counts.
+pub fn plan_chains(store: &Store, inp: &SolveInputs, shards: Option<usize>) -> Result<Vec<ChainPlan>> {
+    let mut v = Vec::new();
+    for (r, m) in inp.chains() {
+        let items = inp.chain_items(&r, m)?;
+        let mut pending = 0;
+        for it in &items {
+            if store.lookup("solve", true, &it.key)?.is_none() {
+                pending += 1;
+            }
+        }
+        let key = items.last().map(|x| x.key.clone()).unwrap_or_default();
+        let shard = shards.map(|n| shard_of(&key, n));
+        v.push(ChainPlan { runner: r, material: m, key, items: items.len(), pending, shard });
+    }
+    Ok(v)
+}
+
+/// Solve every missing guess and chain item (only the chains of `shard = (i, n)`
+/// when given), in worker processes. Returns the number of jobs run.
+pub fn solve_pending(
+    store: &Store,
+    study_file: &std::path::Path,
+    inp: &SolveInputs,
+    shard: Option<(usize, usize)>,
+) -> Result<usize> {
+    let chains: Vec<ChainPlan> = plan_chains(store, inp, shard.map(|s| s.1))?
+        .into_iter()
+        .filter(|c| c.pending > 0 && shard.is_none_or(|(i, _)| c.shard == Some(i)))
+        .collect();
+    // Guesses needed by the pending chains (all keys are known before solving).
+    let mut pending_guess = std::collections::BTreeSet::new();
+    for c in &chains {
+        let s = inp.runner(&c.runner)?.subject;
+        if store.lookup("solve", true, &inp.guess_item(s)?.key)?.is_none() {
+            pending_guess.insert(s);
+        }
+    }
+    // MIDSOLE_WORKERS (e.g. set from SLURM_CPUS_PER_TASK by the sbatch script) overrides the study.
+    let workers = match std::env::var("MIDSOLE_WORKERS").ok().and_then(|v| v.parse::<usize>().ok()) {
+        Some(w) if w > 0 => w,
+        _ if inp.cfg.workers == 0 => default_workers(),
+        _ => inp.cfg.workers,
+    };
+    let base = WorkerArgs {
+        study: study_file.to_path_buf(),
+        store: store.root().to_path_buf(),
+        inputs: worker::inputs_arg(&inp.input_keys),
+        subject: None,
+        chain: None,
+        item: None,
+    };
+    let total = pending_guess.len() + chains.len();
+    let pb = crate::pipeline::progress(total as u64, "solve");
+    let mut failures = Vec::new();
+    // Guesses first (each chain of a subject starts from its guess), then the chains.
+    let guess_jobs: Vec<Job> = pending_guess
+        .iter()
+        .map(|&s| Job {
+            label: format!("guess S{s:03}"),
+            args: WorkerArgs { subject: Some(s), ..base.clone() }.to_args(),
+        })
+        .collect();
+    let chain_jobs: Vec<Job> = chains
+        .iter()
+        .map(|c| {
+            let chain = worker::chain_arg(&c.runner, c.material);
+            Job { label: chain.clone(), args: WorkerArgs { chain: Some(chain), ..base.clone() }.to_args() }
+        })
+        .collect();
+    for jobs in [guess_jobs, chain_jobs] {
+        let res = run_jobs(&jobs, workers, |o| {
+            pb.inc(1);
+            if !o.ok {
+                pb.println(format!("worker {} failed: {}", o.label, o.message));
+            }
+        })?;
+        failures.extend(res.into_iter().filter(|o| !o.ok).map(|o| format!("{}: {}", o.label, o.message)));
+    }
+    pb.finish_and_clear();
+    if !failures.is_empty() {
+        bail!(
+            "{} solve workers failed (finished problems are kept; rerun to resume):\n{}",
+            failures.len(),
+            failures.join("\n")
+        );
+    }
+    Ok(total)
+}
+
+/// Stage `solve`.
+pub struct Solve;
+
+/// Load the solve inputs from the stage's input artifacts.
+pub fn inputs_from(ctx: &RunCtx<'_>, cfg: &SolveSection) -> Result<SolveInputs> {
+    let fit = if cfg.contact == ContactSource::Fitted { Some(ctx.input("fit_contact")?) } else { None };
+    SolveInputs::load(cfg.clone(), ctx.input("cohort")?, ctx.input("tracking")?, fit)
+}
+
+impl Stage<super::StudyConfig> for Solve {
+    fn name(&self) -> &'static str {
+        "solve"
+    }
+    fn version(&self) -> &'static str {
+        STAGE_VERSION
+    }
+    fn inputs(&self) -> &'static [&'static str] {
+        // fit_contact is read only with contact = "fitted"; item keys depend on the
+        // parameter values actually used, so with "paper" a new fit re-solves nothing.
+        &["fit_contact", "tracking", "cohort"]
+    }
+    fn location_keys(&self) -> &'static [&'static str] {
+        &["workers"]
+    }
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
+        let inp = inputs_from(ctx, &config.solve)?;
+        let total = solve_pending(ctx.store, &ctx.study.file, &inp, None)?;
+        // Assemble the solves table from the (now complete) items.
+        let (mut rows, mut timings) = (Vec::new(), Vec::new());
+        for (r, m) in inp.chains() {
+            for it in inp.chain_items(&r, m)? {
+                let a = ctx
+                    .store
+                    .lookup("solve", true, &it.key)?
+                    .ok_or_else(|| anyhow!("item {} missing after solving", it.id))?;
+                let rec: SolveRecord = a.json("record")?;
+                ctx.record_item(&it.id, &it.key);
+                timings.push(TimingRow { item_key: it.key.clone(), wall_s: rec.wall_s, cpu_s: rec.cpu_s });
+                rows.push(SolveRow::new(&rec, &it.id, &it.key));
+            }
+        }
+        for s in inp.tracking.keys() {
+            let g = inp.guess_item(*s)?;
+            ctx.record_item(&g.id, &g.key);
+        }
+        ctx.items_ran += total;
+        ctx.out.write_table("solves", &Table::from_rows(&rows)?)?;
+        ctx.out.write_table("timings", &timings_table(&timings)?)?;
+        ctx.note("problems", rows.len());
+        ctx.note("failed", rows.iter().filter(|x| !x.success).count());
+        ctx.note("solved_now", total);
+        Ok(())
+    }
+}
