@@ -313,3 +313,35 @@ impl Stage<super::StudyConfig> for Solve {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn section_serializes_with_the_same_strings_as_before() {
+        // The stage key hashes this JSON: the enums must keep the old strings.
+        let j = serde_json::to_value(SolveSection::default()).unwrap();
+        let expected = serde_json::json!({
+            "materials": ["soft", "control"], "weights": [1.0, 10.0, 100.0, 1000.0], "speed": 3.5,
+            "w_reg": 1e-4, "contact": "paper", "tol": 5e-4, "max_iter": 5000, "guess_duration": 0.33,
+            "hessian": "exact", "warm_max_iter": 300, "start_hessian": "limited-memory", "polish": true,
+            "guess_material": "soft", "workers": 0,
+        });
+        assert_eq!(j, expected);
+    }
+
+    #[test]
+    fn missing_keys_take_the_defaults_and_bad_names_are_rejected_at_load() {
+        let s: SolveSection = toml::from_str("weights = [1.0]\nhessian = \"limited-memory\"").unwrap();
+        assert_eq!(s.weights, vec![1.0]);
+        assert_eq!(s.hessian, HessianMode::LimitedMemory);
+        assert_eq!(s.start_hessian, SolveSection::default().start_hessian);
+        for bad in
+            ["start_hessian = \"bfgs\"", "contact = \"measured\"", "materials = [\"eva\"]", "guess_material = \"x\""]
+        {
+            let e = toml::from_str::<SolveSection>(bad).unwrap_err().to_string();
+            assert!(e.contains("line 1"), "{bad}: {e}");
+        }
+    }
+}
