@@ -1,6 +1,6 @@
 //! Initial guesses without an external solution (MODEL.md 8.9): the standing
 //! problem, a running guess built from the standing solution and the tracking
-//! data, and the W continuation helpers live in [`super`].
+//! data; the W continuation that starts from them is [`super::continuation`].
 //!
 //! The standing problem is specific to the gait model's state layout
 //! (MODEL.md 3.4, 7): q = x[0..9], q̇ = x[9..18], L̃ = x[18..34], a = x[34..50];
