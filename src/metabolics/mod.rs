@@ -4,6 +4,9 @@
 //! (2003) / Umberger (2010) thermal model in the variant of the BioMAC-Sim-Toolbox
 //! routine `getErate_Umberger` (MODEL.md 10.3).
 
+pub mod curves;
+pub mod measures;
+
 use crate::model::MuscleParams;
 use serde::{Deserialize, Serialize};
 

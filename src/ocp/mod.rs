@@ -24,6 +24,7 @@ use layout::Trajectory;
 use solver::{Multipliers, SolveReport, SolverOptions};
 use tracking::TrackingData;
 
+use crate::metabolics::measures::{peak_vertical_grf, stance_counts};
 use crate::model::ImplicitDynamics;
 
 /// Initial point of a running solve: a trajectory and, for warm starts, the
@@ -161,8 +162,9 @@ pub fn continuation<D: ImplicitDynamics>(
     Ok(out)
 }
 
-/// Vertical GRF threshold for stance (MODEL.md 10.7 [PROPOSAL]): 0.05 BW.
-pub const STANCE_THRESHOLD_BW: f64 = 0.05;
+/// Vertical GRF threshold for stance (MODEL.md 10.7 [PROPOSAL]): 0.05 BW, defined
+/// with the gait measures in [`crate::metabolics::measures`].
+pub use crate::metabolics::measures::STANCE_THRESHOLD_BW;
 
 /// Outcome of [`check_solution`] (MODEL.md 8.9, "Optimal Solution Found is not enough").
 #[derive(Debug, Clone, PartialEq)]
@@ -230,16 +232,14 @@ pub fn check_solution(sol: &RunningSolution, bounds: &Bounds) -> SolutionCheck {
     if t_margin < 0.01 * (bounds.t_upper - bounds.t_lower) {
         issues.push(format!("T = {t:.4} s at its bound"));
     }
-    let n = sol.outputs.len();
-    let (mut nr, mut nl, mut flight, mut peak) = (0usize, 0usize, 0usize, f64::NEG_INFINITY);
-    for y in &sol.outputs {
-        let (r, l) = (y[GRF_Y_OUTPUTS[0]], y[GRF_Y_OUTPUTS[1]]);
-        nr += usize::from(r > STANCE_THRESHOLD_BW);
-        nl += usize::from(l > STANCE_THRESHOLD_BW);
-        flight += usize::from(r <= STANCE_THRESHOLD_BW && l <= STANCE_THRESHOLD_BW);
-        peak = peak.max(r).max(l);
-    }
-    let duty_factor = (nr + nl) as f64 / (2.0 * n.max(1) as f64);
+    // The solver's outputs are the vertical GRF in BW at nodes 0…N−1; the same
+    // measures as the metabolics stage (MODEL.md 10.7).
+    let grf_r: Vec<f64> = sol.outputs.iter().map(|y| y[GRF_Y_OUTPUTS[0]]).collect();
+    let grf_l: Vec<f64> = sol.outputs.iter().map(|y| y[GRF_Y_OUTPUTS[1]]).collect();
+    let stance = stance_counts(&grf_r, &grf_l, STANCE_THRESHOLD_BW);
+    let flight = stance.flight;
+    let duty_factor = stance.duty_factor();
+    let peak = peak_vertical_grf(&grf_r, &grf_l);
     if flight == 0 {
         issues.push("no flight phase".into());
     }

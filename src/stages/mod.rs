@@ -3,11 +3,12 @@
 //! the files here only move data between artifacts and those modules.
 
 pub mod contact;
-pub mod outcomes;
+pub mod metabolics;
 pub mod report;
 pub mod runners;
 pub mod solution;
 pub mod solve;
+pub mod statistics;
 
 use crate::pipeline::{Registry, Stage, Study};
 use anyhow::Result;
@@ -30,58 +31,6 @@ fn default_artifacts() -> String {
     "../artifacts".into()
 }
 
-/// `[metabolics]` (MODEL.md 10).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MetabolicsSection {
-    /// Basal rate b added to E_met [W/kg] (toolbox: 1; reported with and without).
-    #[serde(default = "one")]
-    pub basal_w_per_kg: f64,
-    /// Node pairing for P_CE and Ė (MODEL.md 10.2, 10.8): "next" = x_{i+1} with
-    /// (x_{i+1} − x_i)/h (our default, satisfies the collocated dynamics) or
-    /// "toolbox" = x_i with (x_{i+1} − x_i)/h.
-    #[serde(default = "default_pairing")]
-    pub pairing: String,
-    /// Vertical GRF threshold for stance [BW] (MODEL.md 10.7).
-    #[serde(default = "default_stance")]
-    pub stance_threshold_bw: f64,
-}
-
-fn one() -> f64 {
-    1.0
-}
-fn default_pairing() -> String {
-    "next".into()
-}
-fn default_stance() -> f64 {
-    0.05
-}
-
-impl Default for MetabolicsSection {
-    fn default() -> Self {
-        MetabolicsSection { basal_w_per_kg: 1.0, pairing: default_pairing(), stance_threshold_bw: default_stance() }
-    }
-}
-
-/// `[statistics]` (MODEL.md 10.4–10.5).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct StatisticsSection {
-    /// Significance level of the one-tailed tests.
-    #[serde(default = "default_alpha")]
-    pub alpha: f64,
-}
-
-fn default_alpha() -> f64 {
-    0.05
-}
-
-impl Default for StatisticsSection {
-    fn default() -> Self {
-        StatisticsSection { alpha: default_alpha() }
-    }
-}
-
 /// The whole study file. Every section rejects unknown keys, so typos are
 /// reported with their line by the TOML parser.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -99,9 +48,9 @@ pub struct StudyConfig {
     #[serde(default)]
     pub solve: solve::SolveSection,
     #[serde(default)]
-    pub metabolics: MetabolicsSection,
+    pub metabolics: metabolics::MetabolicsSection,
     #[serde(default)]
-    pub statistics: StatisticsSection,
+    pub statistics: statistics::StatisticsSection,
     #[serde(default)]
     pub report: report::ReportSection,
 }
@@ -119,8 +68,8 @@ pub fn registry() -> Registry<StudyConfig> {
         Box::new(runners::Tracking),
         Box::new(runners::Cohort),
         Box::new(solve::Solve),
-        Box::new(outcomes::Metabolics),
-        Box::new(outcomes::Statistics),
+        Box::new(metabolics::Metabolics),
+        Box::new(statistics::Statistics),
         Box::new(report::Report),
     ];
     Registry::new(stages).expect("stage registry is consistent")

@@ -310,7 +310,7 @@ impl Stage<super::StudyConfig> for Report {
             let x = (0..y.len()).map(|i| 100.0 * i as f64 / y.len() as f64).collect();
             Some(BandSeries { name: "tracked data".into(), x, y, band: Some(b), color: DATA, dashed: true })
         };
-        let labels = super::outcomes::curve_labels();
+        let labels = crate::metabolics::curves::curve_labels();
         let mut panels_by_group: BTreeMap<&str, Vec<Panel>> = BTreeMap::new();
         for (var, label) in &labels {
             let group = if var.starts_with("grf") {

@@ -4,6 +4,9 @@
 //! statrs provides the Student t distribution but no test, so t is computed
 //! here and p from the CDF.
 
+pub mod paired;
+pub mod results;
+
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 

@@ -1,0 +1,201 @@
+//! Stage `statistics`: paired comparisons SOFT vs CONTROL per W (P Eqs. 7–9,
+//! one-tailed paired t-tests), the per-muscle table (P Tab. 3), groups by tracked
+//! subject and foot-strike pattern. The statistics are `crate::stats`; this file
+//! reads the metabolics tables, calls them and writes the result tables.
+
+use super::StudyConfig;
+use super::metabolics::{MeasuresRow, MuscleRow};
+use crate::model::params::{MUSCLE_NAMES, NMUS_LEG};
+use crate::pipeline::{RunCtx, Stage, Table};
+use crate::stats::paired::{Arm, Observation, compare_materials, compare_paired, group_summaries, pair_by_runner};
+use crate::stats::results::{COMPARED_MEASURES, DeltaRow, E_MET, GroupRow, MuscleTableRow, TestRow, deltas_table};
+use anyhow::Result;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet};
+
+/// `[statistics]` (MODEL.md 10.4–10.5).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StatisticsSection {
+    /// Significance level of the one-tailed tests.
+    pub alpha: f64,
+}
+
+impl Default for StatisticsSection {
+    fn default() -> Self {
+        StatisticsSection { alpha: 0.05 }
+    }
+}
+
+/// The value of compared measure `k` ([`COMPARED_MEASURES`] order) in a measures row.
+fn compared_value(row: &MeasuresRow, k: usize) -> f64 {
+    match COMPARED_MEASURES[k] {
+        "E_mus" => row.e_mus,
+        "E_mech" => row.e_mech_w,
+        "E_met" => row.e_met_j_per_kg_m,
+        "energy_loss" => row.energy_loss_j,
+        "peak_knee_moment" => row.peak_knee_extension_moment_nm,
+        other => unreachable!("no measure column for {other}"),
+    }
+}
+
+/// Per-muscle quantities of P Tab. 3 (values of the `quantity` column).
+pub const MUSCLE_QUANTITIES: [&str; 3] = ["mean_activation", "e_mech_w", "e_met_j_per_kg_m"];
+
+fn muscle_quantity(row: &MuscleRow, q: usize) -> f64 {
+    [row.mean_activation, row.e_mech_w, row.e_met_j_per_kg_m][q]
+}
+
+fn arm_of(material: &str) -> Option<Arm> {
+    match material {
+        "soft" => Some(Arm::Soft),
+        "control" => Some(Arm::Control),
+        _ => None,
+    }
+}
+
+/// Deltas and tests of every W and compared measure.
+fn paired_tables(
+    measures: &[MeasuresRow],
+    strike: &BTreeMap<String, String>,
+    alpha: f64,
+) -> (Vec<DeltaRow>, Vec<TestRow>) {
+    let obs: Vec<Observation<'_>> = measures
+        .iter()
+        .map(|m| Observation { runner: &m.runner, w: m.w, arm: arm_of(&m.material), valid: m.success })
+        .collect();
+    let (mut deltas, mut tests) = (Vec::new(), Vec::new());
+    for at in pair_by_runner(&obs) {
+        let first = deltas.len();
+        for p in &at.pairs {
+            deltas.push(DeltaRow {
+                runner: p.runner.clone(),
+                subject: measures[p.soft].subject,
+                foot_strike_right: strike.get(&p.runner).cloned().unwrap_or_default(),
+                w: at.w,
+                delta_pct: [f64::NAN; COMPARED_MEASURES.len()],
+            });
+        }
+        for (k, name) in COMPARED_MEASURES.iter().enumerate() {
+            let soft: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.soft], k)).collect();
+            let ctrl: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.control], k)).collect();
+            let c = compare_paired(&soft, &ctrl);
+            for (row, d) in deltas[first..].iter_mut().zip(&c.delta_pct) {
+                row.delta_pct[k] = *d;
+            }
+            let p_soft_lower = c.test.map_or(f64::NAN, |t| t.p_less);
+            tests.push(TestRow {
+                w: at.w,
+                measure: name.to_string(),
+                n_pairs: at.pairs.len() as i64,
+                n_excluded: at.excluded as i64,
+                mean_delta_pct: c.delta.mean,
+                sd_delta_pct: c.delta.sd,
+                t: c.test.map_or(f64::NAN, |t| t.t),
+                df: c.test.map_or(f64::NAN, |t| t.df),
+                p_soft_lower,
+                p_soft_higher: c.test.map_or(f64::NAN, |t| t.p_greater),
+                n_soft_lower: c.n_soft_lower as i64,
+                mean_soft: c.soft.mean,
+                mean_control: c.control.mean,
+                significant: p_soft_lower < alpha,
+            });
+        }
+    }
+    (deltas, tests)
+}
+
+/// P Tab. 3: per muscle, quantity and W, both materials over the validly paired
+/// runners and the two one-tailed tests. Rows ordered by W, muscle, quantity.
+fn muscle_table(muscles: &[MuscleRow], deltas: &[DeltaRow]) -> Vec<MuscleTableRow> {
+    let ok_pair: BTreeSet<(u64, &str)> = deltas.iter().map(|d| (d.w.to_bits(), d.runner.as_str())).collect();
+    let order: BTreeMap<&str, usize> =
+        MUSCLE_NAMES[..NMUS_LEG].iter().enumerate().map(|(i, n)| (n.trim_end_matches("_r"), i)).collect();
+    type Samples = Vec<(String, f64)>;
+    let mut cells: BTreeMap<(u64, usize), (Samples, Samples)> = BTreeMap::new();
+    for q in 0..MUSCLE_QUANTITIES.len() {
+        for r in muscles.iter().filter(|r| ok_pair.contains(&(r.w.to_bits(), r.runner.as_str()))) {
+            let k = *order.get(r.muscle.as_str()).unwrap_or(&99) * MUSCLE_QUANTITIES.len() + q;
+            let e = cells.entry((r.w.to_bits(), k)).or_default();
+            let v = (r.runner.clone(), muscle_quantity(r, q));
+            if r.material == "soft" { e.0.push(v) } else { e.1.push(v) }
+        }
+    }
+    cells
+        .into_iter()
+        .map(|((wb, k), (s, c))| {
+            let m = compare_materials(s, c);
+            let nq = MUSCLE_QUANTITIES.len();
+            MuscleTableRow {
+                w: f64::from_bits(wb),
+                muscle: MUSCLE_NAMES[(k / nq).min(NMUS_LEG - 1)].trim_end_matches("_r").to_string(),
+                quantity: MUSCLE_QUANTITIES[k % nq].to_string(),
+                soft_mean: m.soft.mean,
+                soft_sd: m.soft.sd,
+                control_mean: m.control.mean,
+                control_sd: m.control.sd,
+                p_soft_lower: m.test.map_or(f64::NAN, |t| t.p_less),
+                p_control_lower: m.test.map_or(f64::NAN, |t| t.p_greater),
+            }
+        })
+        .collect()
+}
+
+/// ΔE_met by tracked subject and by foot-strike pattern, per W.
+fn group_table(deltas: &[DeltaRow]) -> Vec<GroupRow> {
+    let keyed = deltas.iter().flat_map(|d| {
+        let de = d.delta_pct[E_MET];
+        [
+            ((d.w.to_bits(), "subject".to_string(), format!("S{:03}", d.subject)), de),
+            ((d.w.to_bits(), "foot_strike".to_string(), d.foot_strike_right.clone()), de),
+        ]
+    });
+    group_summaries(keyed)
+        .into_iter()
+        .map(|((wb, by, group), g)| GroupRow {
+            w: f64::from_bits(wb),
+            group_by: by,
+            group,
+            n: g.summary.n as i64,
+            mean_delta_e_met_pct: g.summary.mean,
+            sd_delta_e_met_pct: g.summary.sd,
+            n_soft_lower: g.n_negative as i64,
+        })
+        .collect()
+}
+
+/// Stage `statistics`.
+pub struct Statistics;
+
+impl Stage<StudyConfig> for Statistics {
+    fn name(&self) -> &'static str {
+        "statistics"
+    }
+    fn version(&self) -> &'static str {
+        "1"
+    }
+    fn inputs(&self) -> &'static [&'static str] {
+        &["cohort", "metabolics"]
+    }
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &StudyConfig) -> Result<()> {
+        let cfg = &config.statistics;
+        let strike: BTreeMap<String, String> = super::runners::runners(ctx.input("cohort")?)?
+            .into_iter()
+            .map(|r| (r.runner, r.foot_strike_right))
+            .collect();
+        let met = ctx.input("metabolics")?;
+        let measures: Vec<MeasuresRow> = met.table("measures")?.rows()?;
+        let muscles: Vec<MuscleRow> = met.table("muscles")?.rows()?;
+        let (deltas, tests) = paired_tables(&measures, &strike, cfg.alpha);
+        ctx.out.write_table("deltas", &deltas_table(&deltas))?;
+        let t = Table::from_rows(&tests)?
+            .with_meta("test", "one-tailed paired t-test, D = SOFT - CONTROL, p = F_t(df)(t) (MODEL.md 10.5)")
+            .with_meta("alpha", format!("{:?}", cfg.alpha));
+        ctx.out.write_table("tests", &t)?;
+        let t = Table::from_rows(&muscle_table(&muscles, &deltas))?
+            .with_meta("test", "two one-tailed paired t-tests (MODEL.md 10.5 proposal)");
+        ctx.out.write_table("muscle_table", &t)?;
+        ctx.out.write_table("groups", &Table::from_rows(&group_table(&deltas))?)?;
+        Ok(())
+    }
+}

@@ -1,0 +1,201 @@
+//! Result records of the study's statistics: one type per table of the
+//! `statistics` stage (`deltas`, `tests`, `muscle_table`, `groups`). Each struct is
+//! the table's schema (fields in column order, serde names = Parquet column names)
+//! and is read back by the report through the same type.
+
+use crate::pipeline::Table;
+use anyhow::{Result, ensure};
+use serde::{Deserialize, Serialize};
+
+/// Measures compared SOFT vs CONTROL, by short name (P Eqs. 7–9; the energy loss
+/// and the knee moment as in P Sec. 3). Order of the `delta_<name>_pct` columns.
+pub const COMPARED_MEASURES: [&str; 5] = ["E_mus", "E_mech", "E_met", "energy_loss", "peak_knee_moment"];
+
+/// Index of E_met in [`COMPARED_MEASURES`] (the paper's headline measure).
+pub const E_MET: usize = 2;
+
+/// One paired runner at one W (a row of `deltas.parquet`): the relative change
+/// of every compared measure. A column struct: the delta columns are named from
+/// [`COMPARED_MEASURES`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeltaRow {
+    pub runner: String,
+    pub subject: i64,
+    pub foot_strike_right: String,
+    pub w: f64,
+    /// ΔE [%] per entry of [`COMPARED_MEASURES`].
+    pub delta_pct: [f64; COMPARED_MEASURES.len()],
+}
+
+/// Column name of a measure's relative change.
+pub fn delta_column(measure: &str) -> String {
+    format!("delta_{measure}_pct")
+}
+
+/// Write `deltas.parquet`.
+pub fn deltas_table(rows: &[DeltaRow]) -> Table {
+    let mut t = Table::new()
+        .with("runner", rows.iter().map(|r| r.runner.clone()).collect::<Vec<_>>())
+        .with("subject", rows.iter().map(|r| r.subject).collect::<Vec<_>>())
+        .with("foot_strike_right", rows.iter().map(|r| r.foot_strike_right.clone()).collect::<Vec<_>>())
+        .with("w", rows.iter().map(|r| r.w).collect::<Vec<_>>());
+    for (k, name) in COMPARED_MEASURES.iter().enumerate() {
+        t.push(&delta_column(name), rows.iter().map(|r| r.delta_pct[k]).collect::<Vec<_>>());
+    }
+    t
+}
+
+/// Read `deltas.parquet`.
+pub fn read_deltas(t: &Table) -> Result<Vec<DeltaRow>> {
+    let (runner, subject, strike, w) = (t.str("runner")?, t.i64("subject")?, t.str("foot_strike_right")?, t.f64("w")?);
+    let deltas: Vec<&[f64]> = COMPARED_MEASURES.iter().map(|m| t.f64(&delta_column(m))).collect::<Result<_>>()?;
+    ensure!(deltas.iter().all(|d| d.len() == t.n_rows()), "deltas columns differ in length");
+    Ok((0..t.n_rows())
+        .map(|i| DeltaRow {
+            runner: runner[i].clone(),
+            subject: subject[i],
+            foot_strike_right: strike[i].clone(),
+            w: w[i],
+            delta_pct: std::array::from_fn(|k| deltas[k][i]),
+        })
+        .collect())
+}
+
+/// One measure at one W (a row of `tests.parquet`): the paired comparison of
+/// MODEL.md 10.4–10.5.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TestRow {
+    pub w: f64,
+    /// Short name from [`COMPARED_MEASURES`].
+    pub measure: String,
+    pub n_pairs: i64,
+    /// (runner, W) combinations without a valid pair.
+    pub n_excluded: i64,
+    pub mean_delta_pct: f64,
+    pub sd_delta_pct: f64,
+    pub t: f64,
+    pub df: f64,
+    /// One-tailed p for H1: SOFT < CONTROL.
+    pub p_soft_lower: f64,
+    /// One-tailed p for H1: SOFT > CONTROL.
+    pub p_soft_higher: f64,
+    /// Responders (ΔE < 0).
+    pub n_soft_lower: i64,
+    pub mean_soft: f64,
+    pub mean_control: f64,
+    /// `p_soft_lower < alpha`.
+    pub significant: bool,
+}
+
+/// One muscle quantity at one W (a row of `muscle_table.parquet`, P Tab. 3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MuscleTableRow {
+    pub w: f64,
+    /// Muscle name without side suffix.
+    pub muscle: String,
+    /// Column of the metabolics `muscles` table compared.
+    pub quantity: String,
+    pub soft_mean: f64,
+    pub soft_sd: f64,
+    pub control_mean: f64,
+    pub control_sd: f64,
+    pub p_soft_lower: f64,
+    pub p_control_lower: f64,
+}
+
+/// ΔE_met of one group at one W (a row of `groups.parquet`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroupRow {
+    pub w: f64,
+    /// "subject" or "foot_strike".
+    pub group_by: String,
+    pub group: String,
+    pub n: i64,
+    #[serde(rename = "mean_delta_E_met_pct")]
+    pub mean_delta_e_met_pct: f64,
+    #[serde(rename = "sd_delta_E_met_pct")]
+    pub sd_delta_e_met_pct: f64,
+    pub n_soft_lower: i64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::table::assert_round_trip;
+
+    #[test]
+    fn deltas_round_trip() {
+        let rows = vec![
+            DeltaRow {
+                runner: "r1".into(),
+                subject: 1,
+                foot_strike_right: "rearfoot".into(),
+                w: 10.0,
+                delta_pct: [-1.0, 0.5, -0.25, 3.0, 1e-3],
+            },
+            DeltaRow {
+                runner: "r2".into(),
+                subject: 2,
+                foot_strike_right: "".into(),
+                w: 100.0,
+                delta_pct: [1.0, 2.0, 3.0, 4.0, 5.0],
+            },
+        ];
+        let t = deltas_table(&rows);
+        assert_eq!(t.names()[4], "delta_E_mus_pct");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.parquet");
+        std::fs::write(&p, t.to_parquet_bytes().unwrap()).unwrap();
+        assert_eq!(read_deltas(&Table::read_parquet(&p).unwrap()).unwrap(), rows);
+    }
+
+    #[test]
+    fn tests_round_trip() {
+        assert_round_trip(&[TestRow {
+            w: 100.0,
+            measure: "E_met".into(),
+            n_pairs: 4,
+            n_excluded: 1,
+            mean_delta_pct: -0.7,
+            sd_delta_pct: 1.5,
+            t: -2.0,
+            df: 3.0,
+            p_soft_lower: 0.07,
+            p_soft_higher: 0.93,
+            n_soft_lower: 3,
+            mean_soft: 3.6,
+            mean_control: 3.65,
+            significant: false,
+        }]);
+    }
+
+    #[test]
+    fn muscle_table_round_trip() {
+        assert_round_trip(&[MuscleTableRow {
+            w: 1.0,
+            muscle: "Vasti".into(),
+            quantity: "e_mech_w".into(),
+            soft_mean: 1.0,
+            soft_sd: 0.1,
+            control_mean: 1.1,
+            control_sd: 0.2,
+            p_soft_lower: 0.01,
+            p_control_lower: 0.99,
+        }]);
+    }
+
+    #[test]
+    fn groups_round_trip() {
+        let rows = [GroupRow {
+            w: 10.0,
+            group_by: "subject".into(),
+            group: "S001".into(),
+            n: 2,
+            mean_delta_e_met_pct: -0.5,
+            sd_delta_e_met_pct: 0.2,
+            n_soft_lower: 1,
+        }];
+        assert_round_trip(&rows);
+        assert_eq!(Table::from_rows(&rows).unwrap().names()[4], "mean_delta_E_met_pct");
+    }
+}
