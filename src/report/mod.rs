@@ -4,3 +4,4 @@
 pub mod doc;
 pub mod figures;
 pub mod fonts;
+pub mod sections;

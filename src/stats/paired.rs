@@ -41,17 +41,24 @@ pub struct PairsAtW {
     pub excluded: usize,
 }
 
+/// The observations of one (runner, W): at most one per arm.
+#[derive(Debug, Clone, Copy, Default)]
+struct Cell {
+    soft: Option<usize>,
+    control: Option<usize>,
+}
+
 /// Pair the observations per (runner, W); one entry per distinct W in ascending
 /// order, pairs ordered by runner. A pair is used only when both arms exist and
 /// are valid (P Sec. 2.2.4 compares the same runner in both shoes); a later
 /// observation of the same arm replaces an earlier one.
 pub fn pair_by_runner(obs: &[Observation<'_>]) -> Vec<PairsAtW> {
-    let mut cells: BTreeMap<(u64, &str), (Option<usize>, Option<usize>)> = BTreeMap::new();
+    let mut cells: BTreeMap<(u64, &str), Cell> = BTreeMap::new();
     for (i, o) in obs.iter().enumerate() {
         let e = cells.entry((o.w.to_bits(), o.runner)).or_default();
         match o.arm {
-            Some(Arm::Soft) => e.0 = Some(i),
-            Some(Arm::Control) => e.1 = Some(i),
+            Some(Arm::Soft) => e.soft = Some(i),
+            Some(Arm::Control) => e.control = Some(i),
             None => {}
         }
     }
@@ -65,7 +72,7 @@ pub fn pair_by_runner(obs: &[Observation<'_>]) -> Vec<PairsAtW> {
                 if f64::from_bits(*wb) != w {
                     continue;
                 }
-                match *cell {
+                match (cell.soft, cell.control) {
                     (Some(s), Some(c)) if obs[s].valid && obs[c].valid => {
                         at.pairs.push(Pair { runner: runner.to_string(), soft: s, control: c })
                     }

@@ -1,0 +1,536 @@
+//! The sections of the study report, one function each, in document order. A
+//! section turns typed artifact contents into document blocks and the figure
+//! files it references; the `report` stage gathers the artifacts, calls these and
+//! writes the files. Every section ends with the artifact its numbers come from.
+
+use super::doc::{Block, Document};
+use super::figures::{BandSeries, CONTROL, DATA, Panel, SOFT, box_plot_svg, panel_grid_svg};
+use crate::metabolics::curves::{CurveRow, curve_labels};
+use crate::model::params::MUSCLE_NAMES;
+use crate::pipeline::{Artifact, Table};
+use crate::stats::results::{COMPARED_MEASURES, DeltaRow, E_MET, GroupRow, MuscleTableRow, TestRow};
+use crate::stats::summary;
+use anyhow::Result;
+use std::collections::BTreeMap;
+
+/// Blocks of one section and the files (name, bytes) they reference, in order.
+#[derive(Debug, Default)]
+pub struct Section {
+    pub blocks: Vec<Block>,
+    pub files: Vec<(String, Vec<u8>)>,
+}
+
+impl Section {
+    fn new(d: Document) -> Self {
+        Section { blocks: d.blocks, files: Vec::new() }
+    }
+}
+
+fn f(x: f64, d: usize) -> String {
+    if x.is_finite() { format!("{x:.d$}") } else { "–".into() }
+}
+
+fn p_fmt(p: f64) -> String {
+    if !p.is_finite() {
+        "–".into()
+    } else if p < 1e-3 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
+}
+
+fn source(a: &Artifact, file: &str) -> String {
+    format!(
+        "Source: {}/{}/{file} (stage {}, key {})",
+        a.manifest.stage, a.manifest.key, a.manifest.stage, a.manifest.key
+    )
+}
+
+fn header<const N: usize>(cells: [&str; N]) -> Vec<String> {
+    cells.map(String::from).to_vec()
+}
+
+/// The headline lines (ΔE_met per W) printed at the end of `make study`.
+pub fn headline(tests: &[TestRow]) -> Vec<String> {
+    tests
+        .iter()
+        .filter(|t| t.measure == COMPARED_MEASURES[E_MET])
+        .map(|t| {
+            format!(
+                "W = {}: ΔE_met = {} ± {} % (SOFT vs CONTROL), one-tailed paired p = {}, {} of {} runners benefit{}",
+                t.w,
+                f(t.mean_delta_pct, 2),
+                f(t.sd_delta_pct, 2),
+                p_fmt(t.p_soft_lower),
+                t.n_soft_lower,
+                t.n_pairs,
+                if t.n_excluded > 0 {
+                    format!(" ({} pairs excluded: failed solves)", t.n_excluded)
+                } else {
+                    String::new()
+                }
+            )
+        })
+        .collect()
+}
+
+/// "Headline": the [`headline`] lines.
+pub fn headline_section(tests: &[TestRow], statistics: &Artifact) -> Section {
+    let mut d = Document::default();
+    d.h(2, "Headline");
+    for h in headline(tests) {
+        d.p(&h);
+    }
+    d.p(&source(statistics, "tests.parquet"));
+    Section::new(d)
+}
+
+/// Relative changes and tests per W (P Eqs. 7–9, MODEL.md 10.4–10.5).
+pub fn comparisons_section(tests: &[TestRow], statistics: &Artifact) -> Section {
+    let mut d = Document::default();
+    d.h(2, "SOFT vs CONTROL per effort weight W");
+    let rows = tests
+        .iter()
+        .map(|t| {
+            vec![
+                format!("{}", t.w),
+                t.measure.clone(),
+                t.n_pairs.to_string(),
+                t.n_excluded.to_string(),
+                format!("{} ± {}", f(t.mean_delta_pct, 2), f(t.sd_delta_pct, 2)),
+                f(t.t, 3),
+                p_fmt(t.p_soft_lower),
+                t.n_soft_lower.to_string(),
+                f(t.mean_soft, 4),
+                f(t.mean_control, 4),
+            ]
+        })
+        .collect();
+    d.table(
+        header([
+            "W",
+            "measure",
+            "pairs",
+            "excluded",
+            "Δ [%] mean ± SD",
+            "t",
+            "p (SOFT < CONTROL)",
+            "SOFT lower",
+            "SOFT mean",
+            "CONTROL mean",
+        ]),
+        rows,
+    );
+    d.p("Δ = (SOFT/CONTROL − 1)·100 % per runner; one-tailed paired t-test on SOFT − CONTROL (MODEL.md 10.4–10.5). E_met in J/(kg m) including the basal 1 W/kg; E_mech in W; energy loss in J (right foot, dissipation form, MODEL.md 6.8). Paper (W = 100, 280 runners): ΔE_mus −1.7 ± 1.8 %, ΔE_mech −0.6 ± 1.9 %, ΔE_met −0.7 ± 1.5 %, 218 of 280 benefit.");
+    d.p(&source(statistics, "tests.parquet"));
+    Section::new(d)
+}
+
+/// What the Fig. 8 section shows.
+pub struct Fig8Inputs<'a> {
+    pub deltas: &'a [DeltaRow],
+    pub groups: &'a [GroupRow],
+    /// The study's W values, ascending.
+    pub ws: &'a [f64],
+    pub main_w: f64,
+    pub statistics: &'a Artifact,
+}
+
+/// Fig. 8 (box plots of ΔE per W and of ΔE_met per tracked subject) and the
+/// ΔE_met groups by subject and foot strike at the main W.
+pub fn fig8_section(inp: &Fig8Inputs<'_>) -> Result<Section> {
+    let (deltas, main_w) = (inp.deltas, inp.main_w);
+    let mut files = Vec::new();
+    for (k, q) in COMPARED_MEASURES.iter().enumerate().take(3) {
+        let groups: Vec<(String, Vec<f64>)> = inp
+            .ws
+            .iter()
+            .map(|&wv| (format!("W={wv}"), deltas.iter().filter(|r| r.w == wv).map(|r| r.delta_pct[k]).collect()))
+            .collect();
+        let svg = box_plot_svg(&format!("Δ{q} per W"), "Δ [%]", &groups, (420, 320))?;
+        files.push((format!("fig8_{}.svg", q.to_lowercase()), svg.into_bytes()));
+    }
+    let mut by_s: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
+    for r in deltas.iter().filter(|r| r.w == main_w) {
+        by_s.entry(r.subject).or_default().push(r.delta_pct[E_MET]);
+    }
+    let groups: Vec<(String, Vec<f64>)> = by_s.into_iter().map(|(s, v)| (format!("S{s:03}"), v)).collect();
+    let svg = box_plot_svg(&format!("ΔE_met per tracked subject (W = {main_w})"), "Δ [%]", &groups, (420, 320))?;
+    files.push(("fig8_subjects.svg".into(), svg.into_bytes()));
+    let mut d = Document::default();
+    d.h(2, "Fig. 8: relative changes");
+    for (name, _) in &files {
+        d.figure(name, &format!("{name}: box plots over runners (quartiles, min/max whiskers, points)"));
+    }
+    let rows = inp
+        .groups
+        .iter()
+        .filter(|g| g.w == main_w)
+        .map(|g| {
+            vec![
+                g.group_by.clone(),
+                g.group.clone(),
+                g.n.to_string(),
+                format!("{} ± {}", f(g.mean_delta_e_met_pct, 2), f(g.sd_delta_e_met_pct, 2)),
+                g.n_soft_lower.to_string(),
+            ]
+        })
+        .collect();
+    d.h(3, &format!("ΔE_met by tracked subject and foot-strike pattern (W = {main_w})"));
+    d.table(header(["by", "group", "n", "ΔE_met [%]", "SOFT lower"]), rows);
+    d.p(&source(inp.statistics, "groups.parquet"));
+    Ok(Section { blocks: d.blocks, files })
+}
+
+/// Table 3 (P Tab. 3): per muscle at the main W, mean ± SD per material with a
+/// star where a material is significantly lower. `quantities` are the compared
+/// quantities in column order (the statistics stage's list).
+pub fn table3_section(rows: &[MuscleTableRow], quantities: &[&str], main_w: f64, statistics: &Artifact) -> Section {
+    let mut t3: BTreeMap<usize, (String, BTreeMap<String, String>)> = BTreeMap::new();
+    for r in rows.iter().filter(|r| r.w == main_w) {
+        // Activation in percent; E_met with one more decimal.
+        let (dec, scale) = match quantities.iter().position(|q| *q == r.quantity) {
+            Some(0) => (2, 100.0),
+            Some(1) => (2, 1.0),
+            _ => (3, 1.0),
+        };
+        let sig = |p: f64| if p < 0.05 { "*" } else { "" };
+        let cell_s = format!("{} ± {}{}", f(scale * r.soft_mean, dec), f(scale * r.soft_sd, dec), sig(r.p_soft_lower));
+        let cell_c =
+            format!("{} ± {}{}", f(scale * r.control_mean, dec), f(scale * r.control_sd, dec), sig(r.p_control_lower));
+        let order = MUSCLE_NAMES.iter().position(|n| n.trim_end_matches("_r") == r.muscle).unwrap_or(99);
+        let e = t3.entry(order).or_insert_with(|| (r.muscle.clone(), BTreeMap::new()));
+        e.1.insert(format!("{}_soft", r.quantity), cell_s);
+        e.1.insert(format!("{}_control", r.quantity), cell_c);
+    }
+    let body: Vec<Vec<String>> = t3
+        .into_values()
+        .map(|(name, c)| {
+            let mut r = vec![name];
+            for q in quantities {
+                for m in ["soft", "control"] {
+                    r.push(c.get(&format!("{q}_{m}")).cloned().unwrap_or_default());
+                }
+            }
+            r
+        })
+        .collect();
+    let mut d = Document::default();
+    d.h(2, &format!("Table 3: per muscle (W = {main_w}, mean ± SD over runners, one muscle)"));
+    d.table(
+        header([
+            "muscle",
+            "a [%] SOFT",
+            "a [%] CONTROL",
+            "E_mech [W] SOFT",
+            "E_mech [W] CONTROL",
+            "E_met [J/kg/m] SOFT",
+            "E_met [J/kg/m] CONTROL",
+        ]),
+        body,
+    );
+    d.p("* significantly lower than the other material (one-tailed paired t-test, p < 0.05).");
+    d.p(&source(statistics, "muscle_table.parquet"));
+    Section::new(d)
+}
+
+/// Tracked data band of one Fig. 7 variable from the tracking stage's table
+/// (mean over subjects of the tracked mean, ± sqrt(mean variance)).
+struct TrackedBands {
+    acc: BTreeMap<(String, i64), (f64, f64, f64)>,
+    n_nodes: i64,
+}
+
+impl TrackedBands {
+    fn new(tracking: &Table) -> Result<Self> {
+        let (tv, tn, tm, tvar) =
+            (tracking.str("variable")?, tracking.i64("node")?, tracking.f64("mean")?, tracking.f64("var")?);
+        let mut acc: BTreeMap<(String, i64), (f64, f64, f64)> = BTreeMap::new();
+        for i in 0..tracking.n_rows() {
+            let e = acc.entry((tv[i].clone(), tn[i])).or_default();
+            e.0 += tm[i];
+            e.1 += tvar[i];
+            e.2 += 1.0;
+        }
+        let n_nodes = tn.iter().copied().max().map_or(0, |m| m + 1);
+        Ok(TrackedBands { acc, n_nodes })
+    }
+
+    fn curve(&self, var: &str, scale: f64) -> Option<BandSeries> {
+        let (r, l) = match var {
+            "grf_x" => ("GRF_x_r", "GRF_x_l"),
+            "grf_y" => ("GRF_y_r", "GRF_y_l"),
+            "hip_flexion" => ("hip_flexion_r", "hip_flexion_l"),
+            "knee_angle" => ("knee_angle_r", "knee_angle_l"),
+            "ankle_angle" => ("ankle_angle_r", "ankle_angle_l"),
+            _ => return None,
+        };
+        let mut y = Vec::new();
+        let mut b = Vec::new();
+        for side in [r, l] {
+            for k in 0..self.n_nodes {
+                let e = self.acc.get(&(side.to_string(), k))?;
+                y.push(scale * e.0 / e.2);
+                b.push(scale * (e.1 / e.2).sqrt());
+            }
+        }
+        let x = (0..y.len()).map(|i| 100.0 * i as f64 / y.len() as f64).collect();
+        Some(BandSeries { name: "tracked data".into(), x, y, band: Some(b), color: DATA, dashed: true })
+    }
+}
+
+/// Fig. 7: mean ± SD over runners of the gait-cycle curves at the main W, with
+/// the tracked data band (`tracking` is the tracking stage's `tracking` table).
+pub fn fig7_section(curves: &[CurveRow], tracking: &Table, main_w: f64, metabolics: &Artifact) -> Result<Section> {
+    let mut acc: BTreeMap<(&str, &str, i64), Vec<f64>> = BTreeMap::new();
+    for c in curves.iter().filter(|c| c.w == main_w) {
+        acc.entry((c.variable.as_str(), c.material.as_str(), c.sample)).or_default().push(c.value);
+    }
+    let tracked = TrackedBands::new(tracking)?;
+    let mut panels_by_group: BTreeMap<&str, Vec<Panel>> = BTreeMap::new();
+    for (var, label) in &curve_labels() {
+        let group = if var.starts_with("grf") {
+            "grf"
+        } else if var.starts_with("moment") {
+            "moments"
+        } else if var.starts_with("u_") {
+            "excitations"
+        } else {
+            "angles"
+        };
+        let mut series = Vec::new();
+        if let Some(t) = tracked.curve(var, if group == "angles" { 180.0 / std::f64::consts::PI } else { 1.0 }) {
+            series.push(t);
+        }
+        for (mat, color) in [("soft", SOFT), ("control", CONTROL)] {
+            let mut y = Vec::new();
+            let mut b = Vec::new();
+            let mut k = 0;
+            while let Some(v) = acc.get(&(*var, mat, k)) {
+                let s = summary(v);
+                y.push(s.mean);
+                b.push(if s.sd.is_finite() { s.sd } else { 0.0 });
+                k += 1;
+            }
+            if y.is_empty() {
+                continue;
+            }
+            let x = (0..y.len()).map(|i| 100.0 * i as f64 / y.len() as f64).collect();
+            series.push(BandSeries { name: mat.to_uppercase(), x, y, band: Some(b), color, dashed: false });
+        }
+        panels_by_group.entry(group).or_default().push(Panel {
+            title: label.to_string(),
+            x_label: "% gait cycle (right leg)".into(),
+            y_label: String::new(),
+            series,
+        });
+    }
+    let mut d = Document::default();
+    let mut files = Vec::new();
+    d.h(2, &format!("Fig. 7: gait-cycle curves (W = {main_w}, mean ± SD across runners)"));
+    for (group, panels) in &panels_by_group {
+        let svg = panel_grid_svg(panels, panels.len().min(4), (360, 260))?;
+        let name = format!("fig7_{group}.svg");
+        d.figure(&name, &format!("Fig. 7 ({group}): SOFT vs CONTROL, grey dashed = tracked data (mean ± SD)"));
+        files.push((name, svg.into_bytes()));
+    }
+    d.p(&source(metabolics, "curves.parquet"));
+    Ok(Section { blocks: d.blocks, files })
+}
+
+/// What the midsole characterization section shows (fit_contact artifact).
+pub struct MidsoleInputs<'a> {
+    /// The fit's `parameters` table.
+    pub parameters: &'a Table,
+    /// The fit's `summary.json`.
+    pub summary: &'a serde_json::Value,
+    /// Whether the simulations used this fit (else P Tab. 2).
+    pub contact_fitted: bool,
+    /// Fig. 5 of the fit, SVG and PNG.
+    pub fig5_svg: Vec<u8>,
+    pub fig5_png: Vec<u8>,
+    pub fit: &'a Artifact,
+}
+
+/// Midsole characterization: Table 2-like fit of Eq. 1, Fig. 5 and the Instron
+/// energy-loss tests.
+pub fn midsole_section(inp: MidsoleInputs<'_>) -> Result<Section> {
+    let params = inp.parameters;
+    let rows: Vec<Vec<String>> = (0..params.n_rows())
+        .map(|i| -> Result<Vec<String>> {
+            let g = |c: &str| params.f64(c).map(|v| v[i]);
+            Ok(vec![
+                format!("{}-{}", params.str("material")?[i].to_uppercase(), params.str("region")?[i].to_uppercase()),
+                f(g("r2")?, 4),
+                format!("{} ± {}", f(g("alpha1")?, 2), f(g("se_alpha1")?, 2)),
+                format!("{} ± {}", f(g("alpha2")?, 3), f(g("se_alpha2")?, 3)),
+                format!("{} ± {}", f(g("alpha3")?, 4), f(g("se_alpha3")?, 4)),
+                format!("{} ± {}", f(g("beta")?, 4), f(g("se_beta")?, 4)),
+                f(g("rms_n")?, 1),
+            ])
+        })
+        .collect::<Result<_>>()?;
+    let mut d = Document::default();
+    d.h(2, "Midsole characterization (Table 2-like fit of Eq. 1)");
+    d.table(header(["set", "R²", "α1 [N/mm]", "α2 [N/mm²]", "α3 [N/mm³]", "β [N s/mm²]", "RMS [N]"]), rows);
+    d.p("Paper (P Tab. 2): SOFT-RF 27.48 / 2.80 / 0.14 / 0.03, SOFT-FF 111.50 / −6.63 / 1.67 / 0.15, CONTROL-RF 42.28 / 4.01 / 0.24 / 0.07, CONTROL-FF 111.30 / −3.24 / 2.02 / 0.29. The Instron files shipped in data/instron are synthetic stand-ins (see data/instron/README.md).");
+    d.p(&format!(
+        "Contact parameters used by the simulations: {}.",
+        if inp.contact_fitted { "this fit" } else { "P Tab. 2" }
+    ));
+    d.p(&source(inp.fit, "parameters.parquet"));
+    d.figure("fig5.svg", "Fig. 5: measured vs fitted force–deformation, RF-1, both materials (also fig5.png)");
+    for (k, label) in [("energy_test_measured", "measured"), ("energy_test_fitted", "fitted")] {
+        if let Some(t) = inp.summary.get(k).filter(|v| !v.is_null()) {
+            d.p(&format!(
+                "Instron energy loss per step ({label}), SOFT − CONTROL: mean {} J, t = {}, p = {} (n = {}).",
+                f(t["mean_diff"].as_f64().unwrap_or(f64::NAN), 3),
+                f(t["t"].as_f64().unwrap_or(f64::NAN), 2),
+                p_fmt(t["p_less"].as_f64().unwrap_or(f64::NAN)),
+                t["n"]
+            ));
+        }
+    }
+    d.p(&source(inp.fit, "summary.json"));
+    Ok(Section { blocks: d.blocks, files: vec![("fig5.svg".into(), inp.fig5_svg), ("fig5.png".into(), inp.fig5_png)] })
+}
+
+/// Convergence of the solves (the solve stage's `solves` table and the wall
+/// times of its `timings` table, row for row).
+pub fn convergence_section(solves: &Table, wall_s: &[f64], solve: &Artifact) -> Result<Section> {
+    let (sw, smat, sst, sok, sit, satt) = (
+        solves.f64("w")?,
+        solves.str("material")?,
+        solves.str("status")?,
+        solves.bool("success")?,
+        solves.i64("iterations")?,
+        solves.i64("attempts")?,
+    );
+    let mut conv: BTreeMap<(u64, String), Vec<usize>> = BTreeMap::new();
+    for i in 0..solves.n_rows() {
+        conv.entry((sw[i].to_bits(), smat[i].clone())).or_default().push(i);
+    }
+    let med = |mut v: Vec<f64>| {
+        v.sort_by(|a, b| a.total_cmp(b));
+        if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
+    };
+    let rows: Vec<Vec<String>> = conv
+        .iter()
+        .map(|((wb, mat), idx)| {
+            vec![
+                format!("{}", f64::from_bits(*wb)),
+                mat.clone(),
+                idx.len().to_string(),
+                idx.iter().filter(|&&i| sok[i]).count().to_string(),
+                idx.iter().filter(|&&i| sst[i] == "Solve_Succeeded").count().to_string(),
+                idx.iter().filter(|&&i| satt[i] > 1).count().to_string(),
+                f(med(idx.iter().map(|&i| sit[i] as f64).collect()), 0),
+                f(med(idx.iter().map(|&i| wall_s[i]).collect()), 1),
+            ]
+        })
+        .collect();
+    let mut d = Document::default();
+    d.h(2, "Convergence");
+    d.table(
+        header([
+            "W",
+            "material",
+            "problems",
+            "passed checks",
+            "Solve_Succeeded",
+            "retried",
+            "median iterations",
+            "median wall [s]",
+        ]),
+        rows,
+    );
+    let total_wall: f64 = wall_s.iter().sum();
+    let total_it: i64 = sit.iter().sum();
+    let polish_it: i64 = solves.i64("polish_iterations")?.iter().sum();
+    d.p(&format!(
+        "Solver time over the {} problems, every attempt and polish included: {} min summed ({} s per problem), {} IPOPT iterations of the accepted attempts and {} polish iterations (times from timings.parquet; the generic guess solutions are not counted).",
+        solves.n_rows(),
+        f(total_wall / 60.0, 1),
+        f(total_wall / solves.n_rows().max(1) as f64, 1),
+        total_it,
+        polish_it
+    ));
+    let item = |i: usize| solves.str("item").map(|v| v[i].clone()).unwrap_or_default();
+    let failed: Vec<String> = (0..solves.n_rows())
+        .filter(|&i| !sok[i])
+        .map(|i| {
+            format!(
+                "{} {}: {} ({})",
+                item(i),
+                sst[i],
+                solves.str("issues").map(|v| v[i].clone()).unwrap_or_default(),
+                solves.str("item_key").map(|v| v[i].clone()).unwrap_or_default()
+            )
+        })
+        .collect();
+    if failed.is_empty() {
+        d.p("Every solve passed the checks of MODEL.md 8.9 (IPOPT success, T away from its bounds, a flight phase, duty factor < 0.5, J in a sane range, periodicity).");
+    } else {
+        d.p("Solves that failed the checks (excluded from the paired statistics):");
+        d.code(&failed.join("\n"));
+    }
+    let sflags = solves.str("flags")?;
+    let flagged: Vec<String> = (0..solves.n_rows())
+        .filter(|&i| sok[i] && !sflags[i].is_empty())
+        .map(|i| format!("{}: {}", item(i), sflags[i]))
+        .collect();
+    if flagged.is_empty() {
+        d.p("No solution was flagged for a peak vertical GRF outside 2–3.5 BW.");
+    } else {
+        d.p(&format!(
+            "{} valid solutions have a peak vertical GRF outside 2–3.5 BW (a plausibility flag, not an exclusion: each was retried once and the better attempt kept; they are included in the statistics):",
+            flagged.len()
+        ));
+        d.code(&flagged.join("\n"));
+    }
+    d.p(&source(solve, "solves.parquet"));
+    Ok(Section::new(d))
+}
+
+/// Provenance: the keys of the artifacts behind the report.
+pub fn provenance_section(artifacts: &[&Artifact]) -> Section {
+    let keys: Vec<String> = artifacts.iter().map(|a| format!("{:<12} {}", a.manifest.stage, a.manifest.key)).collect();
+    let mut d = Document::default();
+    d.h(2, "Artifacts behind this report");
+    d.code(&keys.join("\n"));
+    d.p("Audit any of them with `midsole audit <key>`; print a table with `midsole show artifacts/<stage>/<key>/<table>.parquet`.");
+    Section::new(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn headline_lists_e_met_per_w() {
+        let row = |w: f64, measure: &str, excluded: i64| TestRow {
+            w,
+            measure: measure.into(),
+            n_pairs: 2,
+            n_excluded: excluded,
+            mean_delta_pct: -0.99,
+            sd_delta_pct: 0.04,
+            t: -30.0,
+            df: 1.0,
+            p_soft_lower: 0.013,
+            p_soft_higher: 0.987,
+            n_soft_lower: 2,
+            mean_soft: 3.5,
+            mean_control: 3.6,
+            significant: true,
+        };
+        let h = headline(&[row(1.0, "E_mus", 0), row(1.0, "E_met", 0), row(100.0, "E_met", 1)]);
+        assert_eq!(h.len(), 2);
+        assert_eq!(
+            h[0],
+            "W = 1: ΔE_met = -0.99 ± 0.04 % (SOFT vs CONTROL), one-tailed paired p = 0.013, 2 of 2 runners benefit"
+        );
+        assert!(h[1].ends_with("(1 pairs excluded: failed solves)"));
+    }
+}
