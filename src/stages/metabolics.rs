@@ -317,6 +317,20 @@ mod tests {
         }]);
     }
 
+    /// A missing or corrupt item is an error that names it (no silent skip).
+    #[test]
+    fn missing_or_corrupt_item_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let e = load_item(&store, "0123abcd").err().expect("missing item");
+        assert!(format!("{e:#}").contains("0123abcd"), "{e:#}");
+        let item = store.dir("solve", true, "4567cdef");
+        std::fs::create_dir_all(&item).unwrap();
+        std::fs::write(item.join("manifest.json"), "{}").unwrap();
+        let e = load_item(&store, "4567cdef").err().expect("corrupt item");
+        assert!(format!("{e:#}").contains("4567cdef"), "{e:#}");
+    }
+
     #[test]
     fn section_defaults_once() {
         let s: MetabolicsSection = toml::from_str("").unwrap();
