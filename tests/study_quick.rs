@@ -4,7 +4,8 @@
 //! running gaits, a second run reuses everything, and the report is complete.
 
 use midsole::pipeline::{Store, Table};
-use midsole::stages::solution::{SolveRecord, read_solution};
+use midsole::stages::solve::SolveRecord;
+use midsole::stages::solve::item::read_solution;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

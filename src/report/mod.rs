@@ -5,3 +5,4 @@ pub mod doc;
 pub mod figures;
 pub mod fit_plot;
 pub mod fonts;
+pub mod sections;

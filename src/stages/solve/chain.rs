@@ -16,7 +16,7 @@ use crate::ocp::guess::RunningGuessOptions;
 use crate::ocp::layout::Trajectory;
 use crate::pipeline::stage::cached_item;
 use crate::pipeline::{Artifact, Builder, Store};
-use crate::stages::solution::{Solution, read_solution, solution_table};
+use crate::stages::solve::item::{Solution, read_solution, solution_table};
 use anyhow::{Context, Result, anyhow, bail};
 use std::collections::BTreeMap;
 
