@@ -2,7 +2,7 @@
 //!
 //! A staged, content-addressed pipeline that reproduces Dorschky et al. (2019):
 //! ingest → fit contact → tracking/cohort → solve → metabolics → statistics → report.
-//! Modules follow the data flow; see `docs/ARCHITECTURE.md`.
+//! Modules follow the data flow; see `docs/architecture.md`.
 
 // Numerical code: `!(a > b)` deliberately treats NaN as failing the test, and
 // index loops mirror the equations' subscripts.
