@@ -11,8 +11,9 @@ use crate::model::params::{NCONTACT, NU, NX, X_ACT, X_LCE};
 use anyhow::{Result, ensure};
 use serde::{Deserialize, Serialize};
 
-/// Vertical GRF threshold for stance (MODEL.md 10.7 [PROPOSAL]): 0.05 BW. The solve
-/// checks use it and it is the default of `[metabolics] stance_threshold_bw`.
+/// Vertical GRF threshold for stance (MODEL.md 10.7 [PROPOSAL]): 0.05 BW. One value
+/// for the solve checks and the metabolics stage, so their duty factors agree
+/// (it is not a study setting for that reason).
 pub const STANCE_THRESHOLD_BW: f64 = 0.05;
 
 /// Stance and flight node counts of a half cycle (MODEL.md 10.7).
@@ -110,8 +111,6 @@ pub struct SolveConditions {
 pub struct MeasureOptions {
     /// Basal rate b added to E_met [W/kg] (MODEL.md 10.3).
     pub basal_w_per_kg: f64,
-    /// Vertical GRF threshold for stance [BW] (MODEL.md 10.7).
-    pub stance_threshold_bw: f64,
 }
 
 /// The model outputs a measure needs, each at nodes 0…N (evaluated with the
@@ -199,7 +198,7 @@ pub fn measure_solution(
     let min_fy = out.fy.iter().map(|v| v.iter().copied().fold(f64::INFINITY, f64::min)).fold(f64::INFINITY, f64::min);
     let bw = cond.body_mass * 9.81;
     let [gr, gl] = out.grf_y;
-    let stance = stance_counts(&gr[..n], &gl[..n], opt.stance_threshold_bw * bw);
+    let stance = stance_counts(&gr[..n], &gl[..n], STANCE_THRESHOLD_BW * bw);
     let m = SolveMeasures {
         e_mus: c.e_mus,
         e_mech: c.e_mech,

@@ -26,21 +26,17 @@ use std::collections::BTreeMap;
 pub struct MetabolicsSection {
     /// Basal rate b added to E_met [W/kg] (toolbox: 1; reported with and without).
     pub basal_w_per_kg: f64,
-    /// Vertical GRF threshold for stance [BW] (MODEL.md 10.7). The solve checks use
-    /// the default, [`STANCE_THRESHOLD_BW`]; another value here changes only the
-    /// `duty_factor` of `measures.parquet`.
-    pub stance_threshold_bw: f64,
 }
 
 impl Default for MetabolicsSection {
     fn default() -> Self {
-        MetabolicsSection { basal_w_per_kg: 1.0, stance_threshold_bw: STANCE_THRESHOLD_BW }
+        MetabolicsSection { basal_w_per_kg: 1.0 }
     }
 }
 
 impl MetabolicsSection {
     fn options(&self) -> MeasureOptions {
-        MeasureOptions { basal_w_per_kg: self.basal_w_per_kg, stance_threshold_bw: self.stance_threshold_bw }
+        MeasureOptions { basal_w_per_kg: self.basal_w_per_kg }
     }
 }
 
@@ -237,7 +233,7 @@ impl Stage<StudyConfig> for Metabolics {
         let t = Table::from_rows(&measures)?
             .with_meta("basal_w_per_kg", format!("{:?}", cfg.basal_w_per_kg))
             .with_meta("pairing", "x_{i+1} with (x_{i+1}-x_i)/h")
-            .with_meta("stance_threshold_bw", format!("{:?}", cfg.stance_threshold_bw));
+            .with_meta("stance_threshold_bw", format!("{STANCE_THRESHOLD_BW:?}"));
         ctx.out.write_table("measures", &t)?;
         let muscles: Vec<MuscleRow> = items
             .iter()
@@ -335,8 +331,9 @@ mod tests {
     #[test]
     fn section_defaults_once() {
         let s: MetabolicsSection = toml::from_str("").unwrap();
-        assert_eq!(s.stance_threshold_bw, STANCE_THRESHOLD_BW);
         assert_eq!(s.basal_w_per_kg, 1.0);
         assert!(toml::from_str::<MetabolicsSection>("pairing = \"next\"").is_err());
+        // One stance threshold for the solve checks and the measures (MODEL.md 10.7).
+        assert!(toml::from_str::<MetabolicsSection>("stance_threshold_bw = 0.1").is_err());
     }
 }
