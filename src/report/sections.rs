@@ -8,7 +8,7 @@ use super::figures::{BandSeries, CONTROL, DATA, Panel, SOFT, box_plot_svg, panel
 use crate::metabolics::curves::{CurveRow, curve_labels};
 use crate::model::params::MUSCLE_NAMES;
 use crate::pipeline::{Artifact, Table};
-use crate::stats::results::{COMPARED_MEASURES, DeltaRow, E_MET, GroupRow, MuscleTableRow, TestRow};
+use crate::stats::results::{DeltaRow, GroupRow, Measure, MuscleTableRow, TestRow};
 use crate::stats::summary;
 use anyhow::Result;
 use std::collections::BTreeMap;
@@ -55,7 +55,7 @@ fn header<const N: usize>(cells: [&str; N]) -> Vec<String> {
 pub fn headline(tests: &[TestRow]) -> Vec<String> {
     tests
         .iter()
-        .filter(|t| t.measure == COMPARED_MEASURES[E_MET])
+        .filter(|t| t.measure == Measure::EMet)
         .map(|t| {
             format!(
                 "W = {}: ΔE_met = {} ± {} % (SOFT vs CONTROL), one-tailed paired p = {}, {} of {} runners benefit{}",
@@ -95,7 +95,7 @@ pub fn comparisons_section(tests: &[TestRow], statistics: &Artifact) -> Section 
         .map(|t| {
             vec![
                 format!("{}", t.w),
-                t.measure.clone(),
+                t.measure.to_string(),
                 t.n_pairs.to_string(),
                 t.n_excluded.to_string(),
                 format!("{} ± {}", f(t.mean_delta_pct, 2), f(t.sd_delta_pct, 2)),
@@ -142,18 +142,19 @@ pub struct Fig8Inputs<'a> {
 pub fn fig8_section(inp: &Fig8Inputs<'_>) -> Result<Section> {
     let (deltas, main_w) = (inp.deltas, inp.main_w);
     let mut files = Vec::new();
-    for (k, q) in COMPARED_MEASURES.iter().enumerate().take(3) {
+    for q in &Measure::ALL[..3] {
+        let k = q.index();
         let groups: Vec<(String, Vec<f64>)> = inp
             .ws
             .iter()
             .map(|&wv| (format!("W={wv}"), deltas.iter().filter(|r| r.w == wv).map(|r| r.delta_pct[k]).collect()))
             .collect();
         let svg = box_plot_svg(&format!("Δ{q} per W"), "Δ [%]", &groups, (420, 320))?;
-        files.push((format!("fig8_{}.svg", q.to_lowercase()), svg.into_bytes()));
+        files.push((format!("fig8_{}.svg", q.name().to_lowercase()), svg.into_bytes()));
     }
     let mut by_s: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
     for r in deltas.iter().filter(|r| r.w == main_w) {
-        by_s.entry(r.subject).or_default().push(r.delta_pct[E_MET]);
+        by_s.entry(r.subject).or_default().push(r.delta_pct[Measure::EMet.index()]);
     }
     let groups: Vec<(String, Vec<f64>)> = by_s.into_iter().map(|(s, v)| (format!("S{s:03}"), v)).collect();
     let svg = box_plot_svg(&format!("ΔE_met per tracked subject (W = {main_w})"), "Δ [%]", &groups, (420, 320))?;
@@ -509,9 +510,9 @@ mod tests {
 
     #[test]
     fn headline_lists_e_met_per_w() {
-        let row = |w: f64, measure: &str, excluded: i64| TestRow {
+        let row = |w: f64, measure: Measure, excluded: i64| TestRow {
             w,
-            measure: measure.into(),
+            measure,
             n_pairs: 2,
             n_excluded: excluded,
             mean_delta_pct: -0.99,
@@ -525,7 +526,7 @@ mod tests {
             mean_control: 3.6,
             significant: true,
         };
-        let h = headline(&[row(1.0, "E_mus", 0), row(1.0, "E_met", 0), row(100.0, "E_met", 1)]);
+        let h = headline(&[row(1.0, Measure::EMus, 0), row(1.0, Measure::EMet, 0), row(100.0, Measure::EMet, 1)]);
         assert_eq!(h.len(), 2);
         assert_eq!(
             h[0],

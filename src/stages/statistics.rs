@@ -8,7 +8,7 @@ use super::metabolics::{MeasuresRow, MuscleRow};
 use crate::model::params::{MUSCLE_NAMES, NMUS_LEG};
 use crate::pipeline::{RunCtx, Stage, Table};
 use crate::stats::paired::{Arm, Observation, compare_materials, compare_paired, group_summaries, pair_by_runner};
-use crate::stats::results::{COMPARED_MEASURES, DeltaRow, E_MET, GroupRow, MuscleTableRow, TestRow, deltas_table};
+use crate::stats::results::{DeltaRow, GroupRow, Measure, MuscleTableRow, TestRow, deltas_table};
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
@@ -27,15 +27,14 @@ impl Default for StatisticsSection {
     }
 }
 
-/// The value of compared measure `k` ([`COMPARED_MEASURES`] order) in a measures row.
-fn compared_value(row: &MeasuresRow, k: usize) -> f64 {
-    match COMPARED_MEASURES[k] {
-        "E_mus" => row.e_mus,
-        "E_mech" => row.e_mech_w,
-        "E_met" => row.e_met_j_per_kg_m,
-        "energy_loss" => row.energy_loss_j,
-        "peak_knee_moment" => row.peak_knee_extension_moment_nm,
-        other => unreachable!("no measure column for {other}"),
+/// The value of a compared measure in a measures row.
+fn compared_value(row: &MeasuresRow, m: Measure) -> f64 {
+    match m {
+        Measure::EMus => row.e_mus,
+        Measure::EMech => row.e_mech_w,
+        Measure::EMet => row.e_met_j_per_kg_m,
+        Measure::EnergyLoss => row.energy_loss_j,
+        Measure::PeakKneeMoment => row.peak_knee_extension_moment_nm,
     }
 }
 
@@ -73,20 +72,20 @@ fn paired_tables(
                 subject: measures[p.soft].subject,
                 foot_strike_right: strike.get(&p.runner).cloned().unwrap_or_default(),
                 w: at.w,
-                delta_pct: [f64::NAN; COMPARED_MEASURES.len()],
+                delta_pct: [f64::NAN; Measure::ALL.len()],
             });
         }
-        for (k, name) in COMPARED_MEASURES.iter().enumerate() {
-            let soft: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.soft], k)).collect();
-            let ctrl: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.control], k)).collect();
+        for m in Measure::ALL {
+            let soft: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.soft], m)).collect();
+            let ctrl: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.control], m)).collect();
             let c = compare_paired(&soft, &ctrl);
             for (row, d) in deltas[first..].iter_mut().zip(&c.delta_pct) {
-                row.delta_pct[k] = *d;
+                row.delta_pct[m.index()] = *d;
             }
             let p_soft_lower = c.test.map_or(f64::NAN, |t| t.p_less);
             tests.push(TestRow {
                 w: at.w,
-                measure: name.to_string(),
+                measure: m,
                 n_pairs: at.pairs.len() as i64,
                 n_excluded: at.excluded as i64,
                 mean_delta_pct: c.delta.mean,
@@ -144,7 +143,7 @@ fn muscle_table(muscles: &[MuscleRow], deltas: &[DeltaRow]) -> Vec<MuscleTableRo
 /// ΔE_met by tracked subject and by foot-strike pattern, per W.
 fn group_table(deltas: &[DeltaRow]) -> Vec<GroupRow> {
     let keyed = deltas.iter().flat_map(|d| {
-        let de = d.delta_pct[E_MET];
+        let de = d.delta_pct[Measure::EMet.index()];
         [
             ((d.w.to_bits(), "subject".to_string(), format!("S{:03}", d.subject)), de),
             ((d.w.to_bits(), "foot_strike".to_string(), d.foot_strike_right.clone()), de),

@@ -7,29 +7,68 @@ use crate::pipeline::Table;
 use anyhow::{Result, ensure};
 use serde::{Deserialize, Serialize};
 
-/// Measures compared SOFT vs CONTROL, by short name (P Eqs. 7–9; the energy loss
-/// and the knee moment as in P Sec. 3). Order of the `delta_<name>_pct` columns.
-pub const COMPARED_MEASURES: [&str; 5] = ["E_mus", "E_mech", "E_met", "energy_loss", "peak_knee_moment"];
+/// A measure compared SOFT vs CONTROL (P Eqs. 7–9; the energy loss and the knee
+/// moment as in P Sec. 3). Serialized as its short name (the `measure` column of
+/// `tests.parquet`, the `<name>` of the `delta_<name>_pct` columns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub enum Measure {
+    #[serde(rename = "E_mus")]
+    EMus,
+    #[serde(rename = "E_mech")]
+    EMech,
+    /// The paper's headline measure.
+    #[serde(rename = "E_met")]
+    EMet,
+    #[serde(rename = "energy_loss")]
+    EnergyLoss,
+    #[serde(rename = "peak_knee_moment")]
+    PeakKneeMoment,
+}
 
-/// Index of E_met in [`COMPARED_MEASURES`] (the paper's headline measure).
-pub const E_MET: usize = 2;
+impl Measure {
+    /// All compared measures, in the order of the `deltas` columns and the `tests` rows.
+    pub const ALL: [Measure; 5] =
+        [Measure::EMus, Measure::EMech, Measure::EMet, Measure::EnergyLoss, Measure::PeakKneeMoment];
+
+    /// The short name (as serialized).
+    pub fn name(self) -> &'static str {
+        match self {
+            Measure::EMus => "E_mus",
+            Measure::EMech => "E_mech",
+            Measure::EMet => "E_met",
+            Measure::EnergyLoss => "energy_loss",
+            Measure::PeakKneeMoment => "peak_knee_moment",
+        }
+    }
+
+    /// Position in [`Measure::ALL`] (index into [`DeltaRow::delta_pct`]).
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+impl std::fmt::Display for Measure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// One paired runner at one W (a row of `deltas.parquet`): the relative change
 /// of every compared measure. A column struct: the delta columns are named from
-/// [`COMPARED_MEASURES`].
+/// [`Measure::ALL`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct DeltaRow {
     pub runner: String,
     pub subject: i64,
     pub foot_strike_right: String,
     pub w: f64,
-    /// ΔE [%] per entry of [`COMPARED_MEASURES`].
-    pub delta_pct: [f64; COMPARED_MEASURES.len()],
+    /// ΔE [%] per entry of [`Measure::ALL`].
+    pub delta_pct: [f64; Measure::ALL.len()],
 }
 
 /// Column name of a measure's relative change.
-pub fn delta_column(measure: &str) -> String {
-    format!("delta_{measure}_pct")
+pub fn delta_column(measure: Measure) -> String {
+    format!("delta_{}_pct", measure.name())
 }
 
 /// Write `deltas.parquet`.
@@ -39,8 +78,8 @@ pub fn deltas_table(rows: &[DeltaRow]) -> Table {
         .with("subject", rows.iter().map(|r| r.subject).collect::<Vec<_>>())
         .with("foot_strike_right", rows.iter().map(|r| r.foot_strike_right.clone()).collect::<Vec<_>>())
         .with("w", rows.iter().map(|r| r.w).collect::<Vec<_>>());
-    for (k, name) in COMPARED_MEASURES.iter().enumerate() {
-        t.push(&delta_column(name), rows.iter().map(|r| r.delta_pct[k]).collect::<Vec<_>>());
+    for m in Measure::ALL {
+        t.push(&delta_column(m), rows.iter().map(|r| r.delta_pct[m.index()]).collect::<Vec<_>>());
     }
     t
 }
@@ -48,7 +87,7 @@ pub fn deltas_table(rows: &[DeltaRow]) -> Table {
 /// Read `deltas.parquet`.
 pub fn read_deltas(t: &Table) -> Result<Vec<DeltaRow>> {
     let (runner, subject, strike, w) = (t.str("runner")?, t.i64("subject")?, t.str("foot_strike_right")?, t.f64("w")?);
-    let deltas: Vec<&[f64]> = COMPARED_MEASURES.iter().map(|m| t.f64(&delta_column(m))).collect::<Result<_>>()?;
+    let deltas: Vec<&[f64]> = Measure::ALL.iter().map(|&m| t.f64(&delta_column(m))).collect::<Result<_>>()?;
     ensure!(deltas.iter().all(|d| d.len() == t.n_rows()), "deltas columns differ in length");
     Ok((0..t.n_rows())
         .map(|i| DeltaRow {
@@ -66,8 +105,7 @@ pub fn read_deltas(t: &Table) -> Result<Vec<DeltaRow>> {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TestRow {
     pub w: f64,
-    /// Short name from [`COMPARED_MEASURES`].
-    pub measure: String,
+    pub measure: Measure,
     pub n_pairs: i64,
     /// (runner, W) combinations without a valid pair.
     pub n_excluded: i64,
@@ -153,7 +191,7 @@ mod tests {
     fn tests_round_trip() {
         assert_round_trip(&[TestRow {
             w: 100.0,
-            measure: "E_met".into(),
+            measure: Measure::EMet,
             n_pairs: 4,
             n_excluded: 1,
             mean_delta_pct: -0.7,
