@@ -452,6 +452,54 @@ pub fn format_of(setup: u32) -> (InstronFormat, bool) {
     }
 }
 
+/// One recording of the synthetic test, with the random stream that is its own.
+struct PlannedRecording {
+    material: Material,
+    region: Region,
+    setup: LoadSetup,
+    repetition: u32,
+    rng: ChaCha8Rng,
+}
+
+impl PlannedRecording {
+    /// File name, e.g. `soft_rf01_r01.csv`.
+    fn file_name(&self) -> String {
+        format!("{}_{}{:02}_r{:02}.csv", self.material.as_str(), self.region.as_str(), self.setup.id, self.repetition)
+    }
+
+    /// Its manifest entry; the file path is relative to the data folder, e.g.
+    /// `soft/soft_rf01_r01.csv`.
+    fn entry(&self) -> ManifestEntry {
+        ManifestEntry {
+            file: format!("{}/{}", self.material.as_str(), self.file_name()),
+            material: self.material,
+            region: self.region,
+            setup: self.setup.id,
+            repetition: self.repetition,
+        }
+    }
+}
+
+/// Every recording of the synthetic test in file order (material, region, setup,
+/// repetition), each with ChaCha8 seeded by `seed` on stream id = file index.
+/// [`generate_instron`] and [`generate_in_memory_with`] both draw from this one
+/// enumeration so that the files and the in-memory curves share their noise.
+fn planned_recordings(seed: u64) -> impl Iterator<Item = PlannedRecording> {
+    Material::ALL
+        .into_iter()
+        .flat_map(|material| Region::ALL.into_iter().map(move |region| (material, region)))
+        .flat_map(|(material, region)| LoadSetup::all(region).map(move |setup| (material, region, setup)))
+        .flat_map(|(material, region, setup)| {
+            (1..=N_REPETITIONS).map(move |repetition| (material, region, setup, repetition))
+        })
+        .zip(0u64..)
+        .map(move |((material, region, setup, repetition), stream)| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(stream);
+            PlannedRecording { material, region, setup, repetition, rng }
+        })
+}
+
 /// Generates the full synthetic test (2 materials × 2 regions × 10 setups × 20
 /// repetitions) into `out_dir`: the CSV files under `soft/` and `control/`,
 /// `manifest.toml` and `README.md`. Deterministic for a given `seed`: every file
@@ -477,64 +525,50 @@ pub fn generate_instron(out_dir: &Path, seed: u64) -> Result<Summary, GenError> 
         n_samples: 0,
         bytes: 0,
     };
-    let mut stream = 0u64;
     for material in Material::ALL {
         let dir = out_dir.join(material.as_str());
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
-        for region in Region::ALL {
-            for setup in LoadSetup::all(region) {
-                for rep in 1..=N_REPETITIONS {
-                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                    rng.set_stream(stream);
-                    stream += 1;
-                    let rec = synthesize(material, &setup, rep, &machine, &mut rng);
-                    let name = format!("{}_{}{:02}_r{:02}.csv", material.as_str(), region.as_str(), setup.id, rep);
-                    let rel = format!("{}/{}", material.as_str(), name);
-                    let meta = vec![
-                        ("Test name", format!("midsole {} {} repetition {rep}", material.label(), setup.name())),
-                        ("Specimen", format!("{} shoe, {}", material.label(), region_name(region))),
-                        ("Sample rate", format!("{:.0} Hz", 1.0 / sample_interval(region))),
-                        (
-                            "Programme",
-                            format!(
-                                "haversine {:.0} N peak at {:.0} ms, zero at {:.0} ms",
-                                setup.f_max_n,
-                                setup.t_load_s * 1e3,
-                                setup.t_unload_s * 1e3
-                            ),
-                        ),
-                        ("Note", format!("synthetic, midsole gen-instron --seed {seed}")),
-                    ];
-                    let (format, units_row) = format_of(setup.id);
-                    let text = match format {
-                        InstronFormat::Bluehill => {
-                            summary.n_bluehill += 1;
-                            write_bluehill(&meta, &rec.curve, units_row)
-                        }
-                        InstronFormat::WaveMatrix => {
-                            summary.n_wavematrix += 1;
-                            // WaveMatrix counts time over the whole test: 2 s per cycle
-                            let mut c = rec.curve.clone();
-                            let t0 = 0.5 + 2.0 * f64::from(rep - 1);
-                            c.t_s.iter_mut().for_each(|t| *t += t0);
-                            write_wavematrix(&meta, &c, -12.5, rep)
-                        }
-                    };
-                    let path = dir.join(&name);
-                    std::fs::write(&path, &text).map_err(io(&path))?;
-                    summary.n_files += 1;
-                    summary.n_samples += rec.curve.t_s.len();
-                    summary.bytes += text.len() as u64;
-                    manifest.recordings.push(ManifestEntry {
-                        file: rel,
-                        material,
-                        region,
-                        setup: setup.id,
-                        repetition: rep,
-                    });
-                }
+    }
+    for mut planned in planned_recordings(seed) {
+        let (material, region, setup, rep) = (planned.material, planned.region, planned.setup, planned.repetition);
+        let rec = synthesize(material, &setup, rep, &machine, &mut planned.rng);
+        let entry = planned.entry();
+        let meta = vec![
+            ("Test name", format!("midsole {} {} repetition {rep}", material.label(), setup.name())),
+            ("Specimen", format!("{} shoe, {}", material.label(), region_name(region))),
+            ("Sample rate", format!("{:.0} Hz", 1.0 / sample_interval(region))),
+            (
+                "Programme",
+                format!(
+                    "haversine {:.0} N peak at {:.0} ms, zero at {:.0} ms",
+                    setup.f_max_n,
+                    setup.t_load_s * 1e3,
+                    setup.t_unload_s * 1e3
+                ),
+            ),
+            ("Note", format!("synthetic, midsole gen-instron --seed {seed}")),
+        ];
+        let (format, units_row) = format_of(setup.id);
+        let text = match format {
+            InstronFormat::Bluehill => {
+                summary.n_bluehill += 1;
+                write_bluehill(&meta, &rec.curve, units_row)
             }
-        }
+            InstronFormat::WaveMatrix => {
+                summary.n_wavematrix += 1;
+                // WaveMatrix counts time over the whole test: 2 s per cycle
+                let mut c = rec.curve.clone();
+                let t0 = 0.5 + 2.0 * f64::from(rep - 1);
+                c.t_s.iter_mut().for_each(|t| *t += t0);
+                write_wavematrix(&meta, &c, -12.5, rep)
+            }
+        };
+        let path = out_dir.join(&entry.file);
+        std::fs::write(&path, &text).map_err(io(&path))?;
+        summary.n_files += 1;
+        summary.n_samples += rec.curve.t_s.len();
+        summary.bytes += text.len() as u64;
+        manifest.recordings.push(entry);
     }
     let mpath = out_dir.join("manifest.toml");
     let mtext = format!(
@@ -560,30 +594,19 @@ pub fn generate_in_memory_with(
     materials: &dyn Fn(Material, Region) -> VirtualMaterial,
 ) -> Vec<(ManifestEntry, InstronCurve)> {
     let machine = Machine::default();
-    let mut out = Vec::new();
-    let mut stream = 0u64;
-    for material in Material::ALL {
-        for region in Region::ALL {
-            for setup in LoadSetup::all(region) {
-                for rep in 1..=N_REPETITIONS {
-                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                    rng.set_stream(stream);
-                    stream += 1;
-                    let rec = synthesize_with(&materials(material, region), &setup, rep, &machine, &mut rng);
-                    let file = format!(
-                        "{}/{}_{}{:02}_r{:02}.csv",
-                        material.as_str(),
-                        material.as_str(),
-                        region.as_str(),
-                        setup.id,
-                        rep
-                    );
-                    out.push((ManifestEntry { file, material, region, setup: setup.id, repetition: rep }, rec.curve));
-                }
-            }
-        }
-    }
-    out
+    planned_recordings(seed)
+        .map(|mut planned| {
+            let entry = planned.entry();
+            let rec = synthesize_with(
+                &materials(planned.material, planned.region),
+                &planned.setup,
+                planned.repetition,
+                &machine,
+                &mut planned.rng,
+            );
+            (entry, rec.curve)
+        })
+        .collect()
 }
 
 fn region_name(r: Region) -> &'static str {

@@ -69,6 +69,66 @@ impl Real for f64 {
     }
 }
 
+// First-order rules over gradient arrays, shared by `Dual` and `HDual` so that the
+// first derivatives are written once and both types compute them with the same
+// floating-point operations in the same order (their gradients stay bit-identical
+// to each other). The element-wise ones also serve the packed Hessian. This is the
+// model's hot path: `inline(always)` keeps them as the plain loops they replace.
+
+/// a += b element-wise.
+#[inline(always)]
+fn add_assign_arr<const M: usize>(a: &mut [f64; M], b: &[f64; M]) {
+    for k in 0..M {
+        a[k] += b[k];
+    }
+}
+
+/// a −= b element-wise.
+#[inline(always)]
+fn sub_assign_arr<const M: usize>(a: &mut [f64; M], b: &[f64; M]) {
+    for k in 0..M {
+        a[k] -= b[k];
+    }
+}
+
+/// a *= s element-wise.
+#[inline(always)]
+fn scale_arr<const M: usize>(a: &mut [f64; M], s: f64) {
+    for k in 0..M {
+        a[k] *= s;
+    }
+}
+
+/// Product rule: ∇(x y) = y∇x + x∇y, for x = `x`, ∇x = `dx` and y = `y`, ∇y = `dy`.
+#[inline(always)]
+fn grad_mul<const N: usize>(x: f64, dx: &[f64; N], y: f64, dy: &[f64; N]) -> [f64; N] {
+    let mut d = [0.0; N];
+    for k in 0..N {
+        d[k] = dx[k] * y + x * dy[k];
+    }
+    d
+}
+
+/// Chain rule for g(x): ∇g = g′∇x.
+#[inline(always)]
+fn grad_lift<const N: usize>(df: f64, dx: &[f64; N]) -> [f64; N] {
+    let mut d = [0.0; N];
+    for k in 0..N {
+        d[k] = df * dx[k];
+    }
+    d
+}
+
+/// Chain rule for g(x, y): ∇g = g_x∇x + g_y∇y.
+#[inline(always)]
+fn grad_lift2<const N: usize>(dfx: f64, dx: &[f64; N], dfy: f64, dy: &[f64; N]) -> [f64; N] {
+    let mut d = [0.0; N];
+    for k in 0..N {
+        d[k] = dfx * dx[k] + dfy * dy[k];
+    }
+    d
+}
+
 /// Value plus the gradient with respect to N seeded inputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Dual<const N: usize> {
@@ -99,9 +159,7 @@ impl<const N: usize> AddAssign for Dual<N> {
     #[inline]
     fn add_assign(&mut self, o: Self) {
         self.v += o.v;
-        for k in 0..N {
-            self.d[k] += o.d[k];
-        }
+        add_assign_arr(&mut self.d, &o.d);
     }
 }
 
@@ -118,9 +176,7 @@ impl<const N: usize> SubAssign for Dual<N> {
     #[inline]
     fn sub_assign(&mut self, o: Self) {
         self.v -= o.v;
-        for k in 0..N {
-            self.d[k] -= o.d[k];
-        }
+        sub_assign_arr(&mut self.d, &o.d);
     }
 }
 
@@ -128,11 +184,7 @@ impl<const N: usize> Mul for Dual<N> {
     type Output = Self;
     #[inline]
     fn mul(self, o: Self) -> Self {
-        let mut d = [0.0; N];
-        for k in 0..N {
-            d[k] = self.d[k] * o.v + self.v * o.d[k];
-        }
-        Dual { v: self.v * o.v, d }
+        Dual { v: self.v * o.v, d: grad_mul(self.v, &self.d, o.v, &o.d) }
     }
 }
 
@@ -141,9 +193,7 @@ impl<const N: usize> Mul<f64> for Dual<N> {
     #[inline]
     fn mul(mut self, s: f64) -> Self {
         self.v *= s;
-        for k in 0..N {
-            self.d[k] *= s;
-        }
+        scale_arr(&mut self.d, s);
         self
     }
 }
@@ -172,19 +222,11 @@ impl<const N: usize> Real for Dual<N> {
     }
     #[inline]
     fn lift(self, f: f64, df: f64) -> Self {
-        let mut d = [0.0; N];
-        for k in 0..N {
-            d[k] = df * self.d[k];
-        }
-        Dual { v: f, d }
+        Dual { v: f, d: grad_lift(df, &self.d) }
     }
     #[inline]
     fn lift2(self, o: Self, f: f64, dfx: f64, dfy: f64) -> Self {
-        let mut d = [0.0; N];
-        for k in 0..N {
-            d[k] = dfx * self.d[k] + dfy * o.d[k];
-        }
-        Dual { v: f, d }
+        Dual { v: f, d: grad_lift2(dfx, &self.d, dfy, &o.d) }
     }
 }
 
@@ -231,10 +273,7 @@ impl<const N: usize, const NH: usize> HDual<N, NH> {
     /// ∇g = g′∇x, ∇²g = g′∇²x + g″∇x∇xᵀ.
     #[inline]
     pub fn lift_c2(self, f: f64, df: f64, d2f: f64) -> Self {
-        let mut d = [0.0; N];
-        for k in 0..N {
-            d[k] = df * self.d[k];
-        }
+        let d = grad_lift(df, &self.d);
         let mut h = [0.0; NH];
         let mut p = 0;
         for i in 0..N {
@@ -261,12 +300,8 @@ impl<const N: usize, const NH: usize> AddAssign for HDual<N, NH> {
     #[inline]
     fn add_assign(&mut self, o: Self) {
         self.v += o.v;
-        for k in 0..N {
-            self.d[k] += o.d[k];
-        }
-        for k in 0..NH {
-            self.h[k] += o.h[k];
-        }
+        add_assign_arr(&mut self.d, &o.d);
+        add_assign_arr(&mut self.h, &o.h);
     }
 }
 
@@ -283,12 +318,8 @@ impl<const N: usize, const NH: usize> SubAssign for HDual<N, NH> {
     #[inline]
     fn sub_assign(&mut self, o: Self) {
         self.v -= o.v;
-        for k in 0..N {
-            self.d[k] -= o.d[k];
-        }
-        for k in 0..NH {
-            self.h[k] -= o.h[k];
-        }
+        sub_assign_arr(&mut self.d, &o.d);
+        sub_assign_arr(&mut self.h, &o.h);
     }
 }
 
@@ -297,10 +328,7 @@ impl<const N: usize, const NH: usize> Mul for HDual<N, NH> {
     /// (ab)″ = a b″ + b a″ + a′b′ᵀ + b′a′ᵀ.
     #[inline]
     fn mul(self, o: Self) -> Self {
-        let mut d = [0.0; N];
-        for k in 0..N {
-            d[k] = self.d[k] * o.v + self.v * o.d[k];
-        }
+        let d = grad_mul(self.v, &self.d, o.v, &o.d);
         let mut h = [0.0; NH];
         let mut p = 0;
         for i in 0..N {
@@ -319,12 +347,8 @@ impl<const N: usize, const NH: usize> Mul<f64> for HDual<N, NH> {
     #[inline]
     fn mul(mut self, s: f64) -> Self {
         self.v *= s;
-        for k in 0..N {
-            self.d[k] *= s;
-        }
-        for k in 0..NH {
-            self.h[k] *= s;
-        }
+        scale_arr(&mut self.d, s);
+        scale_arr(&mut self.h, s);
         self
     }
 }
@@ -364,10 +388,7 @@ impl<const N: usize, const NH: usize> Real for HDual<N, NH> {
     /// ∇²g = g_x∇²x + g_y∇²y + g_xx∇x∇xᵀ + g_xy(∇x∇yᵀ + ∇y∇xᵀ) + g_yy∇y∇yᵀ.
     #[inline]
     fn lift2_c2(self, o: Self, f: f64, g: [f64; 2], hh: [f64; 3]) -> Self {
-        let mut d = [0.0; N];
-        for k in 0..N {
-            d[k] = g[0] * self.d[k] + g[1] * o.d[k];
-        }
+        let d = grad_lift2(g[0], &self.d, g[1], &o.d);
         let mut h = [0.0; NH];
         let mut p = 0;
         for i in 0..N {
