@@ -143,16 +143,16 @@ struct StateFile {
 }
 
 /// `midsole model eval`: residuals and every output at one state, as JSON.
-pub fn model_eval(runner: Option<&Path>, material: &str, state: &Path) -> Result<String> {
+pub fn model_eval(runner: Option<&Path>, material: crate::ingest::recording::Material, state: &Path) -> Result<String> {
     use crate::model::{Model, ModelDefaults, NU, NX};
     let defaults = ModelDefaults::builtin();
     let params = match runner {
-        None => defaults.default_model(1.80, 75.0, material)?,
+        None => defaults.default_model(1.80, 75.0, material),
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
             let r: RunnerFile =
                 serde_json::from_str(&text).with_context(|| format!("{}: invalid runner file", p.display()))?;
-            let mut m = defaults.default_model(r.height_m, r.mass_kg, material)?;
+            let mut m = defaults.default_model(r.height_m, r.mass_kg, material);
             if let Some(ms) = r.muscles {
                 anyhow::ensure!(ms.len() == 8, "{}: `muscles` must list the 8 right-leg muscles", p.display());
                 m.muscles = ms;

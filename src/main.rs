@@ -110,7 +110,7 @@ enum ModelCmd {
         #[arg(long)]
         runner: Option<PathBuf>,
         #[arg(long, default_value = "soft")]
-        material: String,
+        material: midsole::ingest::recording::Material,
         /// {"x": [50], "xdot": [50], "u": [16]}
         #[arg(long)]
         state: PathBuf,
@@ -161,7 +161,7 @@ fn main() {
         Cmd::GenInstron { out, seed } => midsole::app::gen_instron(&out, seed),
         Cmd::Show { file, rows, columns } => midsole::app::show(&file, rows, columns.as_deref()),
         Cmd::Model { cmd: ModelCmd::Eval { runner, material, state } } => {
-            midsole::app::model_eval(runner.as_deref(), &material, &state)
+            midsole::app::model_eval(runner.as_deref(), material, &state)
         }
         Cmd::Worker { cmd: WorkerCmd::Solve(args) } => midsole::app::worker_solve(&args),
         Cmd::Clean { unreferenced: _, studies, store, dry_run } => {

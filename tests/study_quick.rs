@@ -3,6 +3,7 @@
 //! binary, in a fresh artifact store: every stage runs, the solves converge to
 //! running gaits, a second run reuses everything, and the report is complete.
 
+use midsole::ingest::recording::Material;
 use midsole::pipeline::{Store, Table};
 use midsole::stages::solve::SolveRecord;
 use midsole::stages::solve::item::read_solution;
@@ -96,14 +97,14 @@ fn quick_study_end_to_end() {
             }
             assert!(inside as f64 >= 0.8 * total as f64, "W=1 angles within 2 SD at {inside}/{total} nodes");
         }
-        descs.insert((rec.runner.clone(), rec.material.clone(), rec.w.to_bits()), a.manifest.config.clone());
+        descs.insert((rec.runner.clone(), rec.material, rec.w.to_bits()), a.manifest.config.clone());
     }
     // SOFT and CONTROL differ only through the contact parameters (same runner, data, start).
     for ((runner, material, w), d) in &descs {
-        if material != "soft" || f64::from_bits(*w) != 1.0 {
+        if *material != Material::Soft || f64::from_bits(*w) != 1.0 {
             continue;
         }
-        let c = &descs[&(runner.clone(), "control".to_string(), *w)];
+        let c = &descs[&(runner.clone(), Material::Control, *w)];
         let strip = |v: &serde_json::Value| {
             let mut v = v.clone();
             let b = v["base"].as_object_mut().unwrap();

@@ -2,6 +2,7 @@
 //! measurement generator and the musculoskeletal model (Dorschky et al. 2019,
 //! Eqs. 1, 4 and 5; MODEL.md 6.3-6.5).
 
+use crate::ingest::recording::Material;
 use serde::{Deserialize, Serialize};
 
 /// Parameters of P Eq. 1 for one material and region, in the paper's units:
@@ -23,6 +24,14 @@ impl Eq1Params {
     pub const PAPER_CONTROL_RF: Eq1Params = Eq1Params { alpha1: 42.28, alpha2: 4.01, alpha3: 0.24, beta: 0.07 };
     /// P Tab. 2, CONTROL (EVA) forefoot.
     pub const PAPER_CONTROL_FF: Eq1Params = Eq1Params { alpha1: 111.30, alpha2: -3.24, alpha3: 2.02, beta: 0.29 };
+
+    /// P Tab. 2 parameters of a material: (rearfoot, forefoot).
+    pub fn paper(material: Material) -> (Eq1Params, Eq1Params) {
+        match material {
+            Material::Soft => (Eq1Params::PAPER_SOFT_RF, Eq1Params::PAPER_SOFT_FF),
+            Material::Control => (Eq1Params::PAPER_CONTROL_RF, Eq1Params::PAPER_CONTROL_FF),
+        }
+    }
 
     /// Vertical force of P Eq. 1 [N] at deformation `delta` [mm] and rate `delta_dot` [mm/s].
     #[inline]

@@ -41,6 +41,17 @@ impl Material {
     }
 }
 
+impl std::str::FromStr for Material {
+    type Err = String;
+    /// The lower-case name ([`Material::as_str`]).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Material::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| format!("unknown material `{s}` (expected soft or control)"))
+    }
+}
+
 impl Region {
     pub const ALL: [Region; 2] = [Region::Rf, Region::Ff];
     pub fn as_str(self) -> &'static str {

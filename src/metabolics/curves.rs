@@ -1,6 +1,7 @@
 //! The gait-cycle curves behind P Fig. 7: right-leg variables over a full gait
 //! cycle of the right leg, built from the simulated half cycle and its mirror.
 
+use crate::ingest::recording::Material;
 use serde::{Deserialize, Serialize};
 
 /// Variables of the Fig. 7 curves (stem of the `<stem>_r` / `<stem>_l` columns in
@@ -59,7 +60,7 @@ pub fn gait_cycle_curve(right: &[f64], left: &[f64], n: usize, scale: f64) -> Ve
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CurveRow {
     pub runner: String,
-    pub material: String,
+    pub material: Material,
     pub w: f64,
     pub variable: String,
     /// 0…2N−1 over the right leg's gait cycle.
@@ -82,7 +83,7 @@ mod tests {
     fn curves_round_trip() {
         crate::pipeline::table::assert_round_trip(&[CurveRow {
             runner: "r".into(),
-            material: "soft".into(),
+            material: Material::Soft,
             w: 100.0,
             variable: "grf_y".into(),
             sample: 3,

@@ -3,6 +3,7 @@
 //! per-material instantiation.
 
 use crate::contact::Eq1Params;
+use crate::ingest::recording::Material;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -389,14 +390,10 @@ impl ModelDefaults {
         }
     }
 
-    /// Default muscles, paper Tab. 2 parameters for `material` ("soft" or "control").
-    pub fn default_model(&self, h: f64, m: f64, material: &str) -> anyhow::Result<ModelParams> {
-        let (rf, ff) = match material {
-            "soft" => (Eq1Params::PAPER_SOFT_RF, Eq1Params::PAPER_SOFT_FF),
-            "control" => (Eq1Params::PAPER_CONTROL_RF, Eq1Params::PAPER_CONTROL_FF),
-            other => anyhow::bail!("unknown material `{other}` (expected soft or control)"),
-        };
-        Ok(self.instantiate(h, m, self.muscles(), rf, ff))
+    /// Default muscles, paper Tab. 2 parameters for `material`.
+    pub fn default_model(&self, h: f64, m: f64, material: Material) -> ModelParams {
+        let (rf, ff) = Eq1Params::paper(material);
+        self.instantiate(h, m, self.muscles(), rf, ff)
     }
 }
 

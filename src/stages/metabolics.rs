@@ -6,6 +6,7 @@
 use super::StudyConfig;
 use super::solve::SolveRecord;
 use super::solve::item::{ItemOutputs, Solution, read_solution};
+use crate::ingest::recording::Material;
 use crate::metabolics::MuscleMeasures;
 use crate::metabolics::curves::{CURVES, CurveRow, CurveSource, curve_source, gait_cycle_curve};
 use crate::metabolics::measures::{
@@ -47,7 +48,7 @@ pub struct MeasuresRow {
     pub runner: String,
     pub subject: i64,
     pub model_index: i64,
-    pub material: String,
+    pub material: Material,
     pub w: f64,
     pub success: bool,
     pub status: String,
@@ -74,7 +75,7 @@ impl MeasuresRow {
             runner: rec.runner.clone(),
             subject: rec.subject,
             model_index: rec.model_index,
-            material: rec.material.clone(),
+            material: rec.material,
             w: rec.w,
             success: rec.success,
             status: rec.status.clone(),
@@ -101,7 +102,7 @@ impl MeasuresRow {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MuscleRow {
     pub runner: String,
-    pub material: String,
+    pub material: Material,
     pub w: f64,
     pub muscle: String,
     pub mean_activation: f64,
@@ -113,7 +114,7 @@ impl MuscleRow {
     fn new(rec: &SolveRecord, p: &MuscleMeasures) -> Self {
         MuscleRow {
             runner: rec.runner.clone(),
-            material: rec.material.clone(),
+            material: rec.material,
             w: rec.w,
             muscle: p.muscle.clone(),
             mean_activation: p.mean_activation,
@@ -247,7 +248,7 @@ impl Stage<StudyConfig> for Metabolics {
             for (var, v) in &r.curves {
                 curves.extend(v.iter().enumerate().map(|(i, y)| CurveRow {
                     runner: it.record.runner.clone(),
-                    material: it.record.material.clone(),
+                    material: it.record.material,
                     w: it.record.w,
                     variable: var.to_string(),
                     sample: i as i64,
@@ -275,7 +276,7 @@ mod tests {
             runner: "S001_M000".into(),
             subject: 1,
             model_index: 0,
-            material: "soft".into(),
+            material: Material::Soft,
             w: 100.0,
             success: true,
             status: "Solve_Succeeded".into(),
@@ -305,7 +306,7 @@ mod tests {
     fn muscles_round_trip() {
         assert_round_trip(&[MuscleRow {
             runner: "r".into(),
-            material: "control".into(),
+            material: Material::Control,
             w: 1.0,
             muscle: "Vasti".into(),
             mean_activation: 0.2,

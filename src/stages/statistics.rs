@@ -5,6 +5,7 @@
 
 use super::StudyConfig;
 use super::metabolics::{MeasuresRow, MuscleRow};
+use crate::ingest::recording::Material;
 use crate::model::params::{MUSCLE_NAMES, NMUS_LEG};
 use crate::pipeline::{RunCtx, Stage, Table};
 use crate::stats::paired::{Arm, Observation, compare_materials, compare_paired, group_summaries, pair_by_runner};
@@ -45,11 +46,10 @@ fn muscle_quantity(row: &MuscleRow, q: usize) -> f64 {
     [row.mean_activation, row.e_mech_w, row.e_met_j_per_kg_m][q]
 }
 
-fn arm_of(material: &str) -> Option<Arm> {
+fn arm_of(material: Material) -> Arm {
     match material {
-        "soft" => Some(Arm::Soft),
-        "control" => Some(Arm::Control),
-        _ => None,
+        Material::Soft => Arm::Soft,
+        Material::Control => Arm::Control,
     }
 }
 
@@ -61,7 +61,7 @@ fn paired_tables(
 ) -> (Vec<DeltaRow>, Vec<TestRow>) {
     let obs: Vec<Observation<'_>> = measures
         .iter()
-        .map(|m| Observation { runner: &m.runner, w: m.w, arm: arm_of(&m.material), valid: m.success })
+        .map(|m| Observation { runner: &m.runner, w: m.w, arm: Some(arm_of(m.material)), valid: m.success })
         .collect();
     let (mut deltas, mut tests) = (Vec::new(), Vec::new());
     for at in pair_by_runner(&obs) {
@@ -117,7 +117,10 @@ fn muscle_table(muscles: &[MuscleRow], deltas: &[DeltaRow]) -> Vec<MuscleTableRo
             let k = *order.get(r.muscle.as_str()).unwrap_or(&99) * MUSCLE_QUANTITIES.len() + q;
             let e = cells.entry((r.w.to_bits(), k)).or_default();
             let v = (r.runner.clone(), muscle_quantity(r, q));
-            if r.material == "soft" { e.0.push(v) } else { e.1.push(v) }
+            match arm_of(r.material) {
+                Arm::Soft => e.0.push(v),
+                Arm::Control => e.1.push(v),
+            }
         }
     }
     cells

@@ -81,12 +81,7 @@ pub fn ensure_guess(store: &Store, inp: &SolveInputs, subject: i64) -> Result<Ar
         let spec = inp.spec(inp.first_weight()?);
         let guess = RunningGuessOptions { duration: inp.cfg.guess_duration, ..RunningGuessOptions::default() };
         let g = generic_solution(&model, tracking, &spec, &inp.cfg.solver(), &guess)?;
-        let ctx = RecordContext {
-            runner: &r,
-            material: material.as_str(),
-            w: spec.effort_weight,
-            contact: inp.contact(material)?,
-        };
+        let ctx = RecordContext { runner: &r, material, w: spec.effort_weight, contact: inp.contact(material)? };
         let rec = SolveRecord::new(&g.outcome, &ctx);
         let mut notes = write_solution_item(b, &model, &g.outcome, &rec)?;
         notes.insert("standing_status".into(), serde_json::json!(g.standing.report.status_str()));
@@ -200,7 +195,7 @@ pub fn solve_chain(
         inp,
         items: &items,
         model: &model,
-        ctx: RecordContext { runner: &r, material: material.as_str(), w: 0.0, contact: inp.contact(material)? },
+        ctx: RecordContext { runner: &r, material, w: 0.0, contact: inp.contact(material)? },
         mode,
     };
     run_chain(&problem, &inp.cfg.weights[..items.len()], &inp.cfg.continuation(), start, &cache)

@@ -65,10 +65,9 @@ pub fn contact_parameters(
     material: Material,
     fitted: impl Fn(Material) -> Result<(Eq1Params, Eq1Params)>,
 ) -> Result<(Eq1Params, Eq1Params)> {
-    Ok(match (source, material) {
-        (ContactSource::Paper, Material::Soft) => (Eq1Params::PAPER_SOFT_RF, Eq1Params::PAPER_SOFT_FF),
-        (ContactSource::Paper, Material::Control) => (Eq1Params::PAPER_CONTROL_RF, Eq1Params::PAPER_CONTROL_FF),
-        (ContactSource::Fitted, m) => fitted(m)?,
+    Ok(match source {
+        ContactSource::Paper => Eq1Params::paper(material),
+        ContactSource::Fitted => fitted(material)?,
     })
 }
 
@@ -215,7 +214,7 @@ pub(super) mod tests {
     /// parameters differ from P Tab. 2 so that `contact` changes the keys as it does
     /// with a real fit.
     pub fn synthetic_inputs(cfg: SolveSection) -> SolveInputs {
-        let muscles = ModelDefaults::builtin().default_model(1.8, 70.0, "soft").unwrap().muscles;
+        let muscles = ModelDefaults::builtin().default_model(1.8, 70.0, Material::Soft).muscles;
         let runners: Vec<RunnerRow> = (0..2)
             .map(|k| RunnerRow {
                 runner: format!("S001-M{k:02}"),

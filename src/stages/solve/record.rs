@@ -2,6 +2,7 @@
 //! the stage's `solves` and `timings` tables, and the items' multipliers tables.
 
 use crate::contact::Eq1Params;
+use crate::ingest::recording::Material;
 use crate::ocp::continuation::ItemOutcome;
 use crate::ocp::solver::Multipliers;
 use crate::pipeline::Table;
@@ -15,7 +16,7 @@ pub struct SolveRecord {
     pub runner: String,
     pub subject: i64,
     pub model_index: i64,
-    pub material: String,
+    pub material: Material,
     pub w: f64,
     pub n_intervals: usize,
     /// IPOPT status, e.g. "Solve_Succeeded".
@@ -69,7 +70,7 @@ pub struct SolveRecord {
 /// Who was solved, with what (the part of a record that is not the outcome).
 pub struct RecordContext<'a> {
     pub runner: &'a RunnerRow,
-    pub material: &'a str,
+    pub material: Material,
     pub w: f64,
     pub contact: (Eq1Params, Eq1Params),
 }
@@ -83,7 +84,7 @@ impl SolveRecord {
             runner: c.runner.runner.clone(),
             subject: c.runner.subject,
             model_index: c.runner.model_index,
-            material: c.material.to_string(),
+            material: c.material,
             w: c.w,
             n_intervals: sol.spec.n_intervals,
             status: o.status.clone(),
@@ -123,7 +124,7 @@ pub struct SolveRow {
     pub runner: String,
     pub subject: i64,
     pub model_index: i64,
-    pub material: String,
+    pub material: Material,
     pub w: f64,
     pub status: String,
     pub success: bool,
@@ -235,7 +236,7 @@ pub(super) mod tests {
             runner: "S001-M00".into(),
             subject: 1,
             model_index: 0,
-            material: "soft".into(),
+            material: Material::Soft,
             w: 1000.0,
             n_intervals: 100,
             status: "Solve_Succeeded".into(),
