@@ -5,9 +5,11 @@
 
 use super::doc::{Block, Document};
 use super::figures::{BandSeries, CONTROL, DATA, Panel, SOFT, box_plot_svg, panel_grid_svg};
+use crate::contact::Eq1Params;
+use crate::ingest::recording::{Material, Region};
 use crate::metabolics::curves::{CurveRow, curve_labels};
 use crate::model::params::MUSCLE_NAMES;
-use crate::pipeline::{Artifact, Table};
+use crate::pipeline::Artifact;
 use crate::stats::results::{DeltaRow, GroupRow, Measure, MuscleTableRow, TestRow};
 use crate::stats::summary;
 use anyhow::Result;
@@ -236,7 +238,16 @@ pub fn table3_section(rows: &[MuscleTableRow], quantities: &[&str], main_w: f64,
     Section::new(d)
 }
 
-/// Tracked data band of one Fig. 7 variable from the tracking stage's table
+/// One tracked value: a signal at a node of one subject (mean and variance of the
+/// tracking data, MODEL.md 8.4).
+pub struct TrackedPoint<'a> {
+    pub variable: &'a str,
+    pub node: i64,
+    pub mean: f64,
+    pub var: f64,
+}
+
+/// Tracked data band of one Fig. 7 variable from the tracking data
 /// (mean over subjects of the tracked mean, ± sqrt(mean variance)).
 struct TrackedBands {
     acc: BTreeMap<(String, i64), (f64, f64, f64)>,
@@ -244,18 +255,16 @@ struct TrackedBands {
 }
 
 impl TrackedBands {
-    fn new(tracking: &Table) -> Result<Self> {
-        let (tv, tn, tm, tvar) =
-            (tracking.str("variable")?, tracking.i64("node")?, tracking.f64("mean")?, tracking.f64("var")?);
+    fn new(tracking: &[TrackedPoint<'_>]) -> Self {
         let mut acc: BTreeMap<(String, i64), (f64, f64, f64)> = BTreeMap::new();
-        for i in 0..tracking.n_rows() {
-            let e = acc.entry((tv[i].clone(), tn[i])).or_default();
-            e.0 += tm[i];
-            e.1 += tvar[i];
+        for p in tracking {
+            let e = acc.entry((p.variable.to_string(), p.node)).or_default();
+            e.0 += p.mean;
+            e.1 += p.var;
             e.2 += 1.0;
         }
-        let n_nodes = tn.iter().copied().max().map_or(0, |m| m + 1);
-        Ok(TrackedBands { acc, n_nodes })
+        let n_nodes = tracking.iter().map(|p| p.node).max().map_or(0, |m| m + 1);
+        TrackedBands { acc, n_nodes }
     }
 
     fn curve(&self, var: &str, scale: f64) -> Option<BandSeries> {
@@ -282,13 +291,18 @@ impl TrackedBands {
 }
 
 /// Fig. 7: mean ± SD over runners of the gait-cycle curves at the main W, with
-/// the tracked data band (`tracking` is the tracking stage's `tracking` table).
-pub fn fig7_section(curves: &[CurveRow], tracking: &Table, main_w: f64, metabolics: &Artifact) -> Result<Section> {
+/// the tracked data band.
+pub fn fig7_section(
+    curves: &[CurveRow],
+    tracking: &[TrackedPoint<'_>],
+    main_w: f64,
+    metabolics: &Artifact,
+) -> Result<Section> {
     let mut acc: BTreeMap<(&str, &str, i64), Vec<f64>> = BTreeMap::new();
     for c in curves.iter().filter(|c| c.w == main_w) {
         acc.entry((c.variable.as_str(), c.material.as_str(), c.sample)).or_default().push(c.value);
     }
-    let tracked = TrackedBands::new(tracking)?;
+    let tracked = TrackedBands::new(tracking);
     let mut panels_by_group: BTreeMap<&str, Vec<Panel>> = BTreeMap::new();
     for (var, label) in &curve_labels() {
         let group = if var.starts_with("grf") {
@@ -340,10 +354,21 @@ pub fn fig7_section(curves: &[CurveRow], tracking: &Table, main_w: f64, metaboli
     Ok(Section { blocks: d.blocks, files })
 }
 
+/// One fitted material × region of Table 2.
+pub struct FitSummary {
+    pub material: Material,
+    pub region: Region,
+    /// Squared Pearson correlation of measured and fitted force.
+    pub r2: f64,
+    pub params: Eq1Params,
+    /// Standard errors of `params`, field by field.
+    pub se: Eq1Params,
+    pub rms_n: f64,
+}
+
 /// What the midsole characterization section shows (fit_contact artifact).
 pub struct MidsoleInputs<'a> {
-    /// The fit's `parameters` table.
-    pub parameters: &'a Table,
+    pub fits: &'a [FitSummary],
     /// The fit's `summary.json`.
     pub summary: &'a serde_json::Value,
     /// Whether the simulations used this fit (else P Tab. 2).
@@ -357,21 +382,22 @@ pub struct MidsoleInputs<'a> {
 /// Midsole characterization: Table 2-like fit of Eq. 1, Fig. 5 and the Instron
 /// energy-loss tests.
 pub fn midsole_section(inp: MidsoleInputs<'_>) -> Result<Section> {
-    let params = inp.parameters;
-    let rows: Vec<Vec<String>> = (0..params.n_rows())
-        .map(|i| -> Result<Vec<String>> {
-            let g = |c: &str| params.f64(c).map(|v| v[i]);
-            Ok(vec![
-                format!("{}-{}", params.str("material")?[i].to_uppercase(), params.str("region")?[i].to_uppercase()),
-                f(g("r2")?, 4),
-                format!("{} ± {}", f(g("alpha1")?, 2), f(g("se_alpha1")?, 2)),
-                format!("{} ± {}", f(g("alpha2")?, 3), f(g("se_alpha2")?, 3)),
-                format!("{} ± {}", f(g("alpha3")?, 4), f(g("se_alpha3")?, 4)),
-                format!("{} ± {}", f(g("beta")?, 4), f(g("se_beta")?, 4)),
-                f(g("rms_n")?, 1),
-            ])
+    let rows: Vec<Vec<String>> = inp
+        .fits
+        .iter()
+        .map(|x| {
+            let (p, se) = (&x.params, &x.se);
+            vec![
+                format!("{}-{}", x.material.label(), x.region.as_str().to_uppercase()),
+                f(x.r2, 4),
+                format!("{} ± {}", f(p.alpha1, 2), f(se.alpha1, 2)),
+                format!("{} ± {}", f(p.alpha2, 3), f(se.alpha2, 3)),
+                format!("{} ± {}", f(p.alpha3, 4), f(se.alpha3, 4)),
+                format!("{} ± {}", f(p.beta, 4), f(se.beta, 4)),
+                f(x.rms_n, 1),
+            ]
         })
-        .collect::<Result<_>>()?;
+        .collect();
     let mut d = Document::default();
     d.h(2, "Midsole characterization (Table 2-like fit of Eq. 1)");
     d.table(header(["set", "R²", "α1 [N/mm]", "α2 [N/mm²]", "α3 [N/mm³]", "β [N s/mm²]", "RMS [N]"]), rows);
@@ -397,20 +423,33 @@ pub fn midsole_section(inp: MidsoleInputs<'_>) -> Result<Section> {
     Ok(Section { blocks: d.blocks, files: vec![("fig5.svg".into(), inp.fig5_svg), ("fig5.png".into(), inp.fig5_png)] })
 }
 
-/// Convergence of the solves (the solve stage's `solves` table and the wall
-/// times of its `timings` table, row for row).
-pub fn convergence_section(solves: &Table, wall_s: &[f64], solve: &Artifact) -> Result<Section> {
-    let (sw, smat, sst, sok, sit, satt) = (
-        solves.f64("w")?,
-        solves.str("material")?,
-        solves.str("status")?,
-        solves.bool("success")?,
-        solves.i64("iterations")?,
-        solves.i64("attempts")?,
-    );
-    let mut conv: BTreeMap<(u64, String), Vec<usize>> = BTreeMap::new();
-    for i in 0..solves.n_rows() {
-        conv.entry((sw[i].to_bits(), smat[i].clone())).or_default().push(i);
+/// One solve as the convergence section reports it.
+pub struct SolveSummary<'a> {
+    pub item: &'a str,
+    pub item_key: &'a str,
+    pub material: Material,
+    pub w: f64,
+    /// IPOPT status.
+    pub status: &'a str,
+    /// Passed the checks of MODEL.md 8.9.
+    pub success: bool,
+    pub iterations: i64,
+    pub attempts: i64,
+    pub polish_iterations: i64,
+    /// Wall time of the item, every attempt and the polish included [s].
+    pub wall_s: f64,
+    /// Failed checks and notes on other attempts, "; "-joined.
+    pub issues: &'a str,
+    /// Plausibility flags, "; "-joined.
+    pub flags: &'a str,
+}
+
+/// Convergence of the solves (`solve` is the artifact the summaries come from).
+pub fn convergence_section(solves: &[SolveSummary<'_>], solve: &Artifact) -> Section {
+    // Rows by W, then material name (the order of the first reports).
+    let mut conv: BTreeMap<(u64, &str), Vec<&SolveSummary<'_>>> = BTreeMap::new();
+    for s in solves {
+        conv.entry((s.w.to_bits(), s.material.as_str())).or_default().push(s);
     }
     let med = |mut v: Vec<f64>| {
         v.sort_by(|a, b| a.total_cmp(b));
@@ -418,16 +457,16 @@ pub fn convergence_section(solves: &Table, wall_s: &[f64], solve: &Artifact) -> 
     };
     let rows: Vec<Vec<String>> = conv
         .iter()
-        .map(|((wb, mat), idx)| {
+        .map(|((wb, mat), v)| {
             vec![
                 format!("{}", f64::from_bits(*wb)),
-                mat.clone(),
-                idx.len().to_string(),
-                idx.iter().filter(|&&i| sok[i]).count().to_string(),
-                idx.iter().filter(|&&i| sst[i] == "Solve_Succeeded").count().to_string(),
-                idx.iter().filter(|&&i| satt[i] > 1).count().to_string(),
-                f(med(idx.iter().map(|&i| sit[i] as f64).collect()), 0),
-                f(med(idx.iter().map(|&i| wall_s[i]).collect()), 1),
+                mat.to_string(),
+                v.len().to_string(),
+                v.iter().filter(|s| s.success).count().to_string(),
+                v.iter().filter(|s| s.status == "Solve_Succeeded").count().to_string(),
+                v.iter().filter(|s| s.attempts > 1).count().to_string(),
+                f(med(v.iter().map(|s| s.iterations as f64).collect()), 0),
+                f(med(v.iter().map(|s| s.wall_s).collect()), 1),
             ]
         })
         .collect();
@@ -446,29 +485,21 @@ pub fn convergence_section(solves: &Table, wall_s: &[f64], solve: &Artifact) -> 
         ]),
         rows,
     );
-    let total_wall: f64 = wall_s.iter().sum();
-    let total_it: i64 = sit.iter().sum();
-    let polish_it: i64 = solves.i64("polish_iterations")?.iter().sum();
+    let total_wall: f64 = solves.iter().map(|s| s.wall_s).sum();
+    let total_it: i64 = solves.iter().map(|s| s.iterations).sum();
+    let polish_it: i64 = solves.iter().map(|s| s.polish_iterations).sum();
     d.p(&format!(
         "Solver time over the {} problems, every attempt and polish included: {} min summed ({} s per problem), {} IPOPT iterations of the accepted attempts and {} polish iterations (times from timings.parquet; the generic guess solutions are not counted).",
-        solves.n_rows(),
+        solves.len(),
         f(total_wall / 60.0, 1),
-        f(total_wall / solves.n_rows().max(1) as f64, 1),
+        f(total_wall / solves.len().max(1) as f64, 1),
         total_it,
         polish_it
     ));
-    let item = |i: usize| solves.str("item").map(|v| v[i].clone()).unwrap_or_default();
-    let failed: Vec<String> = (0..solves.n_rows())
-        .filter(|&i| !sok[i])
-        .map(|i| {
-            format!(
-                "{} {}: {} ({})",
-                item(i),
-                sst[i],
-                solves.str("issues").map(|v| v[i].clone()).unwrap_or_default(),
-                solves.str("item_key").map(|v| v[i].clone()).unwrap_or_default()
-            )
-        })
+    let failed: Vec<String> = solves
+        .iter()
+        .filter(|s| !s.success)
+        .map(|s| format!("{} {}: {} ({})", s.item, s.status, s.issues, s.item_key))
         .collect();
     if failed.is_empty() {
         d.p("Every solve passed the checks of MODEL.md 8.9 (IPOPT success, T away from its bounds, a flight phase, duty factor < 0.5, J in a sane range, periodicity).");
@@ -476,10 +507,10 @@ pub fn convergence_section(solves: &Table, wall_s: &[f64], solve: &Artifact) -> 
         d.p("Solves that failed the checks (excluded from the paired statistics):");
         d.code(&failed.join("\n"));
     }
-    let sflags = solves.str("flags")?;
-    let flagged: Vec<String> = (0..solves.n_rows())
-        .filter(|&i| sok[i] && !sflags[i].is_empty())
-        .map(|i| format!("{}: {}", item(i), sflags[i]))
+    let flagged: Vec<String> = solves
+        .iter()
+        .filter(|s| s.success && !s.flags.is_empty())
+        .map(|s| format!("{}: {}", s.item, s.flags))
         .collect();
     if flagged.is_empty() {
         d.p("No solution was flagged for a peak vertical GRF outside 2–3.5 BW.");
@@ -491,7 +522,7 @@ pub fn convergence_section(solves: &Table, wall_s: &[f64], solve: &Artifact) -> 
         d.code(&flagged.join("\n"));
     }
     d.p(&source(solve, "solves.parquet"));
-    Ok(Section::new(d))
+    Section::new(d)
 }
 
 /// Provenance: the keys of the artifacts behind the report.

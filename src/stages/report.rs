@@ -5,13 +5,18 @@
 //! reads their tables and writes the document and figure files.
 
 use super::StudyConfig;
+use super::fit_contact::parameter_rows;
+use super::solve::record::{SolveRow, TimingRow};
 use super::statistics::MUSCLE_QUANTITIES;
+use super::tracking::signal_rows;
+use crate::contact::Eq1Params;
 use crate::metabolics::curves::CurveRow;
 use crate::pipeline::{RunCtx, Stage};
 use crate::report::doc::Document;
 use crate::report::sections::{
-    Fig8Inputs, MidsoleInputs, Section, comparisons_section, convergence_section, fig7_section, fig8_section, headline,
-    headline_section, midsole_section, provenance_section, table3_section,
+    Fig8Inputs, FitSummary, MidsoleInputs, Section, SolveSummary, TrackedPoint, comparisons_section,
+    convergence_section, fig7_section, fig8_section, headline, headline_section, midsole_section, provenance_section,
+    table3_section,
 };
 use crate::stats::results::{GroupRow, MuscleTableRow, TestRow, read_deltas};
 use anyhow::{Context, Result};
@@ -65,23 +70,62 @@ impl Stage<StudyConfig> for Report {
         let muscle_rows: Vec<MuscleTableRow> = st.table("muscle_table")?.rows()?;
         let curves: Vec<CurveRow> = met.table("curves")?.rows()?;
         let summary: serde_json::Value = fit.json("summary")?;
-        let parameters = fit.table("parameters")?;
-        let timings = solve.table("timings")?;
+        let fits: Vec<FitSummary> = parameter_rows(&fit)?
+            .iter()
+            .map(|p| FitSummary {
+                material: p.material,
+                region: p.region,
+                r2: p.r2,
+                params: p.params(),
+                se: Eq1Params { alpha1: p.se_alpha1, alpha2: p.se_alpha2, alpha3: p.se_alpha3, beta: p.se_beta },
+                rms_n: p.rms_n,
+            })
+            .collect();
+        let signals = signal_rows(&tracking)?;
+        let tracked: Vec<TrackedPoint> = signals
+            .iter()
+            .map(|s| TrackedPoint { variable: &s.variable, node: s.node, mean: s.mean, var: s.var })
+            .collect();
+        let solves: Vec<SolveRow> = solve.table("solves")?.rows()?;
+        let timings: Vec<TimingRow> = solve.table("timings")?.rows()?;
+        anyhow::ensure!(
+            solves.len() == timings.len(),
+            "solves and timings tables of {} differ in length",
+            solve.manifest.key
+        );
+        let summaries: Vec<SolveSummary> = solves
+            .iter()
+            .zip(&timings)
+            .map(|(s, t)| SolveSummary {
+                item: &s.item,
+                item_key: &s.item_key,
+                material: s.material,
+                w: s.w,
+                status: &s.status,
+                success: s.success,
+                iterations: s.iterations,
+                attempts: s.attempts,
+                polish_iterations: s.polish_iterations,
+                wall_s: t.wall_s,
+                issues: &s.issues,
+                flags: &s.flags,
+            })
+            .collect();
         let sections: Vec<Section> = vec![
             headline_section(&tests, &st),
             comparisons_section(&tests, &st),
             fig8_section(&Fig8Inputs { deltas: &deltas, groups: &groups, ws: &ws, main_w, statistics: &st })?,
             table3_section(&muscle_rows, &MUSCLE_QUANTITIES, main_w, &st),
-            fig7_section(&curves, &tracking.table("tracking")?, main_w, &met)?,
+            fig7_section(&curves, &tracked, main_w, &met)?,
             midsole_section(MidsoleInputs {
-                parameters: &parameters,
+                fits: &fits,
                 summary: &summary,
                 contact_fitted: config.solve.contact == super::solve::ContactSource::Fitted,
                 fig5_svg: std::fs::read(fit.path("fig5.svg")).context("fit_contact fig5.svg")?,
                 fig5_png: std::fs::read(fit.path("fig5.png")).context("fit_contact fig5.png")?,
                 fit: &fit,
             })?,
-            convergence_section(&solve.table("solves")?, timings.f64("wall_s")?, &solve)?,
+            convergence_section(&summaries, &solve),
             provenance_section(&[&fit, &tracking, &solve, &met, &st]),
         ];
         let mut d = Document::new(&format!("midsole study report: {}", ctx.study.name));
