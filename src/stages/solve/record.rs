@@ -154,7 +154,7 @@ impl SolveRow {
             runner: r.runner.clone(),
             subject: r.subject,
             model_index: r.model_index,
-            material: r.material.clone(),
+            material: r.material,
             w: r.w,
             status: r.status.clone(),
             success: r.success,
