@@ -16,7 +16,7 @@ use std::collections::HashMap;
 
 use anyhow::{bail, ensure};
 
-use super::hessian::CollocationHessian;
+use super::hessian::{CollocationHessian, LagrangianPoint, ObjectiveWeights};
 use super::layout::{Layout, Trajectory};
 use super::solver::Nlp;
 use super::tracking::{SignalKind, TrackingData};
@@ -494,8 +494,9 @@ impl<D: ImplicitDynamics> Nlp for Collocation<'_, D> {
     }
     fn hessian_values(&mut self, z: &[f64], obj_factor: f64, lambda: &[f64], vals: &mut [f64]) -> bool {
         let Some(h) = self.hessian.as_mut() else { return false };
-        let (w, w_reg) = (self.spec.effort_weight, self.spec.w_reg);
-        h.fill(self.dynamics, self.layout, self.tracking, w, w_reg, z, obj_factor, lambda, vals);
+        let weights = ObjectiveWeights { effort_weight: self.spec.effort_weight, w_reg: self.spec.w_reg };
+        let at = LagrangianPoint { z, sigma: obj_factor, lambda };
+        h.fill(self.dynamics, self.layout, self.tracking, weights, at, vals);
         true
     }
     fn variable_scaling(&self, s: &mut [f64]) -> bool {

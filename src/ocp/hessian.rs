@@ -78,6 +78,22 @@ pub struct CollocationHessian {
     gn: Vec<f64>,
 }
 
+/// W and w_reg of the objective (MODEL.md 8.3).
+#[derive(Debug, Clone, Copy)]
+pub struct ObjectiveWeights {
+    pub effort_weight: f64,
+    pub w_reg: f64,
+}
+
+/// Where the Lagrangian's Hessian is evaluated: the variables z, the objective
+/// factor σ and the constraint multipliers λ (IPOPT's arguments).
+#[derive(Debug, Clone, Copy)]
+pub struct LagrangianPoint<'a> {
+    pub z: &'a [f64],
+    pub sigma: f64,
+    pub lambda: &'a [f64],
+}
+
 impl CollocationHessian {
     /// The structure for `dynamics` on `layout`, or `None` if the dynamics has no Hessian.
     pub fn new<D: ImplicitDynamics>(dynamics: &D, layout: Layout, tracking: &TrackingData) -> Option<Self> {
@@ -203,21 +219,18 @@ impl CollocationHessian {
         &self.structure
     }
 
-    /// σ ∇²J + Σ λ ∇²g at z into `vals` (overwritten), in [`Self::structure`] order.
-    /// `effort_weight` and `w_reg` are W and w_reg of the objective (MODEL.md 8.3).
-    #[allow(clippy::too_many_arguments)]
+    /// σ ∇²J + Σ λ ∇²g at `at` into `vals` (overwritten), in [`Self::structure`] order.
     pub fn fill<D: ImplicitDynamics>(
         &mut self,
         dynamics: &D,
         layout: Layout,
         tracking: &TrackingData,
-        effort_weight: f64,
-        w_reg: f64,
-        z: &[f64],
-        sigma: f64,
-        lambda: &[f64],
+        weights: ObjectiveWeights,
+        at: LagrangianPoint<'_>,
         vals: &mut [f64],
     ) {
+        let ObjectiveWeights { effort_weight, w_reg } = weights;
+        let LagrangianPoint { z, sigma, lambda } = at;
         let hp = dynamics.hessian_pattern().expect("dynamics Hessian");
         let (nx, nu, n) = (layout.nx, layout.nu, layout.n_intervals);
         let nf = n as f64;
