@@ -161,7 +161,8 @@ mod tests {
 
     /// Number of fields of each struct of the description, by JSON pointer: a new
     /// field must be added here, i.e. looked at (every leaf is perturbed below).
-    const FIELDS: [(&str, usize); 4] = [("", 5), ("/base", 8), ("/base/solve", 6), ("/chain_solver", 4)];
+    const FIELDS: [(&str, usize); 5] =
+        [("", 5), ("/base", 8), ("/base/runner", 6), ("/base/solve", 6), ("/chain_solver", 4)];
 
     #[test]
     fn changing_any_field_of_the_item_description_changes_the_key() {
