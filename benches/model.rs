@@ -33,7 +33,11 @@ fn reference_state(m: &Model) -> ([f64; NX], [f64; NX], [f64; NU]) {
 }
 
 fn bench(c: &mut Criterion) {
-    let m = Model::new(ModelDefaults::builtin().default_model(1.80, 75.0, midsole::ingest::recording::Material::Soft));
+    let m = Model::new(ModelDefaults::builtin().default_model(
+        1.80,
+        75.0,
+        midsole::contact::law::paper_tab2("soft").unwrap(),
+    ));
     let (x, xdot, u) = reference_state(&m);
     let p = m.pattern();
     let (mut jx, mut jxd, mut ju) = (vec![0.0; p.x.len()], vec![0.0; p.xdot.len()], vec![0.0; p.u.len()]);

@@ -18,7 +18,11 @@ fn bench(c: &mut Criterion) {
         .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference")));
     let trk = TrackingData::from_csv(&dir.join("tracking_RBDS001runT35_N100_mirror_floored.csv"), gait_signal_kind)
         .expect("tracking file");
-    let m = Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, midsole::ingest::recording::Material::Soft));
+    let m = Model::new(ModelDefaults::builtin().default_model(
+        1.81,
+        62.0,
+        midsole::contact::law::paper_tab2("soft").unwrap(),
+    ));
     let spec = ProblemSpec { n_intervals: 100, ..ProblemSpec::default() };
     let z0 = standing_start(&m, 0, &StandingOptions::default(), &StandingHooks::default());
     let g = running_guess(&m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());

@@ -24,7 +24,11 @@ fn bench(c: &mut Criterion) {
     let half = load_half_cycle(&data_dir, 1, &FigshareOptions::default()).expect("RBDS001 tracking data");
     let table = prepare(&half, 100).expect("prepared tracking");
     let trk = tracking_data(table.rows.iter().map(|r| (r.variable.as_str(), r.node, r.mean, r.var))).unwrap();
-    let m = Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, midsole::ingest::recording::Material::Soft));
+    let m = Model::new(ModelDefaults::builtin().default_model(
+        1.81,
+        62.0,
+        midsole::contact::law::paper_tab2("soft").unwrap(),
+    ));
     let cfg = SolveSection::default();
     // The stage's settings: L-BFGS from the standing-based guess, exact Hessian after.
     let opts = cfg.solver();

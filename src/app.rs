@@ -143,9 +143,19 @@ struct StateFile {
 }
 
 /// `midsole model eval`: residuals and every output at one state, as JSON.
-pub fn model_eval(runner: Option<&Path>, material: crate::ingest::recording::Material, state: &Path) -> Result<String> {
+pub fn model_eval(
+    runner: Option<&Path>,
+    material: &crate::ingest::recording::Material,
+    catalogue: &Path,
+    state: &Path,
+) -> Result<String> {
     use crate::model::{Model, ModelDefaults, NU, NX};
     let defaults = ModelDefaults::builtin();
+    let entry = crate::materials::Catalogue::load(catalogue)?.get(material)?.clone();
+    let material = entry
+        .eq1
+        .map(|p| p.pair())
+        .ok_or_else(|| anyhow::anyhow!("{}: no explicit [eq1] parameters to evaluate", entry.file.display()))?;
     let params = match runner {
         None => defaults.default_model(1.80, 75.0, material),
         Some(p) => {
@@ -229,9 +239,7 @@ fn solve_inputs(
         let key = &plan.iter().find(|p| p.stage == stage).expect("planned").key;
         store.lookup(stage, false, key)?.ok_or_else(|| anyhow::anyhow!("{stage} artifact missing"))
     };
-    let cfg = config.solve.clone();
-    let fit = if cfg.contact == crate::stages::solve::ContactSource::Fitted { Some(art("fit_contact")?) } else { None };
-    let inp = SolveInputs::load(cfg, &art("cohort")?, &art("tracking")?, fit.as_ref())?;
+    let inp = SolveInputs::load(config, &art("cohort")?, &art("tracking")?, Some(&art("fit_contact")?))?;
     Ok((store, inp))
 }
 

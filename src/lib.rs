@@ -12,6 +12,7 @@ pub mod app;
 pub mod cohort;
 pub mod contact;
 pub mod ingest;
+pub mod materials;
 pub mod metabolics;
 pub mod model;
 pub mod ocp;

@@ -109,8 +109,12 @@ enum ModelCmd {
         /// Runner JSON: {"height_m", "mass_kg", optional "muscles": [8 MuscleParams]}; default 1.80 m / 75 kg.
         #[arg(long)]
         runner: Option<PathBuf>,
+        /// A material of the catalogue (its explicit Eq. 1 parameters are used).
         #[arg(long, default_value = "soft")]
         material: midsole::ingest::recording::Material,
+        /// Material catalogue folder.
+        #[arg(long, default_value = "data/materials")]
+        catalogue: PathBuf,
         /// {"x": [50], "xdot": [50], "u": [16]}
         #[arg(long)]
         state: PathBuf,
@@ -160,8 +164,8 @@ fn main() {
         Cmd::Audit { key_or_path, store, json } => midsole::app::audit(&store, &key_or_path, json),
         Cmd::GenInstron { out, seed } => midsole::app::gen_instron(&out, seed),
         Cmd::Show { file, rows, columns } => midsole::app::show(&file, rows, columns.as_deref()),
-        Cmd::Model { cmd: ModelCmd::Eval { runner, material, state } } => {
-            midsole::app::model_eval(runner.as_deref(), material, &state)
+        Cmd::Model { cmd: ModelCmd::Eval { runner, material, catalogue, state } } => {
+            midsole::app::model_eval(runner.as_deref(), &material, &catalogue, &state)
         }
         Cmd::Worker { cmd: WorkerCmd::Solve(args) } => midsole::app::worker_solve(&args),
         Cmd::Clean { unreferenced: _, studies, store, dry_run } => {

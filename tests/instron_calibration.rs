@@ -39,17 +39,17 @@ use midsole::contact::fit::{ContactFitReport, FitOptions, fit_contact};
 use midsole::contact::generator::{VirtualMaterial, generate_in_memory_with};
 use midsole::ingest::recording::{Material, Region, Repetition};
 
-fn target(m: Material, r: Region) -> Eq1Params {
-    match (m, r) {
-        (Material::Soft, Region::Rf) => Eq1Params::PAPER_SOFT_RF,
-        (Material::Soft, Region::Ff) => Eq1Params::PAPER_SOFT_FF,
-        (Material::Control, Region::Rf) => Eq1Params::PAPER_CONTROL_RF,
-        (Material::Control, Region::Ff) => Eq1Params::PAPER_CONTROL_FF,
-    }
+fn target(m: &Material, r: Region) -> Eq1Params {
+    let (rf, ff) = midsole::contact::law::paper_tab2(m.as_str()).expect("a paper material");
+    if r == Region::Rf { rf } else { ff }
 }
 
-fn idx(m: Material, r: Region) -> usize {
-    2 * (m as usize) + r as usize
+fn idx(m: &Material, r: Region) -> usize {
+    2 * usize::from(m.as_str() == "control") + r as usize
+}
+
+fn paper_four() -> [Material; 4] {
+    [Material::soft(), Material::soft(), Material::control(), Material::control()]
 }
 
 fn run(mats: &[VirtualMaterial; 4]) -> ContactFitReport {
@@ -57,7 +57,7 @@ fn run(mats: &[VirtualMaterial; 4]) -> ContactFitReport {
     let reps: Vec<Repetition<'_>> = data
         .iter()
         .map(|(e, c)| Repetition {
-            material: e.material,
+            material: &e.material,
             region: e.region,
             setup: e.setup,
             repetition: e.repetition,
@@ -67,7 +67,8 @@ fn run(mats: &[VirtualMaterial; 4]) -> ContactFitReport {
             f_n: &c.f_n,
         })
         .collect();
-    fit_contact(&reps, &FitOptions::default()).unwrap().0
+    let order = [Material::soft(), Material::control()];
+    fit_contact(&reps, &FitOptions::default(), &order, Some(&order[1])).unwrap().0
 }
 
 fn env_f(name: &str) -> Option<f64> {
@@ -78,8 +79,8 @@ fn env_f(name: &str) -> Option<f64> {
 /// or `<FIELD>_<MATERIAL>_<REGION>` or `<FIELD>` for all, for the fields mu_low, x_low, mu;
 /// `KV_SHARE_<MATERIAL>` moves that fraction of the Prony branch's damping
 /// (k_m τ) into the Kelvin–Voigt term c.
-fn apply_overrides(v: &mut VirtualMaterial, m: Material, r: Region) {
-    let tag = if m == Material::Soft { "SOFT" } else { "CONTROL" };
+fn apply_overrides(v: &mut VirtualMaterial, m: &Material, r: Region) {
+    let tag = m.label();
     let rtag = if r == Region::Rf { "RF" } else { "FF" };
     let get =
         |f: &str| env_f(&format!("{f}_{tag}_{rtag}")).or_else(|| env_f(&format!("{f}_{tag}"))).or_else(|| env_f(f));
@@ -102,14 +103,14 @@ fn apply_overrides(v: &mut VirtualMaterial, m: Material, r: Region) {
 #[ignore]
 fn calibration_loop() {
     let iters: usize = std::env::var("CAL_ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(6);
-    let mut mats: [VirtualMaterial; 4] = [Material::Soft, Material::Soft, Material::Control, Material::Control]
+    let mut mats: [VirtualMaterial; 4] = paper_four()
         .iter()
         .zip([Region::Rf, Region::Ff, Region::Rf, Region::Ff])
-        .map(|(&m, r)| VirtualMaterial::calibrated(m, r))
+        .map(|(m, r)| VirtualMaterial::calibrated(m, r).expect("calibrated"))
         .collect::<Vec<_>>()
         .try_into()
         .unwrap();
-    for (k, m) in [Material::Soft, Material::Soft, Material::Control, Material::Control].into_iter().enumerate() {
+    for (k, m) in paper_four().iter().enumerate() {
         apply_overrides(&mut mats[k], m, if k % 2 == 0 { Region::Rf } else { Region::Ff });
     }
     let gain = env_f("CAL_GAIN").unwrap_or(1.0);
@@ -122,14 +123,14 @@ fn calibration_loop() {
                 e.material, e.measured_mean_j, e.measured_sd_j, e.fitted_mean_j, e.fitted_sd_j
             );
         }
-        eprintln!("{:?}", rep.soft_vs_control);
+        eprintln!("{:?}", rep.versus_reference);
         if it == iters {
             break;
         }
         for f in &rep.fits {
-            let t = target(f.material, f.region);
+            let t = target(&f.material, f.region);
             let p = f.fit.params;
-            let v = &mut mats[idx(f.material, f.region)];
+            let v = &mut mats[idx(&f.material, f.region)];
             v.k1 += t.alpha1 - p.alpha1;
             v.k2 += t.alpha2 - p.alpha2;
             v.k3 += t.alpha3 - p.alpha3;
@@ -142,16 +143,16 @@ fn calibration_loop() {
         // CAL_ENERGY=1: move the rearfoot's small-deformation hysteresis μ_low
         // towards the measured energy targets (6.2 J SOFT, 7.5 J CONTROL)
         for e in rep.energy.iter().filter(|_| std::env::var("CAL_ENERGY").is_ok()) {
-            let et = if e.material == Material::Soft { 6.2 } else { 7.5 };
-            let v = &mut mats[idx(e.material, Region::Rf)];
+            let et = if e.material == Material::soft() { 6.2 } else { 7.5 };
+            let v = &mut mats[idx(&e.material, Region::Rf)];
             v.mu_low = (v.mu_low + env_f("CAL_EGAIN").unwrap_or(1.5) * (et - e.measured_mean_j) / et).clamp(0.0, 0.9);
             eprintln!("{}: mu_low(RF) -> {:.4}", e.material, v.mu_low);
         }
         for e in rep.energy.iter().filter(|_| std::env::var("CAL_MU").is_ok()) {
-            let et = if e.material == Material::Soft { 6.2 } else { 7.5 };
+            let et = if e.material == Material::soft() { 6.2 } else { 7.5 };
             let g = (et / e.measured_mean_j).powi(2);
             for r in Region::ALL {
-                let v = &mut mats[idx(e.material, r)];
+                let v = &mut mats[idx(&e.material, r)];
                 v.mu = (v.mu * g).clamp(0.0, 0.3);
             }
         }

@@ -106,10 +106,11 @@ fn pipeline_recovers_eq1_material() {
             curves.push((setup.id, rep + 1, t, r.x_mm, r.f_n));
         }
     }
+    let soft = Material::soft();
     let reps: Vec<Repetition<'_>> = curves
         .iter()
         .map(|(s, r, t, d, f)| Repetition {
-            material: Material::Soft,
+            material: &soft,
             region: Region::Rf,
             setup: *s,
             repetition: *r,
@@ -119,8 +120,14 @@ fn pipeline_recovers_eq1_material() {
             f_n: f,
         })
         .collect();
-    let (rep, avg) = fit_contact(&reps, &FitOptions::default()).unwrap();
-    let got = rep.params(Material::Soft, Region::Rf).unwrap();
+    let (rep, avg) = fit_contact(
+        &reps,
+        &FitOptions::default(),
+        &[Material::soft(), Material::control()],
+        Some(&Material::control()),
+    )
+    .unwrap();
+    let got = rep.params(&Material::soft(), Region::Rf).unwrap();
     for (g, w) in got.as_array().iter().zip(p.as_array()) {
         assert!(((g - w) / w).abs() < 0.01, "{got:?}");
     }
@@ -143,7 +150,13 @@ fn shipped_files_fit_like_table2() {
     assert_eq!(recs.len(), 800);
     let t_read = t0.elapsed();
     let reps: Vec<Repetition<'_>> = recs.iter().map(|r| r.repetition()).collect();
-    let (rep, avg) = fit_contact(&reps, &FitOptions::default()).unwrap();
+    let (rep, avg) = fit_contact(
+        &reps,
+        &FitOptions::default(),
+        &[Material::soft(), Material::control()],
+        Some(&Material::control()),
+    )
+    .unwrap();
     eprintln!("read {:.2?}, fit {:.2?}\n{}", t_read, t0.elapsed() - t_read, rep.table2_markdown());
     for e in &rep.energy {
         eprintln!(
@@ -151,17 +164,15 @@ fn shipped_files_fit_like_table2() {
             e.material, e.measured_mean_j, e.measured_sd_j, e.fitted_mean_j, e.fitted_sd_j, e.n
         );
     }
-    eprintln!("{:?}", rep.soft_vs_control);
-    let paper = |m, r| match (m, r) {
-        (Material::Soft, Region::Rf) => Eq1Params::PAPER_SOFT_RF,
-        (Material::Soft, Region::Ff) => Eq1Params::PAPER_SOFT_FF,
-        (Material::Control, Region::Rf) => Eq1Params::PAPER_CONTROL_RF,
-        (Material::Control, Region::Ff) => Eq1Params::PAPER_CONTROL_FF,
+    eprintln!("{:?}", rep.versus_reference);
+    let paper = |m: &Material, r| {
+        let (rf, ff) = midsole::contact::law::paper_tab2(m.as_str()).unwrap();
+        if r == Region::Rf { rf } else { ff }
     };
     assert_eq!(rep.fits.len(), 4);
     for f in &rep.fits {
         assert!(f.fit.r2_pearson >= 0.98 && f.fit.r2_cod >= 0.98, "{f:?}");
-        let (g, w) = (f.fit.params, paper(f.material, f.region));
+        let (g, w) = (f.fit.params, paper(&f.material, f.region));
         assert!((g.alpha1 / w.alpha1 - 1.0).abs() < 0.1, "{f:?}");
         assert!((g.alpha2 - w.alpha2).abs() < 0.1 * w.alpha2.abs().max(3.0), "{f:?}");
         assert!((g.alpha3 / w.alpha3 - 1.0).abs() < 0.1, "{f:?}");
@@ -169,21 +180,21 @@ fn shipped_files_fit_like_table2() {
     }
     assert!(rep.setups.iter().all(|s| s.n_repetitions == 20 && s.r2_pearson > 0.95));
     let e = |m| rep.energy.iter().find(|e| e.material == m).unwrap();
-    assert!(e(Material::Soft).measured_mean_j < e(Material::Control).measured_mean_j);
-    assert!(e(Material::Soft).fitted_mean_j < e(Material::Control).fitted_mean_j);
-    let pc = rep.soft_vs_control.as_ref().unwrap();
+    assert!(e(Material::soft()).measured_mean_j < e(Material::control()).measured_mean_j);
+    assert!(e(Material::soft()).fitted_mean_j < e(Material::control()).fitted_mean_j);
+    let pc = rep.versus_reference.first().unwrap();
     assert!(pc.n == 10 && pc.measured_mean_pct < -5.0);
     // calibrated to the measured energy losses of MODEL.md 11 (P: 6.2 ± 2.4 J
     // SOFT, 7.5 ± 3.2 J CONTROL, −14.9 ± 8.1 %); shipped: 6.10, 7.38 J, −14.5 ± 8.2 %
     assert!(rep.fits.iter().all(|f| f.fit.r2_pearson >= 0.985));
-    assert!((e(Material::Soft).measured_mean_j / 6.2 - 1.0).abs() < 0.05, "{:?}", rep.energy);
-    assert!((e(Material::Control).measured_mean_j / 7.5 - 1.0).abs() < 0.05, "{:?}", rep.energy);
+    assert!((e(Material::soft()).measured_mean_j / 6.2 - 1.0).abs() < 0.05, "{:?}", rep.energy);
+    assert!((e(Material::control()).measured_mean_j / 7.5 - 1.0).abs() < 0.05, "{:?}", rep.energy);
     assert!((pc.measured_mean_pct + 14.9).abs() < 3.0 && pc.measured_sd_pct > 4.0, "{pc:?}");
     // Fig. 5: RF-1 of both materials
     let curves: Vec<FitCurve> = avg
         .iter()
         .filter(|a| a.region == Region::Rf && a.setup == 1)
-        .map(|a| FitCurve::from_averaged(a, &rep.params(a.material, a.region).unwrap()))
+        .map(|a| FitCurve::from_averaged(a, &rep.params(&a.material, a.region).unwrap()))
         .collect();
     assert_eq!(curves.len(), 2);
     let out = std::env::var_os("MIDSOLE_FIG5_OUT").map(std::path::PathBuf::from);

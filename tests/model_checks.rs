@@ -16,7 +16,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn model(material: &str) -> Model {
-    Model::new(ModelDefaults::builtin().default_model(1.80, 75.0, material.parse().unwrap()))
+    Model::new(ModelDefaults::builtin().default_model(1.80, 75.0, midsole::contact::law::paper_tab2(material).unwrap()))
 }
 
 fn close(a: f64, b: f64, tol: f64, what: &str) {

@@ -12,7 +12,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn model(material: &str) -> Model {
-    Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, material.parse().unwrap()))
+    Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, midsole::contact::law::paper_tab2(material).unwrap()))
 }
 
 /// A random state: joint angles within the bounds of MODEL.md 8.6, the lowest

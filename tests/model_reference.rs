@@ -46,7 +46,7 @@ fn residuals_and_outputs_match_reference_vectors() {
         let h = v["height_m"].as_f64().unwrap();
         let m = v["mass_kg"].as_f64().unwrap();
         let material = v["material"].as_str().unwrap();
-        let model = Model::new(defaults.default_model(h, m, material.parse().unwrap()));
+        let model = Model::new(defaults.default_model(h, m, midsole::contact::law::paper_tab2(material).unwrap()));
         let (x, xdot, u) = (flat(&v["x"]), flat(&v["xdot"]), flat(&v["u"]));
         let out = model.eval_json(&x, &xdot, &u);
         let label = format!("{h}/{m}/{material}/node {}", v["node"]);

@@ -97,14 +97,14 @@ fn quick_study_end_to_end() {
             }
             assert!(inside as f64 >= 0.8 * total as f64, "W=1 angles within 2 SD at {inside}/{total} nodes");
         }
-        descs.insert((rec.runner.clone(), rec.material, rec.w.to_bits()), a.manifest.config.clone());
+        descs.insert((rec.runner.clone(), rec.material.clone(), rec.w.to_bits()), a.manifest.config.clone());
     }
     // SOFT and CONTROL differ only through the contact parameters (same runner, data, start).
     for ((runner, material, w), d) in &descs {
-        if *material != Material::Soft || f64::from_bits(*w) != 1.0 {
+        if *material != Material::soft() || f64::from_bits(*w) != 1.0 {
             continue;
         }
-        let c = &descs[&(runner.clone(), Material::Control, *w)];
+        let c = &descs[&(runner.clone(), Material::control(), *w)];
         let strip = |v: &serde_json::Value| {
             let mut v = v.clone();
             let b = v["base"].as_object_mut().unwrap();

@@ -192,21 +192,28 @@ pub struct EnergySummary {
     pub fitted_sd_j: f64,
 }
 
-/// The (SOFT, CONTROL) steps of the same setup, in the order of the SOFT steps
-/// (setup order as [`fit_contact`] builds them): the pairs of the paired
-/// comparisons of the energy loss (MODEL.md 12.5).
-pub fn step_pairs(steps: &[StepEnergy]) -> Vec<(&StepEnergy, &StepEnergy)> {
+/// The (`material`, `reference`) steps of the same setup, in the order of the
+/// material's steps (setup order as [`fit_contact`] builds them): the pairs of
+/// the paired comparisons of the energy loss (MODEL.md 12.5; the paper's pair is
+/// SOFT vs CONTROL).
+pub fn step_pairs<'a>(
+    steps: &'a [StepEnergy],
+    material: &Material,
+    reference: &Material,
+) -> Vec<(&'a StepEnergy, &'a StepEnergy)> {
     steps
         .iter()
-        .filter(|s| s.material == Material::Soft)
-        .filter_map(|s| steps.iter().find(|c| c.material == Material::Control && c.setup == s.setup).map(|c| (s, c)))
+        .filter(|s| &s.material == material)
+        .filter_map(|s| steps.iter().find(|c| &c.material == reference && c.setup == s.setup).map(|c| (s, c)))
         .collect()
 }
 
-/// Paired SOFT vs CONTROL relative change of the step energy loss,
-/// 100·(SOFT − CONTROL)/CONTROL per setup, mean ± SD [%].
+/// Paired relative change of the step energy loss of a material against the
+/// reference, 100·(material − reference)/reference per setup, mean ± SD [%].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PairedChange {
+    pub material: Material,
+    pub reference: Material,
     pub n: usize,
     pub measured_mean_pct: f64,
     pub measured_sd_pct: f64,
@@ -222,14 +229,15 @@ pub struct ContactFitReport {
     pub setups: Vec<SetupResult>,
     pub steps: Vec<StepEnergy>,
     pub energy: Vec<EnergySummary>,
-    /// Present when both materials have the same setups.
-    pub soft_vs_control: Option<PairedChange>,
+    /// Every fitted material other than the reference against it, where both
+    /// have the same setups.
+    pub versus_reference: Vec<PairedChange>,
 }
 
 impl ContactFitReport {
     /// The fitted parameters of one material and region (equal weight per sample).
-    pub fn params(&self, material: Material, region: Region) -> Option<Eq1Params> {
-        self.fits.iter().find(|f| f.material == material && f.region == region).map(|f| f.fit.params)
+    pub fn params(&self, material: &Material, region: Region) -> Option<Eq1Params> {
+        self.fits.iter().find(|f| &f.material == material && f.region == region).map(|f| f.fit.params)
     }
 
     /// A P Tab. 2-like Markdown table with standard errors, units and both R².
@@ -505,7 +513,7 @@ pub fn average_setup(
 /// Averages every setup found in `reps`, grouped and sorted by
 /// (material, region, setup).
 pub fn average_all(reps: &[Repetition<'_>], opts: &FitOptions) -> Result<Vec<AveragedSetup>, FitError> {
-    let mut groups: BTreeMap<(Material, Region, u32), Vec<Repetition<'_>>> = BTreeMap::new();
+    let mut groups: BTreeMap<(&Material, Region, u32), Vec<Repetition<'_>>> = BTreeMap::new();
     for r in reps {
         groups.entry((r.material, r.region, r.setup)).or_default().push(*r);
     }
@@ -517,19 +525,36 @@ pub fn average_all(reps: &[Repetition<'_>], opts: &FitOptions) -> Result<Vec<Ave
             region,
             setup: id,
         })?;
-        out.push(average_setup(&setup, material, &g, opts)?);
+        out.push(average_setup(&setup, material.clone(), &g, opts)?);
     }
     Ok(out)
 }
 
 // ---- the whole identification ----------------------------------------------------
 
+/// The materials of `avg` in the order of `order` (then any others by name).
+fn materials_in(avg: &[AveragedSetup], order: &[Material]) -> Vec<Material> {
+    let mut found: Vec<Material> = avg.iter().map(|a| a.material.clone()).collect();
+    found.sort();
+    found.dedup();
+    let rank = |m: &Material| order.iter().position(|o| o == m).unwrap_or(order.len());
+    found.sort_by_key(|m| rank(m));
+    found
+}
+
 /// Fits P Eq. 1 per material × region to averaged setups and evaluates every
-/// setup (steps 4–5 of the module docs).
-pub fn fit_averaged(avg: &[AveragedSetup], opts: &FitOptions) -> Result<ContactFitReport, FitError> {
+/// setup (steps 4–5 of the module docs). Materials are reported in `order` and
+/// compared with `reference` when given.
+pub fn fit_averaged(
+    avg: &[AveragedSetup],
+    opts: &FitOptions,
+    order: &[Material],
+    reference: Option<&Material>,
+) -> Result<ContactFitReport, FitError> {
+    let materials = materials_in(avg, order);
     let mut fits = Vec::new();
     let mut setups = Vec::new();
-    for material in Material::ALL {
+    for material in materials.iter().cloned() {
         for region in Region::ALL {
             let group: Vec<&AveragedSetup> =
                 avg.iter().filter(|a| a.material == material && a.region == region).collect();
@@ -557,17 +582,17 @@ pub fn fit_averaged(avg: &[AveragedSetup], opts: &FitOptions) -> Result<ContactF
                 let setup = LoadSetup::get(region, a.setup).expect("checked above");
                 setups.push(evaluate_setup(a, &setup, &fit.params));
             }
-            fits.push(RegionFit { material, region, n_setups: group.len(), fit, fit_setup_weighted });
+            fits.push(RegionFit { material: material.clone(), region, n_setups: group.len(), fit, fit_setup_weighted });
         }
     }
     let mut steps = Vec::new();
-    for material in Material::ALL {
+    for material in &materials {
         for id in 1..=N_SETUPS {
-            let rf = setups.iter().find(|s| s.material == material && s.region == Region::Rf && s.setup == id);
-            let ff = setups.iter().find(|s| s.material == material && s.region == Region::Ff && s.setup == id);
+            let rf = setups.iter().find(|s| &s.material == material && s.region == Region::Rf && s.setup == id);
+            let ff = setups.iter().find(|s| &s.material == material && s.region == Region::Ff && s.setup == id);
             if let (Some(rf), Some(ff)) = (rf, ff) {
                 steps.push(StepEnergy {
-                    material,
+                    material: material.clone(),
                     setup: id,
                     measured_j: rf.energy_measured_j + ff.energy_measured_j,
                     fitted_j: rf.energy_fitted_j + ff.energy_fitted_j,
@@ -575,18 +600,18 @@ pub fn fit_averaged(avg: &[AveragedSetup], opts: &FitOptions) -> Result<ContactF
             }
         }
     }
-    let energy = Material::ALL
+    let energy = materials
         .iter()
-        .filter_map(|&m| {
-            let meas: Vec<f64> = steps.iter().filter(|s| s.material == m).map(|s| s.measured_j).collect();
-            let fitd: Vec<f64> = steps.iter().filter(|s| s.material == m).map(|s| s.fitted_j).collect();
+        .filter_map(|m| {
+            let meas: Vec<f64> = steps.iter().filter(|s| &s.material == m).map(|s| s.measured_j).collect();
+            let fitd: Vec<f64> = steps.iter().filter(|s| &s.material == m).map(|s| s.fitted_j).collect();
             if meas.is_empty() {
                 return None;
             }
             let (mm, ms) = mean_sd(&meas);
             let (fm, fs) = mean_sd(&fitd);
             Some(EnergySummary {
-                material: m,
+                material: m.clone(),
                 n: meas.len(),
                 measured_mean_j: mm,
                 measured_sd_j: ms,
@@ -595,35 +620,41 @@ pub fn fit_averaged(avg: &[AveragedSetup], opts: &FitOptions) -> Result<ContactF
             })
         })
         .collect();
-    let mut pm = Vec::new();
-    let mut pf = Vec::new();
-    for (s, c) in step_pairs(&steps) {
-        pm.push(100.0 * (s.measured_j - c.measured_j) / c.measured_j);
-        pf.push(100.0 * (s.fitted_j - c.fitted_j) / c.fitted_j);
-    }
-    let soft_vs_control = if pm.is_empty() {
-        None
-    } else {
+    let mut versus_reference = Vec::new();
+    for material in materials.iter().filter(|m| reference.is_some_and(|r| r != *m)) {
+        let reference = reference.expect("filtered above");
+        let (mut pm, mut pf) = (Vec::new(), Vec::new());
+        for (s, c) in step_pairs(&steps, material, reference) {
+            pm.push(100.0 * (s.measured_j - c.measured_j) / c.measured_j);
+            pf.push(100.0 * (s.fitted_j - c.fitted_j) / c.fitted_j);
+        }
+        if pm.is_empty() {
+            continue;
+        }
         let (a, b) = mean_sd(&pm);
         let (c, d) = mean_sd(&pf);
-        Some(PairedChange {
+        versus_reference.push(PairedChange {
+            material: material.clone(),
+            reference: reference.clone(),
             n: pm.len(),
             measured_mean_pct: a,
             measured_sd_pct: b,
             fitted_mean_pct: c,
             fitted_sd_pct: d,
-        })
-    };
-    Ok(ContactFitReport { options: *opts, fits, setups, steps, energy, soft_vs_control })
+        });
+    }
+    Ok(ContactFitReport { options: *opts, fits, setups, steps, energy, versus_reference })
 }
 
 /// Averages and fits in one call: the `fit_contact` stage's computation.
 pub fn fit_contact(
     reps: &[Repetition<'_>],
     opts: &FitOptions,
+    order: &[Material],
+    reference: Option<&Material>,
 ) -> Result<(ContactFitReport, Vec<AveragedSetup>), FitError> {
     let avg = average_all(reps, opts)?;
-    let report = fit_averaged(&avg, opts)?;
+    let report = fit_averaged(&avg, opts, order, reference)?;
     Ok((report, avg))
 }
 
@@ -633,7 +664,7 @@ fn evaluate_setup(a: &AveragedSetup, setup: &LoadSetup, p: &Eq1Params) -> SetupR
     let fitted: Vec<f64> = a.d_mm.iter().zip(&a.ddot_mm_s).map(|(&d, &v)| p.force(d, v)).collect();
     let (r2p, r2c, rms) = quality(&a.f_n[r.clone()], &fitted[r.clone()]);
     SetupResult {
-        material: a.material,
+        material: a.material.clone(),
         region: a.region,
         setup: a.setup,
         n_repetitions: a.n_repetitions,
@@ -681,17 +712,14 @@ mod tests {
 
     #[test]
     fn steps_pair_by_setup_in_soft_order() {
-        let s = |material, setup, j| StepEnergy { material, setup, measured_j: j, fitted_j: -j };
-        let steps = [
-            s(Material::Soft, 1, 1.0),
-            s(Material::Soft, 2, 2.0),
-            s(Material::Control, 2, 5.0),
-            s(Material::Control, 1, 4.0),
-        ];
+        let s = |material: Material, setup, j| StepEnergy { material, setup, measured_j: j, fitted_j: -j };
+        let (soft, control) = (Material::soft(), Material::control());
+        let steps =
+            [s(soft.clone(), 1, 1.0), s(soft.clone(), 2, 2.0), s(control.clone(), 2, 5.0), s(control.clone(), 1, 4.0)];
         let p: Vec<(u32, f64, f64)> =
-            step_pairs(&steps).iter().map(|(a, b)| (a.setup, a.measured_j, b.measured_j)).collect();
+            step_pairs(&steps, &soft, &control).iter().map(|(a, b)| (a.setup, a.measured_j, b.measured_j)).collect();
         assert_eq!(p, [(1, 1.0, 4.0), (2, 2.0, 5.0)]);
-        assert!(step_pairs(&steps[..2]).is_empty());
+        assert!(step_pairs(&steps[..2], &soft, &control).is_empty());
     }
 
     #[test]

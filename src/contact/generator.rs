@@ -48,6 +48,7 @@ use std::path::{Path, PathBuf};
 
 /// Parameters of the virtual midsole of one material and region (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct VirtualMaterial {
     /// Elastic coefficients [N/mm, N/mm², N/mm³].
     pub k1: f64,
@@ -279,15 +280,81 @@ impl VirtualMaterial {
         }
     }
 
-    /// The calibrated virtual materials (module docs, "Calibration").
-    pub fn calibrated(material: Material, region: Region) -> Self {
-        let [k1, k2, k3, k5, mu, c, k_m, mu_low, x_low] = match (material, region) {
-            (Material::Soft, Region::Rf) => CAL_SOFT_RF,
-            (Material::Soft, Region::Ff) => CAL_SOFT_FF,
-            (Material::Control, Region::Rf) => CAL_CONTROL_RF,
-            (Material::Control, Region::Ff) => CAL_CONTROL_FF,
+    /// The calibrated virtual materials of the paper's SOFT and CONTROL (module
+    /// docs, "Calibration"); `None` for any other material.
+    pub fn calibrated(material: &Material, region: Region) -> Option<Self> {
+        let [k1, k2, k3, k5, mu, c, k_m, mu_low, x_low] = match (material.as_str(), region) {
+            ("soft", Region::Rf) => CAL_SOFT_RF,
+            ("soft", Region::Ff) => CAL_SOFT_FF,
+            ("control", Region::Rf) => CAL_CONTROL_RF,
+            ("control", Region::Ff) => CAL_CONTROL_FF,
+            _ => return None,
         };
-        VirtualMaterial { k1, k2, k3, k5, mu, v_h: V_H, c, k_m, tau: TAU, mu_low, x_low }
+        Some(VirtualMaterial { k1, k2, k3, k5, mu, v_h: V_H, c, k_m, tau: TAU, mu_low, x_low })
+    }
+}
+
+/// A virtual specimen: a material and the virtual midsoles of its two regions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VirtualSpecimen {
+    pub material: Material,
+    pub rf: VirtualMaterial,
+    pub ff: VirtualMaterial,
+}
+
+impl VirtualSpecimen {
+    pub fn region(&self, r: Region) -> &VirtualMaterial {
+        match r {
+            Region::Rf => &self.rf,
+            Region::Ff => &self.ff,
+        }
+    }
+
+    /// The calibrated stand-ins of the paper's SOFT and CONTROL, in that order.
+    pub fn paper() -> Vec<VirtualSpecimen> {
+        [Material::soft(), Material::control()]
+            .into_iter()
+            .map(|m| VirtualSpecimen {
+                rf: VirtualMaterial::calibrated(&m, Region::Rf).expect("calibrated"),
+                ff: VirtualMaterial::calibrated(&m, Region::Ff).expect("calibrated"),
+                material: m,
+            })
+            .collect()
+    }
+}
+
+/// A virtual-material description file (`midsole gen-instron --virtual FILE`):
+/// a material that exists only as the parameters of the module docs' virtual
+/// specimen, from which a complete synthetic Instron test is generated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VirtualFile {
+    /// Material name written into the manifest (a catalogue name).
+    pub name: Material,
+    pub description: String,
+    /// Repetitions per setup (P Sec. 2.1.1: 20).
+    #[serde(default = "default_repetitions")]
+    pub repetitions: u32,
+    pub rf: VirtualMaterial,
+    pub ff: VirtualMaterial,
+}
+
+fn default_repetitions() -> u32 {
+    N_REPETITIONS
+}
+
+impl VirtualFile {
+    pub fn load(path: &Path) -> Result<VirtualFile, GenError> {
+        let text = std::fs::read_to_string(path).map_err(|err| GenError::Io { path: path.to_path_buf(), err })?;
+        let v: VirtualFile = toml::from_str(&text)
+            .map_err(|e| GenError::Spec { path: path.to_path_buf(), message: e.to_string().trim().to_string() })?;
+        if v.repetitions == 0 {
+            return Err(GenError::Spec { path: path.to_path_buf(), message: "repetitions must be at least 1".into() });
+        }
+        Ok(v)
+    }
+    pub fn specimen(&self) -> VirtualSpecimen {
+        VirtualSpecimen { material: self.name.clone(), rf: self.rf, ff: self.ff }
     }
 }
 
@@ -373,19 +440,8 @@ pub struct SyntheticRecord {
     pub onset_s: f64,
 }
 
-/// Generates repetition `rep` of `setup` for `material` with the RNG `rng`
-/// (module docs).
-pub fn synthesize<R: Rng>(
-    material: Material,
-    setup: &LoadSetup,
-    rep: u32,
-    machine: &Machine,
-    rng: &mut R,
-) -> SyntheticRecord {
-    synthesize_with(&VirtualMaterial::calibrated(material, setup.region), setup, rep, machine, rng)
-}
-
-/// [`synthesize`] for an explicit virtual material `vm` (used by the calibration).
+/// Generates repetition `rep` of `setup` for the virtual material `vm` with the
+/// RNG `rng` (module docs).
 pub fn synthesize_with<R: Rng>(
     vm: &VirtualMaterial,
     setup: &LoadSetup,
@@ -439,6 +495,8 @@ pub enum GenError {
     Io { path: PathBuf, err: std::io::Error },
     #[error("manifest: {0}")]
     Toml(#[from] toml::ser::Error),
+    #[error("{}: {message}", path.display())]
+    Spec { path: PathBuf, message: String },
 }
 
 /// The file format of a setup: odd setups Bluehill (units in a row of their own
@@ -455,6 +513,8 @@ pub fn format_of(setup: u32) -> (InstronFormat, bool) {
 /// One recording of the synthetic test, with the random stream that is its own.
 struct PlannedRecording {
     material: Material,
+    /// Index of the material in the generated set.
+    index: usize,
     region: Region,
     setup: LoadSetup,
     repetition: u32,
@@ -472,7 +532,7 @@ impl PlannedRecording {
     fn entry(&self) -> ManifestEntry {
         ManifestEntry {
             file: format!("{}/{}", self.material.as_str(), self.file_name()),
-            material: self.material,
+            material: self.material.clone(),
             region: self.region,
             setup: self.setup.id,
             repetition: self.repetition,
@@ -480,42 +540,87 @@ impl PlannedRecording {
     }
 }
 
-/// Every recording of the synthetic test in file order (material, region, setup,
-/// repetition), each with ChaCha8 seeded by `seed` on stream id = file index.
-/// [`generate_instron`] and [`generate_in_memory_with`] both draw from this one
-/// enumeration so that the files and the in-memory curves share their noise.
-fn planned_recordings(seed: u64) -> impl Iterator<Item = PlannedRecording> {
-    Material::ALL
-        .into_iter()
-        .flat_map(|material| Region::ALL.into_iter().map(move |region| (material, region)))
-        .flat_map(|(material, region)| LoadSetup::all(region).map(move |setup| (material, region, setup)))
-        .flat_map(|(material, region, setup)| {
-            (1..=N_REPETITIONS).map(move |repetition| (material, region, setup, repetition))
-        })
-        .zip(0u64..)
-        .map(move |((material, region, setup, repetition), stream)| {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            rng.set_stream(stream);
-            PlannedRecording { material, region, setup, repetition, rng }
-        })
+/// Every recording of a synthetic test of `materials` in file order (material,
+/// region, setup, repetition), each with ChaCha8 seeded by `seed` on stream id =
+/// file index. [`generate_instron`] and [`generate_in_memory_with`] both draw
+/// from this one enumeration so that the files and the in-memory curves share
+/// their noise.
+fn planned_recordings(seed: u64, materials: &[Material], repetitions: u32) -> Vec<PlannedRecording> {
+    let mut out = Vec::new();
+    let mut stream = 0u64;
+    for (index, material) in materials.iter().enumerate() {
+        for region in Region::ALL {
+            for setup in LoadSetup::all(region) {
+                for repetition in 1..=repetitions {
+                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                    rng.set_stream(stream);
+                    stream += 1;
+                    out.push(PlannedRecording { material: material.clone(), index, region, setup, repetition, rng });
+                }
+            }
+        }
+    }
+    out
 }
 
-/// Generates the full synthetic test (2 materials × 2 regions × 10 setups × 20
-/// repetitions) into `out_dir`: the CSV files under `soft/` and `control/`,
-/// `manifest.toml` and `README.md`. Deterministic for a given `seed`: every file
-/// has its own ChaCha8 stream (stream id = file index).
+/// Generates the full synthetic test of the paper's two materials (2 materials
+/// × 2 regions × 10 setups × 20 repetitions) into `out_dir`: the CSV files under
+/// `soft/` and `control/`, `manifest.toml` and `README.md`. Deterministic for a
+/// given `seed`: every file has its own ChaCha8 stream (stream id = file index).
 pub fn generate_instron(out_dir: &Path, seed: u64) -> Result<Summary, GenError> {
+    let description = format!(
+        "Synthetic stand-ins for the Instron midsole tests of Dorschky et al. (2019), generated by `midsole gen-instron --seed {seed}`."
+    );
+    let summary = write_test(out_dir, seed, &VirtualSpecimen::paper(), N_REPETITIONS, description, "")?;
+    let rpath = out_dir.join("README.md");
+    std::fs::write(&rpath, readme(seed, &summary)).map_err(|err| GenError::Io { path: rpath.clone(), err })?;
+    Ok(summary)
+}
+
+/// Generates the synthetic test of the virtual material described by `spec`
+/// (read from `spec_path`) into `out_dir`, as [`generate_instron`] does for the
+/// paper's materials: `<name>/` with the CSV files, `manifest.toml`, `README.md`.
+pub fn generate_virtual(out_dir: &Path, seed: u64, spec: &VirtualFile, spec_path: &Path) -> Result<Summary, GenError> {
+    let description = format!(
+        "SYNTHETIC recordings of the virtual material `{}` ({}), generated by `midsole gen-instron --virtual {} --seed {seed}`; not measurements.",
+        spec.name.as_str(),
+        spec.description,
+        spec_path.display()
+    );
+    let note = format!("synthetic virtual material from {}", spec_path.display());
+    let summary = write_test(out_dir, seed, &[spec.specimen()], spec.repetitions, description.clone(), &note)?;
+    let rpath = out_dir.join("README.md");
+    let text = format!(
+        "# Synthetic Instron recordings of `{name}`\n\n**These files are synthetic, not measurements.** {description}\n\n\
+         Contents: {n} files ({b} Bluehill-style, odd setups; {w} WaveMatrix-style, even setups), {ns} samples;\n\
+         2 regions × 10 setups (P Tab. 1) × {reps} repetitions, made like the stand-ins in `data/instron` (see\n\
+         `src/contact/generator.rs`) from the virtual-material parameters in the description file.\n",
+        name = spec.name.as_str(),
+        n = summary.n_files,
+        b = summary.n_bluehill,
+        w = summary.n_wavematrix,
+        ns = summary.n_samples,
+        reps = spec.repetitions,
+    );
+    std::fs::write(&rpath, text).map_err(|err| GenError::Io { path: rpath.clone(), err })?;
+    Ok(summary)
+}
+
+/// Writes the CSV files and the manifest of a synthetic test of `specimens`.
+fn write_test(
+    out_dir: &Path,
+    seed: u64,
+    specimens: &[VirtualSpecimen],
+    repetitions: u32,
+    description: String,
+    note: &str,
+) -> Result<Summary, GenError> {
     let machine = Machine::default();
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |err| GenError::Io { path, err }
     };
-    let mut manifest = Manifest {
-        description: format!(
-            "Synthetic stand-ins for the Instron midsole tests of Dorschky et al. (2019), generated by `midsole gen-instron --seed {seed}`."
-        ),
-        recordings: Vec::new(),
-    };
+    let mut manifest = Manifest { description, recordings: Vec::new() };
     let mut summary = Summary {
         out_dir: out_dir.to_path_buf(),
         seed,
@@ -525,13 +630,17 @@ pub fn generate_instron(out_dir: &Path, seed: u64) -> Result<Summary, GenError> 
         n_samples: 0,
         bytes: 0,
     };
-    for material in Material::ALL {
-        let dir = out_dir.join(material.as_str());
+    for sp in specimens {
+        let dir = out_dir.join(sp.material.as_str());
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
     }
-    for mut planned in planned_recordings(seed) {
-        let (material, region, setup, rep) = (planned.material, planned.region, planned.setup, planned.repetition);
-        let rec = synthesize(material, &setup, rep, &machine, &mut planned.rng);
+    let materials: Vec<Material> = specimens.iter().map(|s| s.material.clone()).collect();
+    let note = if note.is_empty() { String::new() } else { format!("; {note}") };
+    for mut planned in planned_recordings(seed, &materials, repetitions) {
+        let (region, setup, rep) = (planned.region, planned.setup, planned.repetition);
+        let material = planned.material.clone();
+        let vm = specimens[planned.index].region(region);
+        let rec = synthesize_with(vm, &setup, rep, &machine, &mut planned.rng);
         let entry = planned.entry();
         let meta = vec![
             ("Test name", format!("midsole {} {} repetition {rep}", material.label(), setup.name())),
@@ -546,7 +655,7 @@ pub fn generate_instron(out_dir: &Path, seed: u64) -> Result<Summary, GenError> 
                     setup.t_unload_s * 1e3
                 ),
             ),
-            ("Note", format!("synthetic, midsole gen-instron --seed {seed}")),
+            ("Note", format!("synthetic, midsole gen-instron --seed {seed}{note}")),
         ];
         let (format, units_row) = format_of(setup.id);
         let text = match format {
@@ -576,8 +685,6 @@ pub fn generate_instron(out_dir: &Path, seed: u64) -> Result<Summary, GenError> 
         toml::to_string(&manifest)?
     );
     std::fs::write(&mpath, &mtext).map_err(io(&mpath))?;
-    let rpath = out_dir.join("README.md");
-    std::fs::write(&rpath, readme(seed, &summary)).map_err(io(&rpath))?;
     summary.bytes += (mtext.len()) as u64;
     Ok(summary)
 }
@@ -585,20 +692,21 @@ pub fn generate_instron(out_dir: &Path, seed: u64) -> Result<Summary, GenError> 
 /// The same synthetic test as [`generate_instron`] (same seed, same streams),
 /// kept in memory and without the file formats' rounding and sign conventions.
 pub fn generate_in_memory(seed: u64) -> Vec<(ManifestEntry, InstronCurve)> {
-    generate_in_memory_with(seed, &VirtualMaterial::calibrated)
+    generate_in_memory_with(seed, &|m, r| VirtualMaterial::calibrated(m, r).expect("the paper's materials"))
 }
 
 /// [`generate_in_memory`] with the virtual materials given by `materials` (for the calibration).
 pub fn generate_in_memory_with(
     seed: u64,
-    materials: &dyn Fn(Material, Region) -> VirtualMaterial,
+    materials: &dyn Fn(&Material, Region) -> VirtualMaterial,
 ) -> Vec<(ManifestEntry, InstronCurve)> {
     let machine = Machine::default();
-    planned_recordings(seed)
+    planned_recordings(seed, &[Material::soft(), Material::control()], N_REPETITIONS)
+        .into_iter()
         .map(|mut planned| {
             let entry = planned.entry();
             let rec = synthesize_with(
-                &materials(planned.material, planned.region),
+                &materials(&planned.material, planned.region),
                 &planned.setup,
                 planned.repetition,
                 &machine,
@@ -627,9 +735,10 @@ fn readme(seed: u64, s: &Summary) -> String {
         s.n_files, s.n_bluehill, s.n_wavematrix, s.n_samples
     ));
     t.push_str("How they were made (details and calibration in `src/contact/generator.rs`): the P Tab. 1 haversine\nload (MODEL.md 12.3) drives, through a 150 Hz force servo, a virtual midsole richer than P Eq. 1\n(nonlinear elasticity with densification, rate-independent hysteresis that is larger at small\ndeformation, Kelvin–Voigt damping and a relaxing Prony branch), integrated by implicit Euler;\nrecorded with frame compliance, drift, noise, 50 Hz hum, trigger jitter, repetition scatter and\namplitude-dependent settling. Calibrated so that the Eq. 1 fit gives P Tab. 2 within 4.5 %\n(R² 0.994–0.998) and the loop energy loss per step is 6.10 J SOFT vs 7.38 J CONTROL\n(−14.5 ± 8.2 % paired; P: 6.2 vs 7.5 J, −14.9 ± 8.1 %).\n\nVirtual-material parameters [k1 N/mm, k2 N/mm², k3 N/mm³, k5 N/mm⁵, μ, c N·s/mm², k_m N/mm², μ_low, x_low mm]\n(v_h = 5 mm/s, τ = 15 ms):\n\n");
-    for m in Material::ALL {
+    for sp in VirtualSpecimen::paper() {
+        let m = &sp.material;
         for r in Region::ALL {
-            let v = VirtualMaterial::calibrated(m, r);
+            let v = sp.region(r);
             t.push_str(&format!(
                 "- {}-{}: [{}, {}, {}, {:e}, {}, {}, {}, {}, {}]\n",
                 m.label(),

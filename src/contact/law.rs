@@ -2,12 +2,12 @@
 //! measurement generator and the musculoskeletal model (Dorschky et al. 2019,
 //! Eqs. 1, 4 and 5; MODEL.md 6.3-6.5).
 
-use crate::ingest::recording::Material;
 use serde::{Deserialize, Serialize};
 
 /// Parameters of P Eq. 1 for one material and region, in the paper's units:
 /// `alpha1` N/mm, `alpha2` N/mm², `alpha3` N/mm³, `beta` N·s/mm².
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Eq1Params {
     pub alpha1: f64,
     pub alpha2: f64,
@@ -24,14 +24,6 @@ impl Eq1Params {
     pub const PAPER_CONTROL_RF: Eq1Params = Eq1Params { alpha1: 42.28, alpha2: 4.01, alpha3: 0.24, beta: 0.07 };
     /// P Tab. 2, CONTROL (EVA) forefoot.
     pub const PAPER_CONTROL_FF: Eq1Params = Eq1Params { alpha1: 111.30, alpha2: -3.24, alpha3: 2.02, beta: 0.29 };
-
-    /// P Tab. 2 parameters of a material: (rearfoot, forefoot).
-    pub fn paper(material: Material) -> (Eq1Params, Eq1Params) {
-        match material {
-            Material::Soft => (Eq1Params::PAPER_SOFT_RF, Eq1Params::PAPER_SOFT_FF),
-            Material::Control => (Eq1Params::PAPER_CONTROL_RF, Eq1Params::PAPER_CONTROL_FF),
-        }
-    }
 
     /// Vertical force of P Eq. 1 [N] at deformation `delta` [mm] and rate `delta_dot` [mm/s].
     #[inline]
@@ -61,6 +53,58 @@ impl Eq1Params {
 
     pub fn from_array(a: [f64; 4]) -> Self {
         Eq1Params { alpha1: a[0], alpha2: a[1], alpha3: a[2], beta: a[3] }
+    }
+
+    /// Stiffness of the elastic part, dF/dδ = α1 + 2α2 δ + 3α3 δ² [N/mm], at its
+    /// smallest over 0 ≤ δ ≤ `range_mm`: (stiffness, δ where it is smallest).
+    pub fn min_stiffness(&self, range_mm: f64) -> (f64, f64) {
+        let k = |d: f64| self.alpha1 + d * (2.0 * self.alpha2 + 3.0 * self.alpha3 * d);
+        // A parabola in δ: its minimum over the interval is at an end, or at the
+        // vertex δ* = −α2 / (3α3) when that lies inside and α3 > 0.
+        let mut best = (k(0.0), 0.0);
+        if k(range_mm) < best.0 {
+            best = (k(range_mm), range_mm);
+        }
+        if self.alpha3 > 0.0 {
+            let v = -self.alpha2 / (3.0 * self.alpha3);
+            if v > 0.0 && v < range_mm && k(v) < best.0 {
+                best = (k(v), v);
+            }
+        }
+        best
+    }
+
+    /// Why the law is not physical over 0 ≤ δ ≤ `range_mm`, if it is not
+    /// (MODEL.md 6.4: a midsole pushes back harder the more it is compressed,
+    /// and its damping dissipates energy, β ≥ 0).
+    pub fn check_physical(&self, range_mm: f64) -> Result<(), String> {
+        let values = self.as_array();
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(format!("parameters are not finite: {values:?}"));
+        }
+        if self.beta < 0.0 {
+            return Err(format!("β = {} N·s/mm² < 0 (the damping would add energy)", self.beta));
+        }
+        let (k, at) = self.min_stiffness(range_mm);
+        if k <= 0.0 {
+            return Err(format!(
+                "dF/dδ = {k:.4} N/mm ≤ 0 at δ = {at:.3} mm (checked range 0–{range_mm} mm): the force would not \
+                 increase with deformation"
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// P Tab. 2 as published: (RF, FF) of the paper's SOFT and CONTROL, by name.
+/// Studies take their parameters from the material catalogue (whose `soft` and
+/// `control` entries carry these values, checked by a test); this is for tests
+/// and benchmarks that need the paper's materials without a catalogue.
+pub fn paper_tab2(name: &str) -> Option<(Eq1Params, Eq1Params)> {
+    match name {
+        "soft" => Some((Eq1Params::PAPER_SOFT_RF, Eq1Params::PAPER_SOFT_FF)),
+        "control" => Some((Eq1Params::PAPER_CONTROL_RF, Eq1Params::PAPER_CONTROL_FF)),
+        _ => None,
     }
 }
 
@@ -108,6 +152,19 @@ mod tests {
         assert!((fx + 356.564).abs() < 1e-3, "{fx}");
         let (d0, _, _) = deformation(0.0, y0);
         assert!((p.force(1000.0 * d0, 0.0) - 30.420).abs() < 1e-3);
+    }
+
+    #[test]
+    fn min_stiffness_finds_the_vertex() {
+        let p = Eq1Params { alpha1: 10.0, alpha2: -3.0, alpha3: 0.5, beta: 0.0 };
+        let (k, at) = p.min_stiffness(20.0);
+        assert!((at - 2.0).abs() < 1e-12 && (k - 4.0).abs() < 1e-12, "{k} at {at}");
+        let brute = (0..=20000).map(|i| i as f64 * 1e-3).map(|d| 10.0 - 6.0 * d + 1.5 * d * d).fold(f64::MAX, f64::min);
+        assert!((brute - k).abs() < 1e-9);
+        for (rf, ff) in [paper_tab2("soft").unwrap(), paper_tab2("control").unwrap()] {
+            assert!(rf.check_physical(25.0).is_ok() && ff.check_physical(25.0).is_ok());
+        }
+        assert!(Eq1Params { alpha1: -1.0, ..p }.check_physical(25.0).unwrap_err().contains("dF/dδ"));
     }
 
     #[test]

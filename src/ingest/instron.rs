@@ -448,7 +448,7 @@ impl Recording {
     /// A borrowed view for the contact fit.
     pub fn repetition(&self) -> Repetition<'_> {
         Repetition {
-            material: self.entry.material,
+            material: &self.entry.material,
             region: self.entry.region,
             setup: self.entry.setup,
             repetition: self.entry.repetition,
@@ -486,7 +486,7 @@ pub fn parse_manifest(text: &str, path: &Path) -> Result<Manifest, InstronError>
         if !files.insert(e.file.clone()) {
             return Err(err(format!("file '{}' listed twice", e.file)));
         }
-        if !keys.insert((e.material, e.region, e.setup, e.repetition)) {
+        if !keys.insert((e.material.clone(), e.region, e.setup, e.repetition)) {
             return Err(err(format!(
                 "recording '{}': {}-{}-{} repetition {} listed twice",
                 e.file, e.material, e.region, e.setup, e.repetition
@@ -500,13 +500,57 @@ pub fn parse_manifest(text: &str, path: &Path) -> Result<Manifest, InstronError>
 pub fn read_dataset(dir: &Path) -> Result<Vec<Recording>, InstronError> {
     let mpath = dir.join("manifest.toml");
     let text = std::fs::read_to_string(&mpath).map_err(|err| InstronError::Io { path: mpath.clone(), err })?;
-    let manifest = parse_manifest(&text, &mpath)?;
-    manifest
-        .recordings
+    read_entries(dir, parse_manifest(&text, &mpath)?.recordings)
+}
+
+/// Reads the files of `entries` (paths relative to `dir`), in order.
+pub fn read_entries(dir: &Path, entries: Vec<ManifestEntry>) -> Result<Vec<Recording>, InstronError> {
+    entries
         .into_iter()
         .map(|entry| {
             let (curve, format) = read_instron_csv(&dir.join(&entry.file))?;
             Ok(Recording { entry, format, curve })
         })
         .collect()
+}
+
+/// The line of the `k`-th `[[recording]]` of a manifest's text (1-based).
+pub fn recording_line(text: &str, k: usize) -> usize {
+    let line_of = |offset: usize| text[..offset.min(text.len())].matches('\n').count() + 1;
+    text.match_indices("[[recording]]").nth(k).map(|(i, _)| line_of(i)).unwrap_or(1)
+}
+
+/// Check that a manifest covers the whole protocol for `material`: both regions,
+/// every setup of P Tab. 1 with at least one repetition. The error names the
+/// manifest, the material and what is missing.
+pub fn check_coverage(manifest: &Manifest, path: &Path, material: &Material) -> Result<(), InstronError> {
+    let mut missing = Vec::new();
+    for region in Region::ALL {
+        let have: BTreeSet<u32> = manifest
+            .recordings
+            .iter()
+            .filter(|e| &e.material == material && e.region == region)
+            .map(|e| e.setup)
+            .collect();
+        if have.is_empty() {
+            missing.push(format!("region {} (no recordings)", region.as_str()));
+            continue;
+        }
+        let lacking: Vec<String> = (1..=N_SETUPS).filter(|s| !have.contains(s)).map(|s| s.to_string()).collect();
+        if !lacking.is_empty() {
+            missing.push(format!("region {} setups {}", region.as_str(), lacking.join(", ")));
+        }
+    }
+    if missing.is_empty() {
+        return Ok(());
+    }
+    Err(InstronError::Manifest {
+        path: path.to_path_buf(),
+        line: 1,
+        msg: format!(
+            "material `{}`: the protocol (P Tab. 1: regions rf and ff, setups 1-{N_SETUPS}) is incomplete: missing {}",
+            material.as_str(),
+            missing.join("; ")
+        ),
+    })
 }

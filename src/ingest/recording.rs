@@ -7,13 +7,16 @@
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
-/// Midsole material (MODEL.md 12.1): SOFT = BOOST, CONTROL = EVA.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Material {
-    Soft,
-    Control,
-}
+/// A midsole material: the name of an entry of the material catalogue
+/// ([`crate::materials`]), e.g. `soft` (BOOST) and `control` (EVA) of the paper
+/// (MODEL.md 12.1). Names are lower-case ASCII letters, digits, `-` and `_`,
+/// starting with a letter, so that they can be file names, item ids and table
+/// values as they are; they are serialized as the bare string. Deserializing
+/// does not check the name: every name a user writes (study file, manifest) is
+/// looked up in the catalogue, whose names are checked when it is read.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Material(String);
 
 /// Loaded region of the shoe: rearfoot (heel contact points) or forefoot (ball points).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -24,31 +27,41 @@ pub enum Region {
 }
 
 impl Material {
-    pub const ALL: [Material; 2] = [Material::Soft, Material::Control];
-    /// Lower-case name as used in file names and the manifest.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Material::Soft => "soft",
-            Material::Control => "control",
+    /// A material name, checked as described at [`Material`].
+    pub fn new(name: &str) -> Result<Self, String> {
+        let ok = name.len() <= 64
+            && name.starts_with(|c: char| c.is_ascii_lowercase())
+            && name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_');
+        if ok {
+            Ok(Material(name.to_string()))
+        } else {
+            Err(format!(
+                "`{name}` is not a material name (lower-case letters, digits, `-`, `_`, starting with a letter)"
+            ))
         }
     }
-    /// Upper-case label used in the paper's tables.
-    pub fn label(self) -> &'static str {
-        match self {
-            Material::Soft => "SOFT",
-            Material::Control => "CONTROL",
-        }
+    /// SOFT (BOOST) of the paper.
+    pub fn soft() -> Self {
+        Material("soft".into())
+    }
+    /// CONTROL (EVA) of the paper.
+    pub fn control() -> Self {
+        Material("control".into())
+    }
+    /// The name, as used in file names, item ids, tables and the manifest.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+    /// Upper-case label used in tables and figures (the paper's SOFT, CONTROL).
+    pub fn label(&self) -> String {
+        self.0.to_uppercase()
     }
 }
 
 impl std::str::FromStr for Material {
     type Err = String;
-    /// The lower-case name ([`Material::as_str`]).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Material::ALL
-            .into_iter()
-            .find(|m| m.as_str() == s)
-            .ok_or_else(|| format!("unknown material `{s}` (expected soft or control)"))
+        Material::new(s)
     }
 }
 
@@ -70,7 +83,7 @@ impl Region {
 
 impl fmt::Display for Material {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.label())
+        f.write_str(&self.label())
     }
 }
 
@@ -88,7 +101,7 @@ pub const N_REPETITIONS: u32 = 20;
 /// One recorded repetition, borrowed from wherever it was read.
 #[derive(Debug, Clone, Copy)]
 pub struct Repetition<'a> {
-    pub material: Material,
+    pub material: &'a Material,
     pub region: Region,
     pub setup: u32,
     pub repetition: u32,

@@ -83,7 +83,7 @@ mod tests {
     fn curves_round_trip() {
         crate::pipeline::table::assert_round_trip(&[CurveRow {
             runner: "r".into(),
-            material: Material::Soft,
+            material: Material::soft(),
             w: 100.0,
             variable: "grf_y".into(),
             sample: 3,

@@ -3,7 +3,6 @@
 //! per-material instantiation.
 
 use crate::contact::Eq1Params;
-use crate::ingest::recording::Material;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -390,10 +389,9 @@ impl ModelDefaults {
         }
     }
 
-    /// Default muscles, paper Tab. 2 parameters for `material`.
-    pub fn default_model(&self, h: f64, m: f64, material: Material) -> ModelParams {
-        let (rf, ff) = Eq1Params::paper(material);
-        self.instantiate(h, m, self.muscles(), rf, ff)
+    /// Default muscles and the (RF, FF) contact parameters `contact`.
+    pub fn default_model(&self, h: f64, m: f64, contact: (Eq1Params, Eq1Params)) -> ModelParams {
+        self.instantiate(h, m, self.muscles(), contact.0, contact.1)
     }
 }
 

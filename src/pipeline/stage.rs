@@ -38,9 +38,21 @@ pub trait Stage<C>: Send + Sync {
     fn location_keys(&self) -> &'static [&'static str] {
         &[]
     }
+    /// What of the study's data outside the stage's section (e.g. catalogue
+    /// values) changes the stage's output; it enters the key as `config.catalogue`.
+    /// `Null` (the default) adds nothing.
+    fn key_extra(&self, _config: &C) -> Result<serde_json::Value> {
+        Ok(serde_json::Value::Null)
+    }
     /// Raw files read by the stage, hashed by content. Errors name the study key.
     fn raw_inputs(&self, _study: &Study, _config: &C) -> Result<Vec<RawInput>> {
         Ok(vec![])
+    }
+    /// Checks that need more than the config and the raw files' presence, run
+    /// for every stage that is about to be built, before any stage is built, so
+    /// that a study refused for its inputs writes nothing.
+    fn preflight(&self, _study: &Study, _config: &C) -> Result<()> {
+        Ok(())
     }
     /// Build the artifact.
     fn run(&self, ctx: &mut RunCtx<'_>, config: &C) -> Result<()>;
@@ -247,7 +259,11 @@ impl<C> Registry<C> {
         let mut keys: BTreeMap<&'static str, String> = BTreeMap::new();
         let mut out = Vec::new();
         for s in &self.stages {
-            let section = strip_keys(study.section(s.name()), s.location_keys());
+            let mut section = strip_keys(study.section(s.name()), s.location_keys());
+            let extra = s.key_extra(config)?;
+            if !extra.is_null() {
+                section = serde_json::json!({ "section": section, "catalogue": extra });
+            }
             let mut raw_files = Vec::new();
             let mut raw_paths = Vec::new();
             for r in s.raw_inputs(study, config)? {
@@ -290,6 +306,12 @@ impl<C> Registry<C> {
         let store = Store::open(&study.store_dir)?;
         let mut built: BTreeMap<&'static str, Artifact> = BTreeMap::new();
         let mut summary = RunSummary::default();
+        for p in plan.iter().filter(|p| needed.contains(&p.stage)) {
+            let forced = force && target.is_none_or(|t| t == p.stage);
+            if forced || store.lookup(p.stage, false, &p.key)?.is_none() {
+                self.get(p.stage)?.preflight(study, config).with_context(|| format!("stage `{}`", p.stage))?;
+            }
+        }
         for p in plan.iter().filter(|p| needed.contains(&p.stage)) {
             let stage = self.get(p.stage)?;
             let forced = force && target.is_none_or(|t| t == p.stage);

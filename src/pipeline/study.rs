@@ -24,6 +24,26 @@ pub struct Study {
     pub sections: serde_json::Value,
 }
 
+/// The 1-based line where `key` is set in `[section]` of a TOML text (the
+/// section's own `key = ...` line), if it is set there.
+pub fn key_line(text: &str, section: &str, key: &str) -> Option<usize> {
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if let Some(h) = t.strip_prefix('[').and_then(|h| h.split(']').next()) {
+            current = h.trim().to_string();
+            continue;
+        }
+        if current == section
+            && let Some((k, _)) = t.split_once('=')
+            && k.trim().trim_matches('"') == key
+        {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
 /// Error for a study file that does not parse or validate; the message names the
 /// file and, where the parser knows it, the line and column.
 #[derive(Debug, thiserror::Error)]
@@ -65,6 +85,16 @@ impl Study {
     pub fn resolve(&self, p: &str) -> PathBuf {
         let path = Path::new(p);
         if path.is_absolute() { path.to_path_buf() } else { self.root.join(path) }
+    }
+
+    /// Error naming this study file, the line of `[section] key` in `text` (when
+    /// the file has it) and the key.
+    pub fn key_error_at(&self, text: &str, section: &str, key: &str, message: impl std::fmt::Display) -> anyhow::Error {
+        let at = key_line(text, section, key).map(|l| format!("line {l}: ")).unwrap_or_default();
+        anyhow::Error::new(StudyError {
+            file: self.file.display().to_string(),
+            message: format!("{at}key `{section}.{key}`: {message}"),
+        })
     }
 
     /// Error naming this study file and a key.

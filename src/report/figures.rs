@@ -22,6 +22,15 @@ pub const SOFT: RGBColor = RGBColor(0, 114, 178);
 pub const CONTROL: RGBColor = RGBColor(213, 94, 0);
 pub const DATA: RGBColor = RGBColor(120, 120, 120);
 
+/// Colour of the study's `i`-th material (the order of `[solve] materials`): the
+/// paper's pair keeps SOFT's and CONTROL's colours, further materials take the
+/// rest of a colour-blind-safe palette (Okabe and Ito), then repeat.
+pub fn material_color(i: usize) -> RGBColor {
+    const PALETTE: [RGBColor; 6] =
+        [SOFT, CONTROL, RGBColor(0, 158, 115), RGBColor(204, 121, 167), RGBColor(230, 159, 0), RGBColor(86, 180, 233)];
+    PALETTE[i % PALETTE.len()]
+}
+
 fn bounds(series: &[BandSeries]) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for s in series {

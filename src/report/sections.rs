@@ -4,7 +4,7 @@
 //! writes the files. Every section ends with the artifact its numbers come from.
 
 use super::doc::{Block, Document};
-use super::figures::{BandSeries, CONTROL, DATA, Panel, SOFT, box_plot_svg, panel_grid_svg};
+use super::figures::{BandSeries, DATA, Panel, box_plot_svg, material_color, panel_grid_svg};
 use crate::contact::Eq1Params;
 use crate::ingest::recording::{Material, Region};
 use crate::metabolics::curves::{CurveRow, curve_labels};
@@ -60,12 +60,14 @@ pub fn headline(tests: &[TestRow]) -> Vec<String> {
         .filter(|t| t.measure == Measure::EMet)
         .map(|t| {
             format!(
-                "W = {}: ΔE_met = {} ± {} % (SOFT vs CONTROL), one-tailed paired p = {}, {} of {} runners benefit{}",
+                "W = {}: ΔE_met = {} ± {} % ({} vs {}), one-tailed paired p = {}, {} of {} runners benefit{}",
                 t.w,
                 f(t.mean_delta_pct, 2),
                 f(t.sd_delta_pct, 2),
-                p_fmt(t.p_soft_lower),
-                t.n_soft_lower,
+                t.material.label(),
+                t.reference.label(),
+                p_fmt(t.p_lower),
+                t.n_lower,
                 t.n_pairs,
                 if t.n_excluded > 0 {
                     format!(" ({} pairs excluded: failed solves)", t.n_excluded)
@@ -91,42 +93,200 @@ pub fn headline_section(tests: &[TestRow], statistics: &Artifact) -> Section {
 /// Relative changes and tests per W (P Eqs. 7–9, MODEL.md 10.4–10.5).
 pub fn comparisons_section(tests: &[TestRow], statistics: &Artifact) -> Section {
     let mut d = Document::default();
-    d.h(2, "SOFT vs CONTROL per effort weight W");
+    d.h(2, "Each material vs the reference per effort weight W");
     let rows = tests
         .iter()
         .map(|t| {
             vec![
+                format!("{} vs {}", t.material.label(), t.reference.label()),
                 format!("{}", t.w),
                 t.measure.to_string(),
                 t.n_pairs.to_string(),
                 t.n_excluded.to_string(),
                 format!("{} ± {}", f(t.mean_delta_pct, 2), f(t.sd_delta_pct, 2)),
                 f(t.t, 3),
-                p_fmt(t.p_soft_lower),
-                t.n_soft_lower.to_string(),
-                f(t.mean_soft, 4),
-                f(t.mean_control, 4),
+                p_fmt(t.p_lower),
+                t.n_lower.to_string(),
+                f(t.mean_material, 4),
+                f(t.mean_reference, 4),
             ]
         })
         .collect();
     d.table(
         header([
+            "comparison",
             "W",
             "measure",
             "pairs",
             "excluded",
             "Δ [%] mean ± SD",
             "t",
-            "p (SOFT < CONTROL)",
-            "SOFT lower",
-            "SOFT mean",
-            "CONTROL mean",
+            "p (material < reference)",
+            "material lower",
+            "material mean",
+            "reference mean",
         ]),
         rows,
     );
-    d.p("Δ = (SOFT/CONTROL − 1)·100 % per runner; one-tailed paired t-test on SOFT − CONTROL (MODEL.md 10.4–10.5). E_met in J/(kg m) including the basal 1 W/kg; E_mech in W; energy loss in J (right foot, dissipation form, MODEL.md 6.8). Paper (W = 100, 280 runners): ΔE_mus −1.7 ± 1.8 %, ΔE_mech −0.6 ± 1.9 %, ΔE_met −0.7 ± 1.5 %, 218 of 280 benefit.");
+    d.p("Δ = (material/reference − 1)·100 % per runner (the paper: SOFT/CONTROL); one-tailed paired t-test on material − reference (MODEL.md 10.4–10.5). E_met in J/(kg m) including the basal 1 W/kg; E_mech in W; energy loss in J (right foot, dissipation form, MODEL.md 6.8). Paper (W = 100, 280 runners): ΔE_mus −1.7 ± 1.8 %, ΔE_mech −0.6 ± 1.9 %, ΔE_met −0.7 ± 1.5 %, 218 of 280 benefit.");
     d.p(&source(statistics, "tests.parquet"));
     Section::new(d)
+}
+
+/// One material of the study as the materials section shows it.
+pub struct MaterialLaw {
+    pub material: Material,
+    pub description: String,
+    /// Where its Eq. 1 parameters came from.
+    pub source: String,
+    pub rf: Eq1Params,
+    pub ff: Eq1Params,
+}
+
+/// What the materials section shows.
+pub struct MaterialsInputs<'a> {
+    /// The study's materials in `[solve] materials` order.
+    pub laws: &'a [MaterialLaw],
+    pub reference: &'a Material,
+    pub tests: &'a [TestRow],
+    pub solves: &'a [SolveSummary<'a>],
+    /// Deformation range of the force–deformation figure [mm].
+    pub range_mm: f64,
+    pub statistics: &'a Artifact,
+    pub solve: &'a Artifact,
+}
+
+/// The materials compared: their laws in one force–deformation figure, the
+/// comparison of each with the reference per W (ΔE_met, p, responders, ΔE_mech,
+/// ΔE_mus, simulated energy loss) and every failed solve per material.
+pub fn materials_section(inp: &MaterialsInputs<'_>) -> Result<Section> {
+    let mut d = Document::default();
+    let rl = inp.reference.label();
+    d.h(2, &format!("Materials compared (reference {rl})"));
+    let eq = |p: &Eq1Params| format!("{} / {} / {} / {}", f(p.alpha1, 2), f(p.alpha2, 3), f(p.alpha3, 4), f(p.beta, 4));
+    let rows: Vec<Vec<String>> = inp
+        .laws
+        .iter()
+        .map(|l| {
+            let mine: Vec<&SolveSummary<'_>> = inp.solves.iter().filter(|s| s.material == l.material).collect();
+            vec![
+                l.material.label(),
+                l.description.clone(),
+                l.source.clone(),
+                eq(&l.rf),
+                eq(&l.ff),
+                format!("{} of {}", mine.iter().filter(|s| s.success).count(), mine.len()),
+            ]
+        })
+        .collect();
+    d.table(
+        header([
+            "material",
+            "description",
+            "contact law from",
+            "RF α1 / α2 / α3 / β",
+            "FF α1 / α2 / α3 / β",
+            "solves passed",
+        ]),
+        rows,
+    );
+    // Comparison table: one row per compared material and W.
+    let get = |t: &TestRow| (t.material.clone(), t.w.to_bits());
+    let mut by: BTreeMap<(Material, u64), BTreeMap<Measure, &TestRow>> = BTreeMap::new();
+    for t in inp.tests {
+        by.entry(get(t)).or_default().insert(t.measure, t);
+    }
+    let order = |m: &Material| inp.laws.iter().position(|l| &l.material == m).unwrap_or(usize::MAX);
+    let mut keys: Vec<&(Material, u64)> = by.keys().collect();
+    keys.sort_by_key(|(m, w)| (order(m), f64::from_bits(*w).to_bits()));
+    let pm = |t: Option<&&TestRow>| {
+        t.map_or("–".into(), |t| format!("{} ± {}", f(t.mean_delta_pct, 2), f(t.sd_delta_pct, 2)))
+    };
+    let rows: Vec<Vec<String>> = keys
+        .iter()
+        .map(|k| {
+            let m = &by[*k];
+            let met = m.get(&Measure::EMet);
+            let loss = m.get(&Measure::EnergyLoss);
+            vec![
+                k.0.label(),
+                format!("{}", f64::from_bits(k.1)),
+                pm(met),
+                met.map_or("–".into(), |t| p_fmt(t.p_lower)),
+                met.map_or("–".into(), |t| format!("{} of {}", t.n_lower, t.n_pairs)),
+                pm(m.get(&Measure::EMech)),
+                pm(m.get(&Measure::EMus)),
+                loss.map_or("–".into(), |t| format!("{} vs {}", f(t.mean_material, 2), f(t.mean_reference, 2))),
+                pm(loss),
+            ]
+        })
+        .collect();
+    d.h(3, &format!("Each material vs {rl}"));
+    if rows.is_empty() {
+        d.p(
+            "No comparison: the study compares no material with the reference, or no pair of solves passed the checks.",
+        );
+    } else {
+        d.table(
+            vec![
+                "material".into(),
+                "W".into(),
+                "ΔE_met [%]".into(),
+                "p (lower)".into(),
+                "responders".into(),
+                "ΔE_mech [%]".into(),
+                "ΔE_mus [%]".into(),
+                format!("energy loss [J] material vs {rl}"),
+                "Δ energy loss [%]".into(),
+            ],
+            rows,
+        );
+    }
+    d.p("Δ = (material/reference − 1)·100 % per runner, mean ± SD over the runners whose two solves passed the checks; p: one-tailed paired t-test for material < reference; responders: runners with a lower value than in the reference. Energy loss: simulated midsole dissipation per right-foot contact (MODEL.md 6.8).");
+    // One figure with every material's law (elastic part, δ̇ = 0).
+    let n = 60;
+    let x: Vec<f64> = (0..=n).map(|i| inp.range_mm * i as f64 / n as f64).collect();
+    let panels: Vec<Panel> = [(Region::Rf, "rearfoot (heel points)"), (Region::Ff, "forefoot (ball points)")]
+        .into_iter()
+        .map(|(region, title)| Panel {
+            title: format!("Eq. 1, {title}, δ̇ = 0"),
+            x_label: "deformation δ [mm]".into(),
+            y_label: "force [N]".into(),
+            series: inp
+                .laws
+                .iter()
+                .enumerate()
+                .map(|(i, l)| {
+                    let p = if region == Region::Rf { l.rf } else { l.ff };
+                    BandSeries {
+                        name: l.material.label(),
+                        x: x.clone(),
+                        y: x.iter().map(|&dd| p.elastic_force(dd)).collect(),
+                        band: None,
+                        color: material_color(i),
+                        dashed: false,
+                    }
+                })
+                .collect(),
+        })
+        .collect();
+    let svg = panel_grid_svg(&panels, 2, (420, 320))?;
+    d.figure("materials_laws.svg", "Force–deformation laws of all materials as simulated (elastic part of Eq. 1)");
+    let failed: Vec<String> = inp
+        .solves
+        .iter()
+        .filter(|s| !s.success)
+        .map(|s| format!("{} {}: {} {}", s.material.label(), s.item, s.status, s.issues))
+        .collect();
+    if failed.is_empty() {
+        d.p("Every solve of every material passed the checks.");
+    } else {
+        d.p(&format!("Failed solves ({}), by material (excluded from the comparisons):", failed.len()));
+        d.code(&failed.join("\n"));
+    }
+    d.p(&source(inp.statistics, "tests.parquet"));
+    d.p(&source(inp.solve, "solves.parquet"));
+    Ok(Section { blocks: d.blocks, files: vec![("materials_laws.svg".into(), svg.into_bytes())] })
 }
 
 /// What the Fig. 8 section shows.
@@ -144,21 +304,37 @@ pub struct Fig8Inputs<'a> {
 pub fn fig8_section(inp: &Fig8Inputs<'_>) -> Result<Section> {
     let (deltas, main_w) = (inp.deltas, inp.main_w);
     let mut files = Vec::new();
+    let mut materials: Vec<&Material> = Vec::new();
+    for r in deltas {
+        if !materials.contains(&&r.material) {
+            materials.push(&r.material);
+        }
+    }
+    let several = materials.len() > 1;
     for q in &Measure::ALL[..3] {
         let k = q.index();
-        let groups: Vec<(String, Vec<f64>)> = inp
-            .ws
-            .iter()
-            .map(|&wv| (format!("W={wv}"), deltas.iter().filter(|r| r.w == wv).map(|r| r.delta_pct[k]).collect()))
-            .collect();
+        let mut groups: Vec<(String, Vec<f64>)> = Vec::new();
+        for m in &materials {
+            for &wv in inp.ws {
+                let label = if several { format!("{} W={wv}", m.label()) } else { format!("W={wv}") };
+                let v = deltas.iter().filter(|r| r.w == wv && &r.material == *m).map(|r| r.delta_pct[k]).collect();
+                groups.push((label, v));
+            }
+        }
         let svg = box_plot_svg(&format!("Δ{q} per W"), "Δ [%]", &groups, (420, 320))?;
         files.push((format!("fig8_{}.svg", q.name().to_lowercase()), svg.into_bytes()));
     }
-    let mut by_s: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
+    let mut by_s: BTreeMap<(usize, i64), Vec<f64>> = BTreeMap::new();
     for r in deltas.iter().filter(|r| r.w == main_w) {
-        by_s.entry(r.subject).or_default().push(r.delta_pct[Measure::EMet.index()]);
+        let mi = materials.iter().position(|m| *m == &r.material).unwrap_or(0);
+        by_s.entry((mi, r.subject)).or_default().push(r.delta_pct[Measure::EMet.index()]);
     }
-    let groups: Vec<(String, Vec<f64>)> = by_s.into_iter().map(|(s, v)| (format!("S{s:03}"), v)).collect();
+    let groups: Vec<(String, Vec<f64>)> = by_s
+        .into_iter()
+        .map(|((mi, s), v)| {
+            (if several { format!("{} S{s:03}", materials[mi].label()) } else { format!("S{s:03}") }, v)
+        })
+        .collect();
     let svg = box_plot_svg(&format!("ΔE_met per tracked subject (W = {main_w})"), "Δ [%]", &groups, (420, 320))?;
     files.push(("fig8_subjects.svg".into(), svg.into_bytes()));
     let mut d = Document::default();
@@ -172,67 +348,78 @@ pub fn fig8_section(inp: &Fig8Inputs<'_>) -> Result<Section> {
         .filter(|g| g.w == main_w)
         .map(|g| {
             vec![
+                g.material.label(),
                 g.group_by.clone(),
                 g.group.clone(),
                 g.n.to_string(),
                 format!("{} ± {}", f(g.mean_delta_e_met_pct, 2), f(g.sd_delta_e_met_pct, 2)),
-                g.n_soft_lower.to_string(),
+                g.n_lower.to_string(),
             ]
         })
         .collect();
     d.h(3, &format!("ΔE_met by tracked subject and foot-strike pattern (W = {main_w})"));
-    d.table(header(["by", "group", "n", "ΔE_met [%]", "SOFT lower"]), rows);
+    d.table(header(["material", "by", "group", "n", "ΔE_met [%] vs reference", "lower than reference"]), rows);
     d.p(&source(inp.statistics, "groups.parquet"));
     Ok(Section { blocks: d.blocks, files })
 }
 
 /// Table 3 (P Tab. 3): per muscle at the main W, mean ± SD per material with a
-/// star where a material is significantly lower. `quantities` are the compared
-/// quantities in column order (the statistics stage's list).
+/// star where a material is significantly lower; one table per compared
+/// material against the reference. `quantities` are the compared quantities in
+/// column order (the statistics stage's list).
 pub fn table3_section(rows: &[MuscleTableRow], quantities: &[&str], main_w: f64, statistics: &Artifact) -> Section {
-    let mut t3: BTreeMap<usize, (String, BTreeMap<String, String>)> = BTreeMap::new();
-    for r in rows.iter().filter(|r| r.w == main_w) {
-        // Activation in percent; E_met with one more decimal.
-        let (dec, scale) = match quantities.iter().position(|q| *q == r.quantity) {
-            Some(0) => (2, 100.0),
-            Some(1) => (2, 1.0),
-            _ => (3, 1.0),
-        };
-        let sig = |p: f64| if p < 0.05 { "*" } else { "" };
-        let cell_s = format!("{} ± {}{}", f(scale * r.soft_mean, dec), f(scale * r.soft_sd, dec), sig(r.p_soft_lower));
-        let cell_c =
-            format!("{} ± {}{}", f(scale * r.control_mean, dec), f(scale * r.control_sd, dec), sig(r.p_control_lower));
-        let order = MUSCLE_NAMES.iter().position(|n| n.trim_end_matches("_r") == r.muscle).unwrap_or(99);
-        let e = t3.entry(order).or_insert_with(|| (r.muscle.clone(), BTreeMap::new()));
-        e.1.insert(format!("{}_soft", r.quantity), cell_s);
-        e.1.insert(format!("{}_control", r.quantity), cell_c);
-    }
-    let body: Vec<Vec<String>> = t3
-        .into_values()
-        .map(|(name, c)| {
-            let mut r = vec![name];
-            for q in quantities {
-                for m in ["soft", "control"] {
-                    r.push(c.get(&format!("{q}_{m}")).cloned().unwrap_or_default());
-                }
-            }
-            r
-        })
-        .collect();
     let mut d = Document::default();
     d.h(2, &format!("Table 3: per muscle (W = {main_w}, mean ± SD over runners, one muscle)"));
-    d.table(
-        header([
-            "muscle",
-            "a [%] SOFT",
-            "a [%] CONTROL",
-            "E_mech [W] SOFT",
-            "E_mech [W] CONTROL",
-            "E_met [J/kg/m] SOFT",
-            "E_met [J/kg/m] CONTROL",
-        ]),
-        body,
-    );
+    let mut comparisons: Vec<(&Material, &Material)> = Vec::new();
+    for r in rows {
+        if !comparisons.contains(&(&r.material, &r.reference)) {
+            comparisons.push((&r.material, &r.reference));
+        }
+    }
+    for (material, reference) in comparisons {
+        let mut t3: BTreeMap<usize, (String, BTreeMap<String, String>)> = BTreeMap::new();
+        for r in rows.iter().filter(|r| r.w == main_w && &r.material == material) {
+            // Activation in percent; E_met with one more decimal.
+            let (dec, scale) = match quantities.iter().position(|q| *q == r.quantity) {
+                Some(0) => (2, 100.0),
+                Some(1) => (2, 1.0),
+                _ => (3, 1.0),
+            };
+            let sig = |p: f64| if p < 0.05 { "*" } else { "" };
+            let cell =
+                |mean: f64, sd: f64, p: f64| format!("{} ± {}{}", f(scale * mean, dec), f(scale * sd, dec), sig(p));
+            let order = MUSCLE_NAMES.iter().position(|n| n.trim_end_matches("_r") == r.muscle).unwrap_or(99);
+            let e = t3.entry(order).or_insert_with(|| (r.muscle.clone(), BTreeMap::new()));
+            e.1.insert(format!("{}_m", r.quantity), cell(r.material_mean, r.material_sd, r.p_material_lower));
+            e.1.insert(format!("{}_r", r.quantity), cell(r.reference_mean, r.reference_sd, r.p_reference_lower));
+        }
+        let body: Vec<Vec<String>> = t3
+            .into_values()
+            .map(|(name, c)| {
+                let mut r = vec![name];
+                for q in quantities {
+                    for m in ["m", "r"] {
+                        r.push(c.get(&format!("{q}_{m}")).cloned().unwrap_or_default());
+                    }
+                }
+                r
+            })
+            .collect();
+        let (ml, rl) = (material.label(), reference.label());
+        d.h(3, &format!("{ml} vs {rl}"));
+        d.table(
+            vec![
+                "muscle".into(),
+                format!("a [%] {ml}"),
+                format!("a [%] {rl}"),
+                format!("E_mech [W] {ml}"),
+                format!("E_mech [W] {rl}"),
+                format!("E_met [J/kg/m] {ml}"),
+                format!("E_met [J/kg/m] {rl}"),
+            ],
+            body,
+        );
+    }
     d.p("* significantly lower than the other material (one-tailed paired t-test, p < 0.05).");
     d.p(&source(statistics, "muscle_table.parquet"));
     Section::new(d)
@@ -295,6 +482,7 @@ impl TrackedBands {
 pub fn fig7_section(
     curves: &[CurveRow],
     tracking: &[TrackedPoint<'_>],
+    materials: &[Material],
     main_w: f64,
     metabolics: &Artifact,
 ) -> Result<Section> {
@@ -318,7 +506,8 @@ pub fn fig7_section(
         if let Some(t) = tracked.curve(var, if group == "angles" { 180.0 / std::f64::consts::PI } else { 1.0 }) {
             series.push(t);
         }
-        for (mat, color) in [("soft", SOFT), ("control", CONTROL)] {
+        for (i, m) in materials.iter().enumerate() {
+            let (mat, color) = (m.as_str(), material_color(i));
             let mut y = Vec::new();
             let mut b = Vec::new();
             let mut k = 0;
@@ -347,7 +536,8 @@ pub fn fig7_section(
     for (group, panels) in &panels_by_group {
         let svg = panel_grid_svg(panels, panels.len().min(4), (360, 260))?;
         let name = format!("fig7_{group}.svg");
-        d.figure(&name, &format!("Fig. 7 ({group}): SOFT vs CONTROL, grey dashed = tracked data (mean ± SD)"));
+        let names: Vec<String> = materials.iter().map(|m| m.label()).collect();
+        d.figure(&name, &format!("Fig. 7 ({group}): {}, grey dashed = tracked data (mean ± SD)", names.join(" vs ")));
         files.push((name, svg.into_bytes()));
     }
     d.p(&source(metabolics, "curves.parquet"));
@@ -371,8 +561,9 @@ pub struct MidsoleInputs<'a> {
     pub fits: &'a [FitSummary],
     /// The fit's `summary.json`.
     pub summary: &'a serde_json::Value,
-    /// Whether the simulations used this fit (else P Tab. 2).
-    pub contact_fitted: bool,
+    /// Where each material's contact parameters came from (the laws section
+    /// lists them); a sentence for this section.
+    pub contact_note: String,
     /// Fig. 5 of the fit, SVG and PNG.
     pub fig5_svg: Vec<u8>,
     pub fig5_png: Vec<u8>,
@@ -402,21 +593,26 @@ pub fn midsole_section(inp: MidsoleInputs<'_>) -> Result<Section> {
     d.h(2, "Midsole characterization (Table 2-like fit of Eq. 1)");
     d.table(header(["set", "R²", "α1 [N/mm]", "α2 [N/mm²]", "α3 [N/mm³]", "β [N s/mm²]", "RMS [N]"]), rows);
     d.p("Paper (P Tab. 2): SOFT-RF 27.48 / 2.80 / 0.14 / 0.03, SOFT-FF 111.50 / −6.63 / 1.67 / 0.15, CONTROL-RF 42.28 / 4.01 / 0.24 / 0.07, CONTROL-FF 111.30 / −3.24 / 2.02 / 0.29. The Instron files shipped in data/instron are synthetic stand-ins (see data/instron/README.md).");
-    d.p(&format!(
-        "Contact parameters used by the simulations: {}.",
-        if inp.contact_fitted { "this fit" } else { "P Tab. 2" }
-    ));
+    d.p(&inp.contact_note);
     d.p(&source(inp.fit, "parameters.parquet"));
-    d.figure("fig5.svg", "Fig. 5: measured vs fitted force–deformation, RF-1, both materials (also fig5.png)");
-    for (k, label) in [("energy_test_measured", "measured"), ("energy_test_fitted", "fitted")] {
-        if let Some(t) = inp.summary.get(k).filter(|v| !v.is_null()) {
-            d.p(&format!(
-                "Instron energy loss per step ({label}), SOFT − CONTROL: mean {} J, t = {}, p = {} (n = {}).",
-                f(t["mean_diff"].as_f64().unwrap_or(f64::NAN), 3),
-                f(t["t"].as_f64().unwrap_or(f64::NAN), 2),
-                p_fmt(t["p_less"].as_f64().unwrap_or(f64::NAN)),
-                t["n"]
-            ));
+    d.figure(
+        "fig5.svg",
+        "Fig. 5: measured vs fitted force–deformation, RF-1, every material with recordings (also fig5.png)",
+    );
+    for c in inp.summary.get("energy_tests").and_then(|v| v.as_array()).into_iter().flatten() {
+        let name = |k: &str| c[k].as_str().unwrap_or("?").to_uppercase();
+        for (k, label) in [("energy_test_measured", "measured"), ("energy_test_fitted", "fitted")] {
+            if let Some(t) = c.get(k).filter(|v| !v.is_null()) {
+                d.p(&format!(
+                    "Instron energy loss per step ({label}), {} − {}: mean {} J, t = {}, p = {} (n = {}).",
+                    name("material"),
+                    name("reference"),
+                    f(t["mean_diff"].as_f64().unwrap_or(f64::NAN), 3),
+                    f(t["t"].as_f64().unwrap_or(f64::NAN), 2),
+                    p_fmt(t["p_less"].as_f64().unwrap_or(f64::NAN)),
+                    t["n"]
+                ));
+            }
         }
     }
     d.p(&source(inp.fit, "summary.json"));
@@ -542,6 +738,8 @@ mod tests {
     #[test]
     fn headline_lists_e_met_per_w() {
         let row = |w: f64, measure: Measure, excluded: i64| TestRow {
+            material: Material::soft(),
+            reference: Material::control(),
             w,
             measure,
             n_pairs: 2,
@@ -550,11 +748,11 @@ mod tests {
             sd_delta_pct: 0.04,
             t: -30.0,
             df: 1.0,
-            p_soft_lower: 0.013,
-            p_soft_higher: 0.987,
-            n_soft_lower: 2,
-            mean_soft: 3.5,
-            mean_control: 3.6,
+            p_lower: 0.013,
+            p_higher: 0.987,
+            n_lower: 2,
+            mean_material: 3.5,
+            mean_reference: 3.6,
             significant: true,
         };
         let h = headline(&[row(1.0, Measure::EMus, 0), row(1.0, Measure::EMet, 0), row(100.0, Measure::EMet, 1)]);

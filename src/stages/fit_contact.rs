@@ -2,28 +2,43 @@
 //! (P Tab. 2-like), per-setup quality, hysteresis energy and Fig. 5 (P Sec. 2.1,
 //! MODEL.md 12.4–12.5).
 
-use super::ingest_instron::read_curves;
+use super::ingest_instron::{read_curves, sources};
 use crate::contact::Eq1Params;
 use crate::contact::fit::{
     AveragedSetup, ContactFitReport, FitOptions, RegionFit, SetupResult, StepEnergy, fit_contact, step_pairs,
 };
+use crate::ingest::instron::read_entries;
 use crate::ingest::recording::{Material, Region, Repetition};
-use crate::pipeline::{Artifact, RunCtx, Stage, Table};
+use crate::pipeline::{Artifact, RunCtx, Stage, Study, Table};
 use crate::report::fit_plot::{FitCurve, plot_fit_svg, render_fit_png};
 use crate::stats::paired_t_test;
 use anyhow::{Context, Result, anyhow};
 use serde::{Deserialize, Serialize};
 
-/// `[fit_contact]` (MODEL.md 12.4). An absent key keeps the contact module's
-/// documented choice ([`FitOptions::default`], the one set of defaults); the
-/// absent keys are part of the stage key as they are.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// `[fit_contact]` (MODEL.md 12.4). An absent fit option keeps the contact
+/// module's documented choice ([`FitOptions::default`], the one set of
+/// defaults); the absent keys are part of the stage key as they are.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FitContactSection {
     /// Load onset = first crossing of this fraction of the setup's F_max.
     pub onset_fraction: Option<f64>,
     /// Half window of the Savitzky–Golay differentiator for δ̇ [s].
     pub sg_half_window_s: Option<f64>,
+    /// Smallest accepted R² (squared Pearson correlation, MODEL.md 12.4) of a
+    /// material × region fit; the synthetic stand-ins give 0.994–0.998.
+    pub min_r2: f64,
+    /// Deformation range over which every contact law used must stiffen
+    /// (dF/dδ > 0) [mm]: twice the 8–10 mm that the P Tab. 1 protocol and the
+    /// running solves reach, so a law that turns over just beyond the tested
+    /// range is caught too.
+    pub law_range_mm: f64,
+}
+
+impl Default for FitContactSection {
+    fn default() -> Self {
+        FitContactSection { onset_fraction: None, sg_half_window_s: None, min_r2: 0.95, law_range_mm: 20.0 }
+    }
 }
 
 impl FitContactSection {
@@ -69,7 +84,7 @@ impl ParameterRow {
     fn new(x: &RegionFit) -> Self {
         let (f, w) = (&x.fit, &x.fit_setup_weighted);
         ParameterRow {
-            material: x.material,
+            material: x.material.clone(),
             region: x.region,
             n_setups: x.n_setups as i64,
             n_samples: f.n_samples as i64,
@@ -116,7 +131,7 @@ pub struct SetupRow {
 impl SetupRow {
     fn new(x: &SetupResult) -> Self {
         SetupRow {
-            material: x.material,
+            material: x.material.clone(),
             region: x.region,
             setup: x.setup as i64,
             n_repetitions: x.n_repetitions as i64,
@@ -142,7 +157,12 @@ pub struct EnergyRow {
 
 impl EnergyRow {
     fn new(x: &StepEnergy) -> Self {
-        EnergyRow { material: x.material, setup: x.setup as i64, measured_j: x.measured_j, fitted_j: x.fitted_j }
+        EnergyRow {
+            material: x.material.clone(),
+            setup: x.setup as i64,
+            measured_j: x.measured_j,
+            fitted_j: x.fitted_j,
+        }
     }
 }
 
@@ -154,16 +174,25 @@ impl Stage<super::StudyConfig> for FitContact {
         "fit_contact"
     }
     fn version(&self) -> &'static str {
-        "2"
+        "3"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["ingest_instron"]
     }
+    fn preflight(&self, _study: &Study, config: &super::StudyConfig) -> Result<()> {
+        // Fit in memory before anything is written, so that a non-physical law
+        // stops the study with nothing stored (the fit takes well under a second).
+        let mut recs = Vec::new();
+        for src in sources(config)? {
+            recs.extend(read_entries(&src.dir, src.entries)?);
+        }
+        let reps: Vec<Repetition<'_>> = recs.iter().map(|r| r.repetition()).collect();
+        fit_checked(&reps, config).map(|_| ())
+    }
     fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
-        let opts = config.fit_contact.options();
         let curves = read_curves(ctx.input("ingest_instron")?)?;
         let reps: Vec<Repetition<'_>> = curves.iter().map(|c| c.repetition()).collect();
-        let (report, averaged) = fit_contact(&reps, &opts)?;
+        let (report, averaged) = fit_checked(&reps, config)?;
         let params = Table::from_rows(&report.fits.iter().map(ParameterRow::new).collect::<Vec<_>>())?
             .with_meta("units", "alpha1 N/mm, alpha2 N/mm^2, alpha3 N/mm^3, beta N s/mm^2, rms N")
             .with_meta(
@@ -175,31 +204,73 @@ impl Stage<super::StudyConfig> for FitContact {
         ctx.out.write_table("setups", &Table::from_rows(&setups)?)?;
         let energy: Vec<EnergyRow> = report.steps.iter().map(EnergyRow::new).collect();
         ctx.out.write_table("energy", &Table::from_rows(&energy)?)?;
-        // The paired test SOFT < CONTROL of the energy loss per step (MODEL.md 12.5).
-        let pairs = step_pairs(&report.steps);
-        let test = |j: fn(&StepEnergy) -> f64| {
-            let (soft, control): (Vec<f64>, Vec<f64>) = pairs.iter().map(|&(s, c)| (j(s), j(c))).unzip();
-            paired_t_test(&soft, &control)
-        };
-        let (test_measured, test_fitted) = (test(|x| x.measured_j), test(|x| x.fitted_j));
-        ctx.out.write_json(
-            "summary",
-            &serde_json::json!({
-                "report": report, "energy_test_measured": test_measured, "energy_test_fitted": test_fitted,
-            }),
-        )?;
+        // The paired test material < reference of the energy loss per step (MODEL.md 12.5).
+        let reference = &config.solve.reference;
+        let tests: Vec<serde_json::Value> = report
+            .versus_reference
+            .iter()
+            .map(|c| {
+                let pairs = step_pairs(&report.steps, &c.material, reference);
+                let test = |j: fn(&StepEnergy) -> f64| {
+                    let (m, r): (Vec<f64>, Vec<f64>) = pairs.iter().map(|&(s, c)| (j(s), j(c))).unzip();
+                    paired_t_test(&m, &r)
+                };
+                serde_json::json!({
+                    "material": c.material, "reference": reference,
+                    "energy_test_measured": test(|x| x.measured_j), "energy_test_fitted": test(|x| x.fitted_j),
+                })
+            })
+            .collect();
+        ctx.out.write_json("summary", &serde_json::json!({ "report": report, "energy_tests": tests }))?;
         write_fig5(ctx, &report, &averaged)?;
         ctx.note("table2", report.table2_markdown());
         Ok(())
     }
 }
 
-/// Fig. 5: measured vs fitted force–deformation, RF-1, both materials.
+/// The fit of the study's materials, refused when a law is not physical or fits
+/// badly (errors name the material, the region and the recordings' manifest).
+fn fit_checked<'a>(
+    reps: &[Repetition<'a>],
+    config: &super::StudyConfig,
+) -> Result<(ContactFitReport, Vec<AveragedSetup>)> {
+    let cfg = &config.fit_contact;
+    let order = config.used_materials();
+    let (report, averaged) = fit_contact(reps, &cfg.options(), &order, Some(&config.solve.reference))?;
+    for f in &report.fits {
+        let problem = if f.fit.r2_pearson < cfg.min_r2 || f.fit.r2_pearson.is_nan() {
+            Some(format!("R² = {:.4} is below `fit_contact.min_r2` = {}", f.fit.r2_pearson, cfg.min_r2))
+        } else {
+            f.fit.params.check_physical(cfg.law_range_mm).err()
+        };
+        if let Some(p) = problem {
+            let manifest = config
+                .material(&f.material)?
+                .instron_dir
+                .as_ref()
+                .map(|d| d.join("manifest.toml").display().to_string())
+                .unwrap_or_default();
+            anyhow::bail!(
+                "material `{}`, region {}: the Eq. 1 fit of the recordings listed in {manifest} is not usable: {p} \
+                 (fitted α1 = {:.4}, α2 = {:.4}, α3 = {:.4}, β = {:.4})",
+                f.material.as_str(),
+                f.region.as_str(),
+                f.fit.params.alpha1,
+                f.fit.params.alpha2,
+                f.fit.params.alpha3,
+                f.fit.params.beta
+            );
+        }
+    }
+    Ok((report, averaged))
+}
+
+/// Fig. 5: measured vs fitted force–deformation, RF-1, every fitted material.
 fn write_fig5(ctx: &mut RunCtx<'_>, report: &ContactFitReport, averaged: &[AveragedSetup]) -> Result<()> {
     let curves: Vec<FitCurve> = averaged
         .iter()
         .filter(|a| a.region == Region::Rf && a.setup == 1)
-        .filter_map(|a| report.params(a.material, a.region).map(|p| FitCurve::from_averaged(a, &p)))
+        .filter_map(|a| report.params(&a.material, a.region).map(|p| FitCurve::from_averaged(a, &p)))
         .collect();
     let tmp = ctx.out.tmp_dir().join("fig5.svg.part");
     let title = "RF-1: measured vs Eq. 1 fit";
@@ -236,7 +307,7 @@ mod tests {
     #[test]
     fn fit_tables_round_trip_with_their_columns() {
         let p = ParameterRow {
-            material: Material::Soft,
+            material: Material::soft(),
             region: Region::Ff,
             n_setups: 10,
             n_samples: 1234,
@@ -282,7 +353,7 @@ mod tests {
             ]
         );
         assert_round_trip(&[SetupRow {
-            material: Material::Control,
+            material: Material::control(),
             region: Region::Rf,
             setup: 3,
             n_repetitions: 20,
@@ -294,6 +365,6 @@ mod tests {
             energy_measured_j: 1.5,
             energy_fitted_j: 1.4,
         }]);
-        assert_round_trip(&[EnergyRow { material: Material::Soft, setup: 1, measured_j: 2.0, fitted_j: 1.9 }]);
+        assert_round_trip(&[EnergyRow { material: Material::soft(), setup: 1, measured_j: 2.0, fitted_j: 1.9 }]);
     }
 }

@@ -1,25 +1,81 @@
-//! Stage `ingest_instron`: the Instron exports listed in the manifest, parsed,
-//! unit-converted and sign-normalised (P Sec. 2.1, MODEL.md 12), as one long
-//! table of samples plus one row per file.
+//! Stage `ingest_instron`: the Instron exports of the study's materials (each
+//! catalogue entry with `[instron]` names a folder with a `manifest.toml`),
+//! parsed, unit-converted and sign-normalised (P Sec. 2.1, MODEL.md 12), as one
+//! long table of samples plus one row per file.
 
-use crate::ingest::instron::{Recording, parse_manifest, read_dataset};
+use crate::ingest::instron::{
+    InstronError, ManifestEntry, Recording, check_coverage, parse_manifest, read_entries, recording_line,
+};
 use crate::ingest::recording::{Material, Region, Repetition};
 use crate::pipeline::{Artifact, RawInput, RunCtx, Stage, Study, Table};
-use anyhow::Result;
+use anyhow::{Result, anyhow};
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 
-/// `[ingest_instron]`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct IngestInstronSection {
-    /// Folder with `manifest.toml` and the exports it lists (relative to the study file).
-    pub dir: String,
+/// One recordings folder and the manifest entries of the study's materials in it.
+#[derive(Debug, Clone)]
+pub struct Source {
+    pub dir: PathBuf,
+    pub manifest: PathBuf,
+    pub entries: Vec<ManifestEntry>,
 }
 
-impl Default for IngestInstronSection {
-    fn default() -> Self {
-        IngestInstronSection { dir: "../data/instron".into() }
+/// The recordings of the study's materials: every catalogue entry with
+/// `[instron]`, its folder's manifest read once per folder. Every material a
+/// manifest names must be in the catalogue, and every material the study takes
+/// from a folder must have the whole protocol there (errors name the manifest
+/// and, where it applies, its line).
+pub fn sources(config: &super::StudyConfig) -> Result<Vec<Source>> {
+    let mut out: Vec<(Source, Vec<Material>)> = Vec::new();
+    for m in config.used_materials() {
+        let Some(dir) = config.material(&m)?.instron_dir.clone() else { continue };
+        match out.iter_mut().find(|(s, _)| s.dir == dir) {
+            Some((_, ms)) => ms.push(m),
+            None => {
+                let manifest = dir.join("manifest.toml");
+                out.push((Source { dir, manifest, entries: Vec::new() }, vec![m]));
+            }
+        }
     }
+    let mut sources = Vec::new();
+    for (mut src, materials) in out {
+        let text = std::fs::read_to_string(&src.manifest).map_err(|e| {
+            anyhow!(
+                "cannot read {} (the Instron manifest of {}): {e}",
+                src.manifest.display(),
+                materials.iter().map(|m| m.as_str()).collect::<Vec<_>>().join(", ")
+            )
+        })?;
+        let manifest = parse_manifest(&text, &src.manifest)?;
+        for (k, e) in manifest.recordings.iter().enumerate() {
+            if config.catalogue.get(&e.material).is_err() {
+                return Err(InstronError::Manifest {
+                    path: src.manifest.clone(),
+                    line: recording_line(&text, k),
+                    msg: format!(
+                        "recording '{}': unknown material `{}` (the catalogue {} has {})",
+                        e.file,
+                        e.material.as_str(),
+                        config.catalogue.dir.display(),
+                        config.catalogue.names().join(", ")
+                    ),
+                }
+                .into());
+            }
+        }
+        for m in &materials {
+            check_coverage(&manifest, &src.manifest, m)?;
+        }
+        src.entries = manifest.recordings.into_iter().filter(|e| materials.contains(&e.material)).collect();
+        for e in &src.entries {
+            let path = src.dir.join(&e.file);
+            if !path.is_file() {
+                return Err(anyhow!("{} lists {}, which does not exist", src.manifest.display(), path.display()));
+            }
+        }
+        sources.push(src);
+    }
+    Ok(sources)
 }
 
 /// One sample of the `curves` table (units s, mm, N; compression positive).
@@ -51,7 +107,7 @@ pub fn curve_rows(recs: &[Recording]) -> Vec<CurveRow> {
         let e = &r.entry;
         let c = &r.curve;
         rows.extend((0..c.t_s.len()).map(|i| CurveRow {
-            material: e.material,
+            material: e.material.clone(),
             region: e.region,
             setup: e.setup as i64,
             rep: e.repetition as i64,
@@ -79,7 +135,7 @@ impl StoredCurve {
     /// A borrowed view for the contact fit.
     pub fn repetition(&self) -> Repetition<'_> {
         Repetition {
-            material: self.material,
+            material: &self.material,
             region: self.region,
             setup: self.setup,
             repetition: self.repetition,
@@ -104,7 +160,7 @@ pub fn curves_from_rows(rows: &[CurveRow]) -> Vec<StoredCurve> {
         });
         if !same {
             out.push(StoredCurve {
-                material: r.material,
+                material: r.material.clone(),
                 region: r.region,
                 setup: r.setup as u32,
                 repetition: r.rep as u32,
@@ -139,30 +195,24 @@ impl Stage<super::StudyConfig> for IngestInstron {
     fn inputs(&self) -> &'static [&'static str] {
         &[]
     }
-    fn location_keys(&self) -> &'static [&'static str] {
-        &["dir"]
-    }
-    fn raw_inputs(&self, study: &Study, config: &super::StudyConfig) -> Result<Vec<RawInput>> {
-        let dir = study.resolve(&config.ingest_instron.dir);
-        let mpath = dir.join("manifest.toml");
-        let text = std::fs::read_to_string(&mpath)
-            .map_err(|e| study.key_error("ingest_instron.dir", format!("cannot read {}: {e}", mpath.display())))?;
-        let manifest = parse_manifest(&text, &mpath)?;
-        let mut v = vec![RawInput { label: "manifest.toml".into(), path: mpath.clone() }];
-        for r in manifest.recordings {
-            let path = dir.join(&r.file);
-            if !path.is_file() {
-                return Err(study.key_error(
-                    "ingest_instron.dir",
-                    format!("{} lists {}, which does not exist", mpath.display(), path.display()),
-                ));
+    fn raw_inputs(&self, _study: &Study, config: &super::StudyConfig) -> Result<Vec<RawInput>> {
+        let mut v = Vec::new();
+        for src in sources(config)? {
+            // Labels identify a file by folder name and path in it, not by where the
+            // checkout is, so the key is the same in every clone.
+            let folder = src.dir.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default();
+            v.push(RawInput { label: format!("{folder}/manifest.toml"), path: src.manifest.clone() });
+            for e in &src.entries {
+                v.push(RawInput { label: format!("{folder}/{}", e.file), path: src.dir.join(&e.file) });
             }
-            v.push(RawInput { label: r.file.clone(), path });
         }
         Ok(v)
     }
     fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
-        let recs = read_dataset(&ctx.study.resolve(&config.ingest_instron.dir))?;
+        let mut recs = Vec::new();
+        for src in sources(config)? {
+            recs.extend(read_entries(&src.dir, src.entries)?);
+        }
         let curves = Table::from_rows(&curve_rows(&recs))?.with_meta("units", "s, mm, N; compression positive");
         ctx.out.write_table("curves", &curves)?;
         let files: Vec<RecordingRow> = recs
@@ -191,9 +241,9 @@ mod tests {
     #[test]
     fn curves_and_recordings_round_trip() {
         let rows = vec![
-            row(Material::Soft, Region::Rf, 1, 1, 0.0),
-            row(Material::Soft, Region::Rf, 1, 1, 0.01),
-            row(Material::Control, Region::Ff, 10, 20, 0.1),
+            row(Material::soft(), Region::Rf, 1, 1, 0.0),
+            row(Material::soft(), Region::Rf, 1, 1, 0.01),
+            row(Material::control(), Region::Ff, 10, 20, 0.1),
         ];
         assert_round_trip(&rows);
         let t = Table::from_rows(&rows).unwrap();
@@ -207,10 +257,10 @@ mod tests {
     #[test]
     fn recordings_are_runs_of_equal_identity() {
         let rows = vec![
-            row(Material::Soft, Region::Rf, 1, 1, 0.0),
-            row(Material::Soft, Region::Rf, 1, 1, 0.01),
-            row(Material::Soft, Region::Rf, 1, 2, 0.0),
-            row(Material::Soft, Region::Ff, 1, 2, 0.0),
+            row(Material::soft(), Region::Rf, 1, 1, 0.0),
+            row(Material::soft(), Region::Rf, 1, 1, 0.01),
+            row(Material::soft(), Region::Rf, 1, 2, 0.0),
+            row(Material::soft(), Region::Ff, 1, 2, 0.0),
         ];
         let c = curves_from_rows(&rows);
         assert_eq!(c.len(), 3);

@@ -75,7 +75,7 @@ impl MeasuresRow {
             runner: rec.runner.clone(),
             subject: rec.subject,
             model_index: rec.model_index,
-            material: rec.material,
+            material: rec.material.clone(),
             w: rec.w,
             success: rec.success,
             status: rec.status.clone(),
@@ -114,7 +114,7 @@ impl MuscleRow {
     fn new(rec: &SolveRecord, p: &MuscleMeasures) -> Self {
         MuscleRow {
             runner: rec.runner.clone(),
-            material: rec.material,
+            material: rec.material.clone(),
             w: rec.w,
             muscle: p.muscle.clone(),
             mean_activation: p.mean_activation,
@@ -248,7 +248,7 @@ impl Stage<StudyConfig> for Metabolics {
             for (var, v) in &r.curves {
                 curves.extend(v.iter().enumerate().map(|(i, y)| CurveRow {
                     runner: it.record.runner.clone(),
-                    material: it.record.material,
+                    material: it.record.material.clone(),
                     w: it.record.w,
                     variable: var.to_string(),
                     sample: i as i64,
@@ -276,7 +276,7 @@ mod tests {
             runner: "S001_M000".into(),
             subject: 1,
             model_index: 0,
-            material: Material::Soft,
+            material: Material::soft(),
             w: 100.0,
             success: true,
             status: "Solve_Succeeded".into(),
@@ -306,7 +306,7 @@ mod tests {
     fn muscles_round_trip() {
         assert_round_trip(&[MuscleRow {
             runner: "r".into(),
-            material: Material::Control,
+            material: Material::control(),
             w: 1.0,
             muscle: "Vasti".into(),
             mean_activation: 0.2,

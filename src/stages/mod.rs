@@ -11,6 +11,8 @@ pub mod solve;
 pub mod statistics;
 pub mod tracking;
 
+use crate::ingest::recording::Material;
+use crate::materials::{Catalogue, MaterialEntry};
 use crate::pipeline::{Registry, Stage, Study};
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
@@ -26,10 +28,17 @@ pub struct StudySection {
     /// Artifact store, relative to the study file (default: the repo's `artifacts/`).
     #[serde(default = "default_artifacts")]
     pub artifacts: String,
+    /// Material catalogue folder ([`crate::materials`]), relative to the study file.
+    #[serde(default = "default_catalogue")]
+    pub catalogue: String,
 }
 
 fn default_artifacts() -> String {
     "../artifacts".into()
+}
+
+fn default_catalogue() -> String {
+    "../data/materials".into()
 }
 
 /// The whole study file. Every section rejects unknown keys, so typos are
@@ -38,8 +47,6 @@ fn default_artifacts() -> String {
 #[serde(deny_unknown_fields)]
 pub struct StudyConfig {
     pub study: StudySection,
-    #[serde(default)]
-    pub ingest_instron: ingest_instron::IngestInstronSection,
     #[serde(default)]
     pub fit_contact: fit_contact::FitContactSection,
     #[serde(default)]
@@ -54,11 +61,84 @@ pub struct StudyConfig {
     pub statistics: statistics::StatisticsSection,
     #[serde(default)]
     pub report: report::ReportSection,
+    /// The catalogue named by `[study] catalogue`, loaded by [`load_study`]. It is
+    /// not part of the sections: what of it a stage uses enters that stage's key
+    /// through its raw inputs (recordings) or its items (contact parameters), so
+    /// that a description changes no key.
+    #[serde(skip)]
+    pub catalogue: Catalogue,
 }
 
-/// Load and validate a study file.
+impl StudyConfig {
+    /// Every material the study uses: the compared ones, the reference and the
+    /// material of the generic guesses, in that order without repeats.
+    pub fn used_materials(&self) -> Vec<Material> {
+        let mut v: Vec<Material> = Vec::new();
+        for m in self.solve.materials.iter().chain([&self.solve.reference, &self.solve.guess_material]) {
+            if !v.contains(m) {
+                v.push(m.clone());
+            }
+        }
+        v
+    }
+
+    /// The catalogue entry of a material the study uses.
+    pub fn material(&self, m: &Material) -> Result<&MaterialEntry> {
+        self.catalogue.get(m)
+    }
+}
+
+/// Load and validate a study file: the sections, then the catalogue and the
+/// materials the study names (errors name the study file, the key and its line).
 pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
-    Study::load::<StudyConfig>(path)
+    let (study, mut config) = Study::load::<StudyConfig>(path)?;
+    let text = std::fs::read_to_string(path)?;
+    let dir = study.resolve(&config.study.catalogue);
+    config.catalogue =
+        Catalogue::load(&dir).map_err(|e| study.key_error_at(&text, "study", "catalogue", format!("{e:#}")))?;
+    let known = |m: &Material| config.catalogue.get(m).map(|_| ()).map_err(|e| e.to_string());
+    for m in &config.solve.materials {
+        known(m).map_err(|e| study.key_error_at(&text, "solve", "materials", e))?;
+    }
+    if config.solve.materials.is_empty() {
+        return Err(study.key_error_at(&text, "solve", "materials", "names no material"));
+    }
+    known(&config.solve.guess_material).map_err(|e| study.key_error_at(&text, "solve", "guess_material", e))?;
+    if !config.solve.materials.contains(&config.solve.reference) {
+        return Err(study.key_error_at(
+            &text,
+            "solve",
+            "reference",
+            format!(
+                "`{}` is not one of the compared materials ({})",
+                config.solve.reference.as_str(),
+                config.solve.materials.iter().map(|m| m.as_str()).collect::<Vec<_>>().join(", ")
+            ),
+        ));
+    }
+    // The contact laws the solves will use must be physical before anything runs.
+    let range = config.fit_contact.law_range_mm;
+    for m in config.used_materials() {
+        let e = config.catalogue.get(&m)?;
+        match config.solve.contact {
+            solve::ContactSource::Catalogue if e.eq1.is_some() => e.check_explicit(range)?,
+            solve::ContactSource::Catalogue => {}
+            solve::ContactSource::Fitted if e.instron_dir.is_none() => {
+                return Err(study.key_error_at(
+                    &text,
+                    "solve",
+                    "contact",
+                    format!(
+                        "\"fitted\" needs Instron recordings, and material `{}` ({}) has none",
+                        m.as_str(),
+                        e.file.display()
+                    ),
+                ));
+            }
+            solve::ContactSource::Fitted => {}
+        }
+    }
+    Ok((study, config))
 }
 
 /// All stages of a study, in data-flow order.

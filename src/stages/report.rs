@@ -5,7 +5,10 @@
 //! reads their tables and writes the document and figure files.
 
 use super::StudyConfig;
+use super::fit_contact::fitted_parameters;
 use super::fit_contact::parameter_rows;
+use super::solve::ContactSource;
+use super::solve::inputs::contact_parameters;
 use super::solve::record::{SolveRow, TimingRow};
 use super::statistics::MUSCLE_QUANTITIES;
 use super::tracking::signal_rows;
@@ -14,9 +17,9 @@ use crate::metabolics::curves::CurveRow;
 use crate::pipeline::{RunCtx, Stage};
 use crate::report::doc::Document;
 use crate::report::sections::{
-    Fig8Inputs, FitSummary, MidsoleInputs, Section, SolveSummary, TrackedPoint, comparisons_section,
-    convergence_section, fig7_section, fig8_section, headline, headline_section, midsole_section, provenance_section,
-    table3_section,
+    Fig8Inputs, FitSummary, MaterialLaw, MaterialsInputs, MidsoleInputs, Section, SolveSummary, TrackedPoint,
+    comparisons_section, convergence_section, fig7_section, fig8_section, headline, headline_section,
+    materials_section, midsole_section, provenance_section, table3_section,
 };
 use crate::stats::results::{GroupRow, MuscleTableRow, TestRow, read_deltas};
 use anyhow::{Context, Result};
@@ -37,6 +40,11 @@ impl Default for ReportSection {
     }
 }
 
+/// The last component of a path, for tables.
+fn file_name(p: &std::path::Path) -> String {
+    p.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default()
+}
+
 /// The study's W nearest to the configured main W.
 fn nearest_w(ws: &[f64], main_w: f64) -> f64 {
     ws.iter().copied().min_by(|a, b| (a - main_w).abs().total_cmp(&(b - main_w).abs())).unwrap_or(main_w)
@@ -49,7 +57,7 @@ impl Stage<StudyConfig> for Report {
         "report"
     }
     fn version(&self) -> &'static str {
-        "4"
+        "5"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["fit_contact", "tracking", "solve", "metabolics", "statistics"]
@@ -73,7 +81,7 @@ impl Stage<StudyConfig> for Report {
         let fits: Vec<FitSummary> = parameter_rows(&fit)?
             .iter()
             .map(|p| FitSummary {
-                material: p.material,
+                material: p.material.clone(),
                 region: p.region,
                 r2: p.r2,
                 params: p.params(),
@@ -99,7 +107,7 @@ impl Stage<StudyConfig> for Report {
             .map(|(s, t)| SolveSummary {
                 item: &s.item,
                 item_key: &s.item_key,
-                material: s.material,
+                material: s.material.clone(),
                 w: s.w,
                 status: &s.status,
                 success: s.success,
@@ -111,16 +119,45 @@ impl Stage<StudyConfig> for Report {
                 flags: &s.flags,
             })
             .collect();
+        let mut laws = Vec::new();
+        for m in &config.solve.materials {
+            let e = config.material(m)?;
+            let (rf, ff) = contact_parameters(config.solve.contact, e, |m| fitted_parameters(&fit, m.as_str()))?;
+            let source = match (config.solve.contact, &e.eq1, &e.instron_dir) {
+                (ContactSource::Catalogue, Some(_), _) => format!("catalogue [eq1] ({})", file_name(&e.file)),
+                (_, _, Some(dir)) => format!("fit of the Instron recordings in {}", file_name(dir)),
+                _ => "–".into(),
+            };
+            laws.push(MaterialLaw { material: m.clone(), description: e.description.clone(), source, rf, ff });
+        }
+        let contact_note = format!(
+            "Contact parameters used by the simulations: {} (`[solve] contact = \"{}\"`; per material in \"Materials compared\").",
+            match config.solve.contact {
+                ContactSource::Catalogue =>
+                    "the catalogue's explicit Eq. 1 parameters where an entry has them, else this fit",
+                ContactSource::Fitted => "this fit, for every material",
+            },
+            serde_json::to_value(config.solve.contact)?.as_str().unwrap_or_default()
+        );
         let sections: Vec<Section> = vec![
             headline_section(&tests, &st),
+            materials_section(&MaterialsInputs {
+                laws: &laws,
+                reference: &config.solve.reference,
+                tests: &tests,
+                solves: &summaries,
+                range_mm: 15.0,
+                statistics: &st,
+                solve: &solve,
+            })?,
             comparisons_section(&tests, &st),
             fig8_section(&Fig8Inputs { deltas: &deltas, groups: &groups, ws: &ws, main_w, statistics: &st })?,
             table3_section(&muscle_rows, &MUSCLE_QUANTITIES, main_w, &st),
-            fig7_section(&curves, &tracked, main_w, &met)?,
+            fig7_section(&curves, &tracked, &config.solve.materials, main_w, &met)?,
             midsole_section(MidsoleInputs {
                 fits: &fits,
                 summary: &summary,
-                contact_fitted: config.solve.contact == super::solve::ContactSource::Fitted,
+                contact_note,
                 fig5_svg: std::fs::read(fit.path("fig5.svg")).context("fit_contact fig5.svg")?,
                 fig5_png: std::fs::read(fit.path("fig5.png")).context("fit_contact fig5.png")?,
                 fit: &fit,

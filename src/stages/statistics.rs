@@ -1,5 +1,6 @@
-//! Stage `statistics`: paired comparisons SOFT vs CONTROL per W (P Eqs. 7–9,
-//! one-tailed paired t-tests), the per-muscle table (P Tab. 3), groups by tracked
+//! Stage `statistics`: paired comparisons of every compared material with the
+//! study's reference per W (P Eqs. 7–9, one-tailed paired t-tests; the paper's
+//! pair is SOFT vs CONTROL), the per-muscle table (P Tab. 3), groups by tracked
 //! subject and foot-strike pattern. The statistics are `crate::stats`; this file
 //! reads the metabolics tables, calls them and writes the result tables.
 
@@ -46,44 +47,61 @@ fn muscle_quantity(row: &MuscleRow, q: usize) -> f64 {
     [row.mean_activation, row.e_mech_w, row.e_met_j_per_kg_m][q]
 }
 
-fn arm_of(material: Material) -> Arm {
-    match material {
-        Material::Soft => Arm::Soft,
-        Material::Control => Arm::Control,
+/// The arms of one comparison: `material` against `reference`.
+#[derive(Debug, Clone, Copy)]
+struct Comparison<'a> {
+    material: &'a Material,
+    reference: &'a Material,
+}
+
+impl Comparison<'_> {
+    fn arm_of(&self, m: &Material) -> Option<Arm> {
+        if m == self.material {
+            Some(Arm::Material)
+        } else if m == self.reference {
+            Some(Arm::Reference)
+        } else {
+            None
+        }
     }
 }
 
-/// Deltas and tests of every W and compared measure.
+/// Deltas and tests of every W and compared measure of one comparison.
 fn paired_tables(
+    cmp: Comparison<'_>,
     measures: &[MeasuresRow],
     strike: &BTreeMap<String, String>,
     alpha: f64,
 ) -> (Vec<DeltaRow>, Vec<TestRow>) {
     let obs: Vec<Observation<'_>> = measures
         .iter()
-        .map(|m| Observation { runner: &m.runner, w: m.w, arm: Some(arm_of(m.material)), valid: m.success })
+        .map(|m| Observation { runner: &m.runner, w: m.w, arm: cmp.arm_of(&m.material), valid: m.success })
         .collect();
     let (mut deltas, mut tests) = (Vec::new(), Vec::new());
     for at in pair_by_runner(&obs) {
         let first = deltas.len();
         for p in &at.pairs {
             deltas.push(DeltaRow {
+                material: cmp.material.clone(),
+                reference: cmp.reference.clone(),
                 runner: p.runner.clone(),
-                subject: measures[p.soft].subject,
+                subject: measures[p.material].subject,
                 foot_strike_right: strike.get(&p.runner).cloned().unwrap_or_default(),
                 w: at.w,
                 delta_pct: [f64::NAN; Measure::ALL.len()],
             });
         }
         for m in Measure::ALL {
-            let soft: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.soft], m)).collect();
-            let ctrl: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.control], m)).collect();
-            let c = compare_paired(&soft, &ctrl);
+            let mat: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.material], m)).collect();
+            let refr: Vec<f64> = at.pairs.iter().map(|p| compared_value(&measures[p.reference], m)).collect();
+            let c = compare_paired(&mat, &refr);
             for (row, d) in deltas[first..].iter_mut().zip(&c.delta_pct) {
                 row.delta_pct[m.index()] = *d;
             }
-            let p_soft_lower = c.test.map_or(f64::NAN, |t| t.p_less);
+            let p_lower = c.test.map_or(f64::NAN, |t| t.p_less);
             tests.push(TestRow {
+                material: cmp.material.clone(),
+                reference: cmp.reference.clone(),
                 w: at.w,
                 measure: m,
                 n_pairs: at.pairs.len() as i64,
@@ -92,12 +110,12 @@ fn paired_tables(
                 sd_delta_pct: c.delta.sd,
                 t: c.test.map_or(f64::NAN, |t| t.t),
                 df: c.test.map_or(f64::NAN, |t| t.df),
-                p_soft_lower,
-                p_soft_higher: c.test.map_or(f64::NAN, |t| t.p_greater),
-                n_soft_lower: c.n_soft_lower as i64,
-                mean_soft: c.soft.mean,
-                mean_control: c.control.mean,
-                significant: p_soft_lower < alpha,
+                p_lower,
+                p_higher: c.test.map_or(f64::NAN, |t| t.p_greater),
+                n_lower: c.n_lower as i64,
+                mean_material: c.material.mean,
+                mean_reference: c.reference.mean,
+                significant: p_lower < alpha,
             });
         }
     }
@@ -106,7 +124,7 @@ fn paired_tables(
 
 /// P Tab. 3: per muscle, quantity and W, both materials over the validly paired
 /// runners and the two one-tailed tests. Rows ordered by W, muscle, quantity.
-fn muscle_table(muscles: &[MuscleRow], deltas: &[DeltaRow]) -> Vec<MuscleTableRow> {
+fn muscle_table(cmp: Comparison<'_>, muscles: &[MuscleRow], deltas: &[DeltaRow]) -> Vec<MuscleTableRow> {
     let ok_pair: BTreeSet<(u64, &str)> = deltas.iter().map(|d| (d.w.to_bits(), d.runner.as_str())).collect();
     let order: BTreeMap<&str, usize> =
         MUSCLE_NAMES[..NMUS_LEG].iter().enumerate().map(|(i, n)| (n.trim_end_matches("_r"), i)).collect();
@@ -117,9 +135,10 @@ fn muscle_table(muscles: &[MuscleRow], deltas: &[DeltaRow]) -> Vec<MuscleTableRo
             let k = *order.get(r.muscle.as_str()).unwrap_or(&99) * MUSCLE_QUANTITIES.len() + q;
             let e = cells.entry((r.w.to_bits(), k)).or_default();
             let v = (r.runner.clone(), muscle_quantity(r, q));
-            match arm_of(r.material) {
-                Arm::Soft => e.0.push(v),
-                Arm::Control => e.1.push(v),
+            match cmp.arm_of(&r.material) {
+                Some(Arm::Material) => e.0.push(v),
+                Some(Arm::Reference) => e.1.push(v),
+                None => {}
             }
         }
     }
@@ -129,22 +148,25 @@ fn muscle_table(muscles: &[MuscleRow], deltas: &[DeltaRow]) -> Vec<MuscleTableRo
             let m = compare_materials(s, c);
             let nq = MUSCLE_QUANTITIES.len();
             MuscleTableRow {
+                material: cmp.material.clone(),
+                reference: cmp.reference.clone(),
                 w: f64::from_bits(wb),
                 muscle: MUSCLE_NAMES[(k / nq).min(NMUS_LEG - 1)].trim_end_matches("_r").to_string(),
                 quantity: MUSCLE_QUANTITIES[k % nq].to_string(),
-                soft_mean: m.soft.mean,
-                soft_sd: m.soft.sd,
-                control_mean: m.control.mean,
-                control_sd: m.control.sd,
-                p_soft_lower: m.test.map_or(f64::NAN, |t| t.p_less),
-                p_control_lower: m.test.map_or(f64::NAN, |t| t.p_greater),
+                material_mean: m.material.mean,
+                material_sd: m.material.sd,
+                reference_mean: m.reference.mean,
+                reference_sd: m.reference.sd,
+                p_material_lower: m.test.map_or(f64::NAN, |t| t.p_less),
+                p_reference_lower: m.test.map_or(f64::NAN, |t| t.p_greater),
             }
         })
         .collect()
 }
 
-/// ΔE_met by tracked subject and by foot-strike pattern, per W.
-fn group_table(deltas: &[DeltaRow]) -> Vec<GroupRow> {
+/// ΔE_met by tracked subject and by foot-strike pattern, per W (the deltas of
+/// one comparison).
+fn group_table(cmp: Comparison<'_>, deltas: &[DeltaRow]) -> Vec<GroupRow> {
     let keyed = deltas.iter().flat_map(|d| {
         let de = d.delta_pct[Measure::EMet.index()];
         [
@@ -155,13 +177,14 @@ fn group_table(deltas: &[DeltaRow]) -> Vec<GroupRow> {
     group_summaries(keyed)
         .into_iter()
         .map(|((wb, by, group), g)| GroupRow {
+            material: cmp.material.clone(),
             w: f64::from_bits(wb),
             group_by: by,
             group,
             n: g.summary.n as i64,
             mean_delta_e_met_pct: g.summary.mean,
             sd_delta_e_met_pct: g.summary.sd,
-            n_soft_lower: g.n_negative as i64,
+            n_lower: g.n_negative as i64,
         })
         .collect()
 }
@@ -174,7 +197,7 @@ impl Stage<StudyConfig> for Statistics {
         "statistics"
     }
     fn version(&self) -> &'static str {
-        "1"
+        "2"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["cohort", "metabolics"]
@@ -188,16 +211,26 @@ impl Stage<StudyConfig> for Statistics {
         let met = ctx.input("metabolics")?;
         let measures: Vec<MeasuresRow> = met.table("measures")?.rows()?;
         let muscles: Vec<MuscleRow> = met.table("muscles")?.rows()?;
-        let (deltas, tests) = paired_tables(&measures, &strike, cfg.alpha);
+        let reference = &config.solve.reference;
+        let (mut deltas, mut tests, mut muscle_rows, mut groups) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        // Every compared material against the reference, in the study's order.
+        for material in config.solve.materials.iter().filter(|m| *m != reference) {
+            let cmp = Comparison { material, reference };
+            let (d, t) = paired_tables(cmp, &measures, &strike, cfg.alpha);
+            muscle_rows.extend(muscle_table(cmp, &muscles, &d));
+            groups.extend(group_table(cmp, &d));
+            deltas.extend(d);
+            tests.extend(t);
+        }
         ctx.out.write_table("deltas", &deltas_table(&deltas))?;
         let t = Table::from_rows(&tests)?
-            .with_meta("test", "one-tailed paired t-test, D = SOFT - CONTROL, p = F_t(df)(t) (MODEL.md 10.5)")
+            .with_meta("test", "one-tailed paired t-test, D = material - reference, p = F_t(df)(t) (MODEL.md 10.5)")
             .with_meta("alpha", format!("{:?}", cfg.alpha));
         ctx.out.write_table("tests", &t)?;
-        let t = Table::from_rows(&muscle_table(&muscles, &deltas))?
-            .with_meta("test", "two one-tailed paired t-tests (MODEL.md 10.5 proposal)");
+        let t =
+            Table::from_rows(&muscle_rows)?.with_meta("test", "two one-tailed paired t-tests (MODEL.md 10.5 proposal)");
         ctx.out.write_table("muscle_table", &t)?;
-        ctx.out.write_table("groups", &Table::from_rows(&group_table(&deltas))?)?;
+        ctx.out.write_table("groups", &Table::from_rows(&groups)?)?;
         Ok(())
     }
 }

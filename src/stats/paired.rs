@@ -1,6 +1,6 @@
-//! The paired SOFT vs CONTROL design of the virtual study (P Sec. 2.2.4,
-//! MODEL.md 10.4–10.5): pairing of the two materials per (runner, W) with the
-//! count of excluded pairs, the paired comparison of one measure (relative
+//! The paired design of the virtual study (P Sec. 2.2.4, MODEL.md 10.4–10.5),
+//! a material against the study's reference (the paper: SOFT against CONTROL):
+//! pairing of the two materials per (runner, W) with the count of excluded pairs, the paired comparison of one measure (relative
 //! changes, summaries of both groups, one-tailed paired t-test, responders), the
 //! comparison of a per-muscle quantity (P Tab. 3) and group summaries.
 
@@ -10,8 +10,10 @@ use std::collections::BTreeMap;
 /// Which arm of the paired design an observation belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Arm {
-    Soft,
-    Control,
+    /// The compared material (the paper's SOFT).
+    Material,
+    /// The reference (the paper's CONTROL).
+    Reference,
 }
 
 /// One observation (one solve): its runner, W, arm (`None` for a material that is
@@ -24,12 +26,12 @@ pub struct Observation<'a> {
     pub valid: bool,
 }
 
-/// A valid pair: indices of the SOFT and CONTROL observations of one runner.
+/// A valid pair: indices of the material's and the reference's observations of one runner.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Pair {
     pub runner: String,
-    pub soft: usize,
-    pub control: usize,
+    pub material: usize,
+    pub reference: usize,
 }
 
 /// The pairs at one W (by runner name) and how many (runner, W) combinations
@@ -44,8 +46,8 @@ pub struct PairsAtW {
 /// The observations of one (runner, W): at most one per arm.
 #[derive(Debug, Clone, Copy, Default)]
 struct Cell {
-    soft: Option<usize>,
-    control: Option<usize>,
+    material: Option<usize>,
+    reference: Option<usize>,
 }
 
 /// Pair the observations per (runner, W); one entry per distinct W in ascending
@@ -57,8 +59,8 @@ pub fn pair_by_runner(obs: &[Observation<'_>]) -> Vec<PairsAtW> {
     for (i, o) in obs.iter().enumerate() {
         let e = cells.entry((o.w.to_bits(), o.runner)).or_default();
         match o.arm {
-            Some(Arm::Soft) => e.soft = Some(i),
-            Some(Arm::Control) => e.control = Some(i),
+            Some(Arm::Material) => e.material = Some(i),
+            Some(Arm::Reference) => e.reference = Some(i),
             None => {}
         }
     }
@@ -72,9 +74,9 @@ pub fn pair_by_runner(obs: &[Observation<'_>]) -> Vec<PairsAtW> {
                 if f64::from_bits(*wb) != w {
                     continue;
                 }
-                match (cell.soft, cell.control) {
+                match (cell.material, cell.reference) {
                     (Some(s), Some(c)) if obs[s].valid && obs[c].valid => {
-                        at.pairs.push(Pair { runner: runner.to_string(), soft: s, control: c })
+                        at.pairs.push(Pair { runner: runner.to_string(), material: s, reference: c })
                     }
                     _ => at.excluded += 1,
                 }
@@ -87,28 +89,29 @@ pub fn pair_by_runner(obs: &[Observation<'_>]) -> Vec<PairsAtW> {
 /// Paired comparison of one measure over the pairs of one W.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PairedComparison {
-    /// ΔE_k = (SOFT_k / CONTROL_k − 1)·100 % per pair (P Eqs. 7–9).
+    /// ΔE_k = (material_k / reference_k − 1)·100 % per pair (P Eqs. 7–9, there
+    /// SOFT_k / CONTROL_k).
     pub delta_pct: Vec<f64>,
     pub delta: Summary,
-    pub soft: Summary,
-    pub control: Summary,
-    /// One-tailed paired t-test on SOFT − CONTROL (MODEL.md 10.5); `None` for fewer
-    /// than two pairs or no spread.
+    pub material: Summary,
+    pub reference: Summary,
+    /// One-tailed paired t-test on material − reference (MODEL.md 10.5); `None`
+    /// for fewer than two pairs or no spread.
     pub test: Option<PairedTTest>,
-    /// Responders: pairs with SOFT lower than CONTROL (ΔE < 0).
-    pub n_soft_lower: usize,
+    /// Responders: pairs with the material lower than the reference (ΔE < 0).
+    pub n_lower: usize,
 }
 
-/// Compare paired values `soft[k]`, `control[k]` (P Eqs. 7–9, MODEL.md 10.4–10.5).
-pub fn compare_paired(soft: &[f64], control: &[f64]) -> PairedComparison {
-    let delta_pct: Vec<f64> = soft.iter().zip(control).map(|(a, b)| relative_change_percent(*a, *b)).collect();
-    let n_soft_lower = delta_pct.iter().filter(|d| **d < 0.0).count();
+/// Compare paired values `material[k]`, `reference[k]` (P Eqs. 7–9, MODEL.md 10.4–10.5).
+pub fn compare_paired(material: &[f64], reference: &[f64]) -> PairedComparison {
+    let delta_pct: Vec<f64> = material.iter().zip(reference).map(|(a, b)| relative_change_percent(*a, *b)).collect();
+    let n_lower = delta_pct.iter().filter(|d| **d < 0.0).count();
     PairedComparison {
         delta: summary(&delta_pct),
-        soft: summary(soft),
-        control: summary(control),
-        test: paired_t_test(soft, control),
-        n_soft_lower,
+        material: summary(material),
+        reference: summary(reference),
+        test: paired_t_test(material, reference),
+        n_lower,
         delta_pct,
     }
 }
@@ -117,29 +120,30 @@ pub fn compare_paired(soft: &[f64], control: &[f64]) -> PairedComparison {
 /// (P Tab. 3: "significantly lower for either material", MODEL.md 10.5 proposal).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MaterialComparison {
-    pub soft: Summary,
-    pub control: Summary,
-    /// `p_less` tests SOFT < CONTROL, `p_greater` CONTROL < SOFT; `None` when the
-    /// groups differ in size (then they are not paired) or the test is undefined.
+    pub material: Summary,
+    pub reference: Summary,
+    /// `p_less` tests material < reference, `p_greater` reference < material;
+    /// `None` when the groups differ in size (then they are not paired) or the
+    /// test is undefined.
     pub test: Option<PairedTTest>,
 }
 
-/// Compare the per-runner values of both materials, paired by runner name
-/// (both lists are sorted by runner first).
-pub fn compare_materials(mut soft: Vec<(String, f64)>, mut control: Vec<(String, f64)>) -> MaterialComparison {
-    soft.sort_by(|a, b| a.0.cmp(&b.0));
-    control.sort_by(|a, b| a.0.cmp(&b.0));
-    let sv: Vec<f64> = soft.iter().map(|x| x.1).collect();
-    let cv: Vec<f64> = control.iter().map(|x| x.1).collect();
+/// Compare the per-runner values of a material and the reference, paired by
+/// runner name (both lists are sorted by runner first).
+pub fn compare_materials(mut material: Vec<(String, f64)>, mut reference: Vec<(String, f64)>) -> MaterialComparison {
+    material.sort_by(|a, b| a.0.cmp(&b.0));
+    reference.sort_by(|a, b| a.0.cmp(&b.0));
+    let sv: Vec<f64> = material.iter().map(|x| x.1).collect();
+    let cv: Vec<f64> = reference.iter().map(|x| x.1).collect();
     let test = if sv.len() == cv.len() { paired_t_test(&sv, &cv) } else { None };
-    MaterialComparison { soft: summary(&sv), control: summary(&cv), test }
+    MaterialComparison { material: summary(&sv), reference: summary(&cv), test }
 }
 
 /// Summary of relative changes in a group, with its responder count.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroupSummary {
     pub summary: Summary,
-    /// Members with a negative change (SOFT lower).
+    /// Members with a negative change (the material lower than the reference).
     pub n_negative: usize,
 }
 
@@ -169,21 +173,21 @@ mod tests {
     #[test]
     fn pairing_counts_exclusions_per_w() {
         let o = [
-            obs("b", 10.0, Some(Arm::Soft), true),
-            obs("b", 10.0, Some(Arm::Control), true),
-            obs("a", 10.0, Some(Arm::Soft), true),
-            obs("a", 10.0, Some(Arm::Control), false),
-            obs("a", 1.0, Some(Arm::Soft), true),
-            obs("a", 1.0, Some(Arm::Control), true),
-            obs("c", 1.0, Some(Arm::Soft), true),
+            obs("b", 10.0, Some(Arm::Material), true),
+            obs("b", 10.0, Some(Arm::Reference), true),
+            obs("a", 10.0, Some(Arm::Material), true),
+            obs("a", 10.0, Some(Arm::Reference), false),
+            obs("a", 1.0, Some(Arm::Material), true),
+            obs("a", 1.0, Some(Arm::Reference), true),
+            obs("c", 1.0, Some(Arm::Material), true),
             obs("c", 1.0, None, true),
         ];
         let p = pair_by_runner(&o);
         assert_eq!(p.len(), 2);
         assert_eq!((p[0].w, p[0].excluded), (1.0, 1));
-        assert_eq!(p[0].pairs, vec![Pair { runner: "a".into(), soft: 4, control: 5 }]);
+        assert_eq!(p[0].pairs, vec![Pair { runner: "a".into(), material: 4, reference: 5 }]);
         assert_eq!((p[1].w, p[1].excluded), (10.0, 1));
-        assert_eq!(p[1].pairs, vec![Pair { runner: "b".into(), soft: 0, control: 1 }]);
+        assert_eq!(p[1].pairs, vec![Pair { runner: "b".into(), material: 0, reference: 1 }]);
     }
 
     #[test]
@@ -191,10 +195,10 @@ mod tests {
         let soft = [0.99, 1.02, 0.97, 0.95];
         let ctrl = [1.0, 1.0, 1.0, 1.0];
         let c = compare_paired(&soft, &ctrl);
-        assert_eq!(c.n_soft_lower, 3);
+        assert_eq!(c.n_lower, 3);
         assert_eq!(c.delta, summary(&c.delta_pct));
         assert_eq!(c.test, paired_t_test(&soft, &ctrl));
-        assert_eq!(c.soft.mean, summary(&soft).mean);
+        assert_eq!(c.material.mean, summary(&soft).mean);
     }
 
     #[test]

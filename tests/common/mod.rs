@@ -16,7 +16,11 @@ pub fn reference_dir() -> PathBuf {
 
 /// RBDS001's default model (1.81 m, 62 kg) with the paper's parameters of `material`.
 pub fn model_of(material: &str) -> Model {
-    Model::new(ModelDefaults::builtin().default_model(1.81, 62.0, material.parse().expect("material")))
+    Model::new(ModelDefaults::builtin().default_model(
+        1.81,
+        62.0,
+        midsole::contact::law::paper_tab2(material).expect("material"),
+    ))
 }
 
 /// The reference tracking data of RBDS001 at N = 100 (a test input, never a guess).

@@ -74,7 +74,7 @@ impl SolveInputs {
 pub fn ensure_guess(store: &Store, inp: &SolveInputs, subject: i64) -> Result<Artifact> {
     let item = inp.guess_item(subject)?;
     let r = inp.default_runner(subject)?.clone();
-    let material = inp.cfg.guess_material;
+    let material = &inp.cfg.guess_material;
     let (a, _) = cached_item(store, "solve", VERSION, &item.id, &item.description, inp.input_keys.clone(), |b| {
         let model = inp.model(&r, material)?;
         let tracking = &inp.tracking(subject)?.data;
@@ -170,7 +170,7 @@ pub fn solve_chain(
     store: &Store,
     inp: &SolveInputs,
     runner: &str,
-    material: Material,
+    material: &Material,
     mode: &ChainMode<'_>,
 ) -> Result<Vec<Artifact>> {
     let r = inp.runner(runner)?.clone();

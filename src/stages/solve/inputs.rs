@@ -6,9 +6,11 @@ use super::{ContactSource, SolveSection};
 use crate::contact::Eq1Params;
 use crate::ingest::fukuchi::TRACKING_VARIABLES;
 use crate::ingest::recording::Material;
+use crate::materials::MaterialEntry;
 use crate::model::{Model, ModelDefaults, MuscleParams};
 use crate::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
 use crate::pipeline::Artifact;
+use crate::stages::StudyConfig;
 use crate::stages::cohort::{RunnerRow, muscles_by_runner, runners};
 use anyhow::{Context, Result, anyhow, bail};
 use std::collections::BTreeMap;
@@ -59,21 +61,23 @@ fn model_file_hash() -> String {
     crate::pipeline::hash::sha256_hex(include_str!("../../../data/model/gait2d_paper.toml").as_bytes())
 }
 
-/// The (RF, FF) Eq. 1 parameters of `material`: P Tab. 2, or the fit's.
+/// The (RF, FF) Eq. 1 parameters of a material: the catalogue entry's explicit
+/// ones, or the fit of its recordings ([`ContactSource`]).
 pub fn contact_parameters(
     source: ContactSource,
-    material: Material,
-    fitted: impl Fn(Material) -> Result<(Eq1Params, Eq1Params)>,
+    entry: &MaterialEntry,
+    fitted: impl Fn(&Material) -> Result<(Eq1Params, Eq1Params)>,
 ) -> Result<(Eq1Params, Eq1Params)> {
-    Ok(match source {
-        ContactSource::Paper => Eq1Params::paper(material),
-        ContactSource::Fitted => fitted(material)?,
-    })
+    match (source, &entry.eq1) {
+        (ContactSource::Catalogue, Some(p)) => Ok(p.pair()),
+        _ => fitted(&entry.name),
+    }
 }
 
 impl SolveInputs {
-    /// `fit` is needed (and read) only with `contact = "fitted"`.
-    pub fn load(cfg: SolveSection, cohort: &Artifact, tracking: &Artifact, fit: Option<&Artifact>) -> Result<Self> {
+    /// `fit` is needed (and read) only for materials whose parameters come from it.
+    pub fn load(config: &StudyConfig, cohort: &Artifact, tracking: &Artifact, fit: Option<&Artifact>) -> Result<Self> {
+        let cfg = config.solve.clone();
         let runners = runners(cohort)?;
         let muscles = muscles_by_runner(cohort)?;
         let t = tracking.table("tracking")?;
@@ -94,19 +98,25 @@ impl SolveInputs {
             )?;
             tr.insert(s, SubjectTracking { data, hash });
         }
-        let fitted = |m: Material| match fit {
+        let fitted = |m: &Material| match fit {
             Some(f) => crate::stages::fit_contact::fitted_parameters(f, m.as_str()),
-            None => bail!("contact = \"fitted\" needs the fit_contact stage"),
+            None => {
+                bail!("material `{}` takes its contact parameters from fit_contact, which is not loaded", m.as_str())
+            }
         };
         let mut contact = BTreeMap::new();
-        for &m in &cfg.materials {
-            contact.insert(m, contact_parameters(cfg.contact, m, fitted)?);
+        let mut uses_fit = false;
+        for m in config.used_materials() {
+            let entry = config.material(&m)?;
+            uses_fit |= cfg.contact == ContactSource::Fitted || entry.eq1.is_none();
+            contact.insert(m, contact_parameters(cfg.contact, entry, fitted)?);
         }
         let mut input_keys = BTreeMap::from([
             ("cohort".to_string(), cohort.manifest.key.clone()),
             ("tracking".to_string(), tracking.manifest.key.clone()),
         ]);
-        if let Some(f) = fit {
+        // Recorded in the item manifests only when some parameters came from it.
+        if let Some(f) = fit.filter(|_| uses_fit) {
             input_keys.insert("fit_contact".into(), f.manifest.key.clone());
         }
         Ok(SolveInputs { cfg, runners, muscles, tracking: tr, contact, n_intervals, input_keys })
@@ -116,8 +126,8 @@ impl SolveInputs {
         self.runners.iter().find(|r| r.runner == id).ok_or_else(|| anyhow!("runner `{id}` is not in the cohort"))
     }
 
-    pub fn contact(&self, material: Material) -> Result<(Eq1Params, Eq1Params)> {
-        self.contact.get(&material).copied().ok_or_else(|| anyhow!("material `{}` not configured", material.as_str()))
+    pub fn contact(&self, material: &Material) -> Result<(Eq1Params, Eq1Params)> {
+        self.contact.get(material).copied().ok_or_else(|| anyhow!("material `{}` not configured", material.as_str()))
     }
 
     pub fn tracking(&self, subject: i64) -> Result<&SubjectTracking> {
@@ -128,19 +138,19 @@ impl SolveInputs {
         self.muscles.get(&r.runner).ok_or_else(|| anyhow!("no muscles for {}", r.runner))
     }
 
-    pub fn model(&self, r: &RunnerRow, material: Material) -> Result<Model> {
+    pub fn model(&self, r: &RunnerRow, material: &Material) -> Result<Model> {
         let (rf, ff) = self.contact(material)?;
         let muscles = self.muscles(r)?.clone();
         Ok(Model::new(ModelDefaults::builtin().instantiate(r.height_m, r.mass_kg, muscles, rf, ff)))
     }
 
     /// The description of `r`'s problem with `material`, without W.
-    pub fn problem_key(&self, r: &RunnerRow, material: Material) -> Result<ProblemKey> {
+    pub fn problem_key(&self, r: &RunnerRow, material: &Material) -> Result<ProblemKey> {
         let (rf, ff) = self.contact(material)?;
         Ok(ProblemKey {
             runner: r.into(),
             muscles: self.muscles(r)?.clone(),
-            material,
+            material: material.clone(),
             contact: [rf, ff],
             tracking: self.tracking(r.subject)?.hash.clone(),
             n_intervals: self.n_intervals,
@@ -165,7 +175,7 @@ impl SolveInputs {
     /// The description of a subject's generic guess.
     pub fn guess_key(&self, subject: i64) -> Result<SolveItemKey> {
         let r = self.default_runner(subject)?;
-        Ok(SolveItemKey::Guess { w: self.first_weight()?, base: self.problem_key(r, self.cfg.guess_material)? })
+        Ok(SolveItemKey::Guess { w: self.first_weight()?, base: self.problem_key(r, &self.cfg.guess_material)? })
     }
 
     /// A subject's generic guess item (`guess/S00k`).
@@ -177,15 +187,15 @@ impl SolveInputs {
     pub fn chains(&self) -> Vec<(String, Material)> {
         let mut v = Vec::new();
         for r in &self.runners {
-            for &m in &self.cfg.materials {
-                v.push((r.runner.clone(), m));
+            for m in &self.cfg.materials {
+                v.push((r.runner.clone(), m.clone()));
             }
         }
         v
     }
 
     /// The items of one chain, in W order; each key includes the previous one.
-    pub fn chain_items(&self, runner: &str, material: Material) -> Result<Vec<SolveItem>> {
+    pub fn chain_items(&self, runner: &str, material: &Material) -> Result<Vec<SolveItem>> {
         let r = self.runner(runner)?;
         let mut prev = self.guess_item(r.subject)?.key;
         let base = self.problem_key(r, material)?;
@@ -214,7 +224,8 @@ pub(super) mod tests {
     /// parameters differ from P Tab. 2 so that `contact` changes the keys as it does
     /// with a real fit.
     pub fn synthetic_inputs(cfg: SolveSection) -> SolveInputs {
-        let muscles = ModelDefaults::builtin().default_model(1.8, 70.0, Material::Soft).muscles;
+        let soft = crate::contact::law::paper_tab2("soft").unwrap();
+        let muscles = ModelDefaults::builtin().default_model(1.8, 70.0, soft).muscles;
         let runners: Vec<RunnerRow> = (0..2)
             .map(|k| RunnerRow {
                 runner: format!("S001-M{k:02}"),
@@ -228,12 +239,24 @@ pub(super) mod tests {
                 redraws: 0,
             })
             .collect();
-        let fitted = |m: Material| {
-            let (mut rf, ff) = contact_parameters(ContactSource::Paper, m, |_| unreachable!())?;
+        let entry = |m: &Material| MaterialEntry {
+            name: m.clone(),
+            description: String::new(),
+            file: Default::default(),
+            eq1: crate::contact::law::paper_tab2(m.as_str()).map(|(rf, ff)| crate::materials::RegionParams { rf, ff }),
+            instron_dir: None,
+        };
+        let fitted = |m: &Material| {
+            let (mut rf, ff) = entry(m).eq1.expect("a paper material").pair();
             rf.alpha1 *= 1.01;
             Ok((rf, ff))
         };
-        let contact = cfg.materials.iter().map(|&m| (m, contact_parameters(cfg.contact, m, fitted).unwrap())).collect();
+        let contact = cfg
+            .materials
+            .iter()
+            .chain([&cfg.guess_material])
+            .map(|m| (m.clone(), contact_parameters(cfg.contact, &entry(m), fitted).unwrap()))
+            .collect();
         SolveInputs {
             muscles: runners.iter().map(|r| (r.runner.clone(), muscles.clone())).collect(),
             runners,

@@ -45,7 +45,7 @@ impl SolveSection {
             tol: self.tol,
             max_iter: self.max_iter,
             guess_duration: self.guess_duration,
-            guess_material: self.guess_material,
+            guess_material: self.guess_material.clone(),
         }
     }
     /// The section's further share of the chain items' keys.
@@ -168,7 +168,7 @@ mod tests {
     fn changing_any_field_of_the_item_description_changes_the_key() {
         let inp = synthetic_inputs(SolveSection::default());
         let guess = inp.guess_key(1).unwrap();
-        let base = inp.problem_key(inp.runner("S001-M00").unwrap(), Material::Soft).unwrap();
+        let base = inp.problem_key(inp.runner("S001-M00").unwrap(), &Material::soft()).unwrap();
         let chain_solver = inp.cfg.chain_solver_settings();
         let item = SolveItemKey::Solve { w: 10.0, start: "abc".into(), base, chain_solver };
         // Field values that stay valid after a change (enum names, other strings).
@@ -205,22 +205,23 @@ mod tests {
         let inp = synthetic_inputs(cfg);
         let mut keys = vec![SolveItem::new("guess/S001".into(), &inp.guess_key(1).unwrap()).unwrap().key];
         for (r, m) in inp.chains() {
-            keys.extend(inp.chain_items(&r, m).unwrap().into_iter().map(|i| i.key));
+            keys.extend(inp.chain_items(&r, &m).unwrap().into_iter().map(|i| i.key));
         }
         keys
     }
 
-    /// `[solve]` settings that only say how to run, never what is solved.
-    const EXECUTION_ONLY: [&str; 1] = ["workers"];
+    /// `[solve]` settings that change no solution: how to run (`workers`), and
+    /// which material the statistics compare the others with (`reference`).
+    const EXECUTION_ONLY: [&str; 2] = ["workers", "reference"];
 
     #[test]
     fn every_section_field_but_the_execution_only_ones_changes_the_keys() {
         let base = SolveSection::default();
         let json = serde_json::to_value(&base).unwrap();
         let base_keys = all_keys(base);
-        let candidates = ["exact", "limited-memory", "soft", "control", "paper", "fitted"];
+        let candidates = ["soft", "control", "exact", "limited-memory", "catalogue", "fitted"];
         let fields = json.as_object().unwrap();
-        assert_eq!(fields.len(), 14, "a new [solve] field: is it in the key or execution-only?");
+        assert_eq!(fields.len(), 15, "a new [solve] field: is it in the key or execution-only?");
         for (name, v) in fields {
             let alts: Vec<Value> = match v {
                 // A list: one element fewer.

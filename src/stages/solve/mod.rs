@@ -53,13 +53,16 @@ pub const VERSION: &str = "6";
 /// Version of the stage artifact (the solves and timings tables).
 pub const STAGE_VERSION: &str = "6";
 
-/// Where the Eq. 1 contact parameters come from.
+/// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ContactSource {
-    /// P Tab. 2.
-    Paper,
-    /// The fit_contact stage.
+    /// The catalogue entry's explicit `[eq1]` parameters (P Tab. 2 for SOFT and
+    /// CONTROL); the fit of its recordings for an entry that has only those.
+    /// `"paper"` is accepted for study files written before the catalogue.
+    #[serde(alias = "paper")]
+    Catalogue,
+    /// The fit_contact stage's fit of every material's recordings.
     Fitted,
 }
 
@@ -67,14 +70,18 @@ pub enum ContactSource {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SolveSection {
+    /// Compared materials (catalogue names), each solved for every runner and W.
     pub materials: Vec<Material>,
+    /// The material every other one is compared with (one of `materials`).
+    pub reference: Material,
     /// Effort weights W, solved in this order (continuation).
     pub weights: Vec<f64>,
     /// Prescribed speed v [m/s].
     pub speed: f64,
     /// Regularisation weight w_reg (MODEL.md 8.3).
     pub w_reg: f64,
-    /// Contact parameters: "paper" (P Tab. 2) or "fitted" (the fit_contact stage).
+    /// Contact parameters: "catalogue" (explicit entry parameters, else the fit) or
+    /// "fitted" (the fit_contact stage for every material).
     pub contact: ContactSource,
     /// IPOPT tolerance (MODEL.md 8.10: running example 5e-4).
     pub tol: f64,
@@ -107,11 +114,12 @@ pub struct SolveSection {
 impl Default for SolveSection {
     fn default() -> Self {
         SolveSection {
-            materials: vec![Material::Soft, Material::Control],
+            materials: vec![Material::soft(), Material::control()],
+            reference: Material::control(),
             weights: vec![1.0, 10.0, 100.0, 1000.0],
             speed: 3.5,
             w_reg: 1e-4,
-            contact: ContactSource::Paper,
+            contact: ContactSource::Catalogue,
             tol: 5e-4,
             max_iter: 5000,
             guess_duration: 0.33,
@@ -119,7 +127,7 @@ impl Default for SolveSection {
             warm_max_iter: 300,
             start_hessian: HessianMode::LimitedMemory,
             polish: true,
-            guess_material: Material::Soft,
+            guess_material: Material::soft(),
             workers: 0,
         }
     }
@@ -173,7 +181,7 @@ pub fn shard_of(key: &str, n: usize) -> usize {
 pub fn plan_chains(store: &Store, inp: &SolveInputs, shards: Option<usize>) -> Result<Vec<ChainPlan>> {
     let mut v = Vec::new();
     for (r, m) in inp.chains() {
-        let items = inp.chain_items(&r, m)?;
+        let items = inp.chain_items(&r, &m)?;
         let mut pending = 0;
         for it in &items {
             if store.lookup("solve", true, &it.key)?.is_none() {
@@ -235,7 +243,7 @@ pub fn solve_pending(
     let chain_jobs: Vec<Job> = chains
         .iter()
         .map(|c| {
-            let chain = worker::chain_arg(&c.runner, c.material);
+            let chain = worker::chain_arg(&c.runner, &c.material);
             Job { label: chain.clone(), args: WorkerArgs { chain: Some(chain), ..base.clone() }.to_args() }
         })
         .collect();
@@ -263,9 +271,8 @@ pub fn solve_pending(
 pub struct Solve;
 
 /// Load the solve inputs from the stage's input artifacts.
-pub fn inputs_from(ctx: &RunCtx<'_>, cfg: &SolveSection) -> Result<SolveInputs> {
-    let fit = if cfg.contact == ContactSource::Fitted { Some(ctx.input("fit_contact")?) } else { None };
-    SolveInputs::load(cfg.clone(), ctx.input("cohort")?, ctx.input("tracking")?, fit)
+pub fn inputs_from(ctx: &RunCtx<'_>, config: &super::StudyConfig) -> Result<SolveInputs> {
+    SolveInputs::load(config, ctx.input("cohort")?, ctx.input("tracking")?, Some(ctx.input("fit_contact")?))
 }
 
 impl Stage<super::StudyConfig> for Solve {
@@ -276,20 +283,35 @@ impl Stage<super::StudyConfig> for Solve {
         STAGE_VERSION
     }
     fn inputs(&self) -> &'static [&'static str] {
-        // fit_contact is read only with contact = "fitted"; item keys depend on the
-        // parameter values actually used, so with "paper" a new fit re-solves nothing.
+        // Item keys depend on the contact parameter values actually used, so a new
+        // fit re-solves only the materials that take their parameters from it.
         &["fit_contact", "tracking", "cohort"]
     }
     fn location_keys(&self) -> &'static [&'static str] {
         &["workers"]
     }
+    fn key_extra(&self, config: &super::StudyConfig) -> Result<serde_json::Value> {
+        // The contact law of every material used, as the items take it (explicit
+        // catalogue parameters, or the fit, which enters through fit_contact's key);
+        // the descriptions are not part of it.
+        let mut v = Vec::new();
+        for m in config.used_materials() {
+            let e = config.material(&m)?;
+            let law = match (config.solve.contact, &e.eq1) {
+                (ContactSource::Catalogue, Some(p)) => serde_json::to_value(p)?,
+                _ => serde_json::json!("fit_contact"),
+            };
+            v.push(serde_json::json!({ "material": m, "eq1": law }));
+        }
+        Ok(serde_json::Value::Array(v))
+    }
     fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
-        let inp = inputs_from(ctx, &config.solve)?;
+        let inp = inputs_from(ctx, config)?;
         let total = solve_pending(ctx.store, &ctx.study.file, &inp, None)?;
         // Assemble the solves table from the (now complete) items.
         let (mut rows, mut timings) = (Vec::new(), Vec::new());
         for (r, m) in inp.chains() {
-            for it in inp.chain_items(&r, m)? {
+            for it in inp.chain_items(&r, &m)? {
                 let a = ctx
                     .store
                     .lookup("solve", true, &it.key)?
@@ -323,8 +345,8 @@ mod tests {
         // The stage key hashes this JSON: the enums must keep the old strings.
         let j = serde_json::to_value(SolveSection::default()).unwrap();
         let expected = serde_json::json!({
-            "materials": ["soft", "control"], "weights": [1.0, 10.0, 100.0, 1000.0], "speed": 3.5,
-            "w_reg": 1e-4, "contact": "paper", "tol": 5e-4, "max_iter": 5000, "guess_duration": 0.33,
+            "materials": ["soft", "control"], "reference": "control", "weights": [1.0, 10.0, 100.0, 1000.0],
+            "speed": 3.5, "w_reg": 1e-4, "contact": "catalogue", "tol": 5e-4, "max_iter": 5000, "guess_duration": 0.33,
             "hessian": "exact", "warm_max_iter": 300, "start_hessian": "limited-memory", "polish": true,
             "guess_material": "soft", "workers": 0,
         });
@@ -334,12 +356,11 @@ mod tests {
     #[test]
     fn missing_keys_take_the_defaults_and_bad_names_are_rejected_at_load() {
         let s: SolveSection = toml::from_str("weights = [1.0]\nhessian = \"limited-memory\"").unwrap();
+        assert_eq!(toml::from_str::<SolveSection>("contact = \"paper\"").unwrap().contact, ContactSource::Catalogue);
         assert_eq!(s.weights, vec![1.0]);
         assert_eq!(s.hessian, HessianMode::LimitedMemory);
         assert_eq!(s.start_hessian, SolveSection::default().start_hessian);
-        for bad in
-            ["start_hessian = \"bfgs\"", "contact = \"measured\"", "materials = [\"eva\"]", "guess_material = \"x\""]
-        {
+        for bad in ["start_hessian = \"bfgs\"", "contact = \"measured\"", "materials = \"soft\"", "reference = 1"] {
             let e = toml::from_str::<SolveSection>(bad).unwrap_err().to_string();
             assert!(e.contains("line 1"), "{bad}: {e}");
         }

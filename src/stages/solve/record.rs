@@ -70,7 +70,7 @@ pub struct SolveRecord {
 /// Who was solved, with what (the part of a record that is not the outcome).
 pub struct RecordContext<'a> {
     pub runner: &'a RunnerRow,
-    pub material: Material,
+    pub material: &'a Material,
     pub w: f64,
     pub contact: (Eq1Params, Eq1Params),
 }
@@ -84,7 +84,7 @@ impl SolveRecord {
             runner: c.runner.runner.clone(),
             subject: c.runner.subject,
             model_index: c.runner.model_index,
-            material: c.material,
+            material: c.material.clone(),
             w: c.w,
             n_intervals: sol.spec.n_intervals,
             status: o.status.clone(),
@@ -154,7 +154,7 @@ impl SolveRow {
             runner: r.runner.clone(),
             subject: r.subject,
             model_index: r.model_index,
-            material: r.material,
+            material: r.material.clone(),
             w: r.w,
             status: r.status.clone(),
             success: r.success,
@@ -236,7 +236,7 @@ pub(super) mod tests {
             runner: "S001-M00".into(),
             subject: 1,
             model_index: 0,
-            material: Material::Soft,
+            material: Material::soft(),
             w: 1000.0,
             n_intervals: 100,
             status: "Solve_Succeeded".into(),

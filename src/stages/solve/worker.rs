@@ -38,7 +38,7 @@ pub fn inputs_arg(keys: &BTreeMap<String, String>) -> String {
 }
 
 /// The `--chain` value of a chain.
-pub fn chain_arg(runner: &str, material: Material) -> String {
+pub fn chain_arg(runner: &str, material: &Material) -> String {
     format!("{runner}/{}", material.as_str())
 }
 
@@ -86,7 +86,7 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
         }
     };
     let inp = SolveInputs::load(
-        config.solve,
+        &config,
         &get("cohort")?.ok_or_else(|| anyhow!("--inputs lacks cohort"))?,
         &get("tracking")?.ok_or_else(|| anyhow!("--inputs lacks tracking"))?,
         get("fit_contact")?.as_ref(),
@@ -95,10 +95,9 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
         (Some(s), None) => ensure_guess(&store, &inp, s).map(|_| ()),
         (None, Some(c)) => {
             let (r, m) = c.split_once('/').ok_or_else(|| anyhow!("--chain must be RUNNER/MATERIAL"))?;
-            let material: Material = serde_json::from_value(serde_json::Value::String(m.to_string()))
-                .map_err(|_| anyhow!("--chain {c}: unknown material `{m}`"))?;
+            let material: Material = m.parse().map_err(|e| anyhow!("--chain {c}: {e}"))?;
             if let Some(k) = args.item {
-                return solve_chain(&store, &inp, r, material, &ChainMode::Only(k)).map(|_| ());
+                return solve_chain(&store, &inp, r, &material, &ChainMode::Only(k)).map(|_| ());
             }
             let exe = crate::pipeline::workers::worker_exe()?;
             let spawn = |k: usize| -> Result<()> {
@@ -115,7 +114,7 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
                 }
                 Ok(())
             };
-            solve_chain(&store, &inp, r, material, &ChainMode::Spawn(&spawn)).map(|_| ())
+            solve_chain(&store, &inp, r, &material, &ChainMode::Spawn(&spawn)).map(|_| ())
         }
         _ => bail!("worker solve needs exactly one of --subject or --chain"),
     }
@@ -156,7 +155,7 @@ mod tests {
         assert_eq!(base.inputs, "cohort=c1,tracking=t1");
         for a in [
             WorkerArgs { subject: Some(3), ..base.clone() },
-            WorkerArgs { chain: Some(chain_arg("S001-M00", Material::Control)), ..base.clone() },
+            WorkerArgs { chain: Some(chain_arg("S001-M00", &Material::control())), ..base.clone() },
             WorkerArgs { chain: Some("S001-M00/soft".into()), item: Some(2), ..base.clone() },
         ] {
             let argv = std::iter::once("midsole".to_string()).chain(a.to_args());
