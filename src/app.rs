@@ -42,9 +42,14 @@ pub fn run_command(study_file: &Path, stage: Option<&str>, force: bool, shard: O
     }
 }
 
-/// `midsole gen-instron`: write the synthetic Instron data set.
-pub fn gen_instron(out: &Path, seed: u64) -> Result<String> {
-    let s = crate::contact::generator::generate_instron(out, seed)?;
+/// `midsole gen-instron`: write the synthetic Instron data set of the paper's
+/// materials, or of the virtual material described in `virtual_file`.
+pub fn gen_instron(out: &Path, seed: u64, virtual_file: Option<&Path>) -> Result<String> {
+    use crate::contact::generator::{VirtualFile, generate_instron, generate_virtual};
+    let s = match virtual_file {
+        None => generate_instron(out, seed)?,
+        Some(f) => generate_virtual(out, seed, &VirtualFile::load(f)?, f)?,
+    };
     Ok(format!(
         "wrote {} files ({} Bluehill, {} WaveMatrix, {} bytes) to {} with seed {}",
         s.n_files,

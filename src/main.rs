@@ -61,12 +61,17 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
-    /// Write synthetic Instron exports (both formats) and their manifest.
+    /// Write synthetic Instron exports (both formats) and their manifest: the
+    /// stand-ins for the paper's SOFT and CONTROL, or (`--virtual FILE`) the test of
+    /// a virtual material described in FILE.
     GenInstron {
         #[arg(long, default_value = "data/instron")]
         out: PathBuf,
         #[arg(long, default_value_t = 20190)]
         seed: u64,
+        /// Virtual-material description (TOML: name, description, repetitions, [rf], [ff]).
+        #[arg(long = "virtual")]
+        virtual_file: Option<PathBuf>,
     },
     /// Print a Parquet table of an artifact as CSV.
     Show {
@@ -162,7 +167,7 @@ fn main() {
         }
         Cmd::Status { study, json } => midsole::app::status(&study, json),
         Cmd::Audit { key_or_path, store, json } => midsole::app::audit(&store, &key_or_path, json),
-        Cmd::GenInstron { out, seed } => midsole::app::gen_instron(&out, seed),
+        Cmd::GenInstron { out, seed, virtual_file } => midsole::app::gen_instron(&out, seed, virtual_file.as_deref()),
         Cmd::Show { file, rows, columns } => midsole::app::show(&file, rows, columns.as_deref()),
         Cmd::Model { cmd: ModelCmd::Eval { runner, material, catalogue, state } } => {
             midsole::app::model_eval(runner.as_deref(), &material, &catalogue, &state)
