@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Install the system packages midsole needs, only if something is missing.
+# Install the system packages and the Python environment midsole needs, only if
+# something is missing.
 # Idempotent: does nothing (and needs no network) when everything is present.
 set -euo pipefail
 
@@ -11,13 +12,23 @@ for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
 
-if [ ${#missing[@]} -eq 0 ]; then
-  exit 0
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing ${missing[*]}"
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
-echo "setup: installing ${missing[*]}"
-SUDO=""
-if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
-export DEBIAN_FRONTEND=noninteractive
-$SUDO apt-get update -qq
-$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+# Python virtual environment with OpenSim (PyPI wheel), used by tests/opensim_export.rs
+# to check the OpenSim export with OpenSim itself. Lives in .venv (git-ignored; override
+# with MIDSOLE_VENV); nothing is fetched when opensim already imports there.
+VENV="${MIDSOLE_VENV:-$(cd "$(dirname "$0")/.." && pwd)/.venv}"
+OPENSIM_VERSION=4.6
+if ! "$VENV/bin/python" -c "import opensim, sys; sys.exit(0 if opensim.__version__.startswith('$OPENSIM_VERSION') else 1)" 2>/dev/null; then
+  echo "setup: creating $VENV with opensim $OPENSIM_VERSION"
+  python3 -m venv "$VENV"
+  "$VENV/bin/python" -m pip install -q --disable-pip-version-check "opensim==$OPENSIM_VERSION"
+  "$VENV/bin/python" -c "import opensim; print('setup: opensim', opensim.__version__)"
+fi

@@ -374,3 +374,104 @@ pub fn slurm_submit(study_file: &Path, o: &SlurmOptions) -> Result<String> {
 fn shell_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', "'\\''"))
 }
+
+/// Which solve item `midsole export` reads.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ItemSelector {
+    /// The item with this content key.
+    Key(String),
+    /// The item of a runner, material (its name, any case) and W in the study's solve stage.
+    Problem { runner: String, material: String, w: f64 },
+}
+
+/// The item key a selector names, from the study's solve stage table.
+fn select_item(store: &Store, solve_key: &str, study: &Path, sel: &ItemSelector) -> Result<String> {
+    use crate::stages::solve::record::SolveRow;
+    let (runner, material, w) = match sel {
+        ItemSelector::Key(k) => return Ok(k.clone()),
+        ItemSelector::Problem { runner, material, w } => (runner, material, *w),
+    };
+    let solve = store.lookup("solve", false, solve_key)?.with_context(|| {
+        format!(
+            "the solve stage of {} has not finished in {} (run `midsole run --study {} --stage solve`, or give --item KEY)",
+            study.display(),
+            store.root().display(),
+            study.display()
+        )
+    })?;
+    let rows: Vec<SolveRow> = solve.table("solves")?.rows()?;
+    rows.iter()
+        .find(|r| &r.runner == runner && r.material.to_string().eq_ignore_ascii_case(material) && r.w == w)
+        .map(|r| r.item_key.clone())
+        .with_context(|| {
+            let have: BTreeSet<String> =
+                rows.iter().map(|r| format!("{} {} W={}", r.runner, r.material, r.w)).collect();
+            format!(
+                "no solve item for runner {runner}, material {material}, W = {w} in {}; solved: {}",
+                study.display(),
+                have.into_iter().collect::<Vec<_>>().join(", ")
+            )
+        })
+}
+
+/// `midsole export opensim`: write the OpenSim files of one solve item into `out`
+/// (see `export::opensim`).
+pub fn export_opensim(study_file: &Path, sel: &ItemSelector, out: &Path) -> Result<String> {
+    use crate::export::opensim::{ExportInfo, Stride, export_files, write_files};
+    use crate::stages::solve::item::read_solution;
+    let (study, config) = stages::load_study(study_file)?;
+    let plan = stages::registry().plan(&study, &config)?;
+    let key_of = |stage: &str| plan.iter().find(|p| p.stage == stage).map(|p| p.key.clone()).expect("stage is planned");
+    let store = Store::open(&study.store_dir)?;
+    let item_key = select_item(&store, &key_of("solve"), study_file, sel)?;
+    let item = store.lookup("solve", true, &item_key)?.with_context(|| {
+        format!("solve item {item_key} is not in {} (or failed hash verification)", store.root().display())
+    })?;
+    let rec: crate::stages::solve::SolveRecord = item.json("record")?;
+    let sol = read_solution(&item.table("solution")?)?;
+    let cohort = store
+        .lookup("cohort", false, &key_of("cohort"))?
+        .with_context(|| format!("the cohort stage of {} has not run here", study_file.display()))?;
+    let muscles = stages::cohort::muscles_by_runner(&cohort)?
+        .remove(&rec.runner)
+        .with_context(|| format!("runner {} of item {item_key} is not in the study's cohort", rec.runner))?;
+    // The same instantiation as the solve stage (stages::solve::inputs::SolveInputs::model),
+    // with the contact parameters the item was solved with.
+    let params = crate::model::ModelDefaults::builtin().instantiate(
+        rec.height,
+        rec.body_mass,
+        muscles,
+        rec.contact_rf,
+        rec.contact_ff,
+    );
+    let stride = Stride::from_half_cycle(sol.duration, rec.speed, &sol.x, &sol.u)?;
+    let info = ExportInfo {
+        name: format!("{}_{}_W{}", rec.runner, rec.material, rec.w),
+        description: vec![
+            format!(
+                "runner {} (subject {}, model {}), {:.3} m, {:.2} kg",
+                rec.runner, rec.subject, rec.model_index, rec.height, rec.body_mass
+            ),
+            format!(
+                "material {}, W = {}, N = {}, half cycle T = {:.4} s at {} m/s",
+                rec.material, rec.w, rec.n_intervals, rec.duration, rec.speed
+            ),
+            format!(
+                "solve item {item_key} ({}, {}passed the checks)",
+                rec.status,
+                if rec.success { "" } else { "NOT " }
+            ),
+            format!("study {}", study_file.display()),
+        ],
+    };
+    let files = export_files(&params, &stride, &info)?;
+    write_files(out, &files)?;
+    Ok(format!(
+        "wrote {} files for {} ({} nodes, a full stride) to {}: {}",
+        files.len(),
+        info.name,
+        stride.n_nodes(),
+        out.display(),
+        files.iter().map(|f| f.name).collect::<Vec<_>>().join(", ")
+    ))
+}

@@ -78,6 +78,11 @@ enum Cmd {
         #[arg(long)]
         columns: Option<String>,
     },
+    /// Export a solved problem to other software: `midsole export opensim …`.
+    Export {
+        #[command(subcommand)]
+        cmd: ExportCmd,
+    },
     /// Evaluate the model: `midsole model eval --state STATE.json`.
     Model {
         #[command(subcommand)]
@@ -114,6 +119,31 @@ enum ModelCmd {
         /// {"x": [50], "xdot": [50], "u": [16]}
         #[arg(long)]
         state: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum ExportCmd {
+    /// OpenSim model (.osim), full-stride motion (.mot), external loads (.mot + .xml),
+    /// excitations and activations (.sto) of one solve item.
+    Opensim {
+        #[arg(long, default_value = "pipeline/study.toml")]
+        study: PathBuf,
+        /// Runner id, e.g. S001-M00 (with --material and --w).
+        #[arg(long, required_unless_present = "item", requires_all = ["material", "w"], conflicts_with = "item")]
+        runner: Option<String>,
+        /// Material name, e.g. soft.
+        #[arg(long)]
+        material: Option<String>,
+        /// Effort weight W.
+        #[arg(long)]
+        w: Option<f64>,
+        /// A solve item's content key instead of runner, material and W.
+        #[arg(long)]
+        item: Option<String>,
+        /// Output folder (created).
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -162,6 +192,16 @@ fn main() {
         Cmd::Show { file, rows, columns } => midsole::app::show(&file, rows, columns.as_deref()),
         Cmd::Model { cmd: ModelCmd::Eval { runner, material, state } } => {
             midsole::app::model_eval(runner.as_deref(), material, &state)
+        }
+        Cmd::Export { cmd: ExportCmd::Opensim { study, runner, material, w, item, out } } => {
+            let sel = match (item, runner, material, w) {
+                (Some(k), ..) => midsole::app::ItemSelector::Key(k),
+                (None, Some(runner), Some(material), Some(w)) => {
+                    midsole::app::ItemSelector::Problem { runner, material, w }
+                }
+                _ => unreachable!("clap requires --item or --runner, --material and --w"),
+            };
+            midsole::app::export_opensim(&study, &sel, &out)
         }
         Cmd::Worker { cmd: WorkerCmd::Solve(args) } => midsole::app::worker_solve(&args),
         Cmd::Clean { unreferenced: _, studies, store, dry_run } => {
