@@ -12,11 +12,11 @@ for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
 
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+export DEBIAN_FRONTEND=noninteractive
 if [ ${#missing[@]} -gt 0 ]; then
   echo "setup: installing ${missing[*]}"
-  SUDO=""
-  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
-  export DEBIAN_FRONTEND=noninteractive
   $SUDO apt-get update -qq
   $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
@@ -28,7 +28,12 @@ VENV="${MIDSOLE_VENV:-$(cd "$(dirname "$0")/.." && pwd)/.venv}"
 OPENSIM_VERSION=4.6
 if ! "$VENV/bin/python" -c "import opensim, sys; sys.exit(0 if opensim.__version__.startswith('$OPENSIM_VERSION') else 1)" 2>/dev/null; then
   echo "setup: creating $VENV with opensim $OPENSIM_VERSION"
-  python3 -m venv "$VENV"
+  # A Debian Python without ensurepip needs python3-venv first.
+  if ! python3 -m venv "$VENV"; then
+    $SUDO apt-get update -qq
+    $SUDO apt-get install -y -qq --no-install-recommends python3-venv
+    python3 -m venv "$VENV"
+  fi
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check "opensim==$OPENSIM_VERSION"
   "$VENV/bin/python" -c "import opensim; print('setup: opensim', opensim.__version__)"
 fi
