@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Load a `midsole export opensim` folder in OpenSim and compute, with OpenSim alone:
 
-* the model's total mass and its whole-body centre of mass at every node of the motion;
+* the model's total mass, its whole-body centre of mass and the positions of its
+  markers (the contact points) at every node of the motion;
 * the generalised forces of OpenSim's InverseDynamicsSolver at every node, fed the
   exported coordinates (motion.mot), speeds (states.sto) and accelerations
   (accelerations.sto), with the exported external loads (external_loads.xml + grf.mot);
@@ -76,6 +77,9 @@ def main(export_dir, out_path):
     solver = osim.InverseDynamicsSolver(model)
     tau = {n: [] for n in names}
     com = []
+    markers = model.getMarkerSet()
+    marker_names = [markers.get(k).getName() for k in range(markers.getSize())]
+    marker_pos = {m: [] for m in marker_names}
     for i, t in enumerate(times):
         state.setTime(t)
         for n in names:
@@ -91,6 +95,9 @@ def main(export_dir, out_path):
             tau[n].append(f.get(u_index[n]))
         p = model.calcMassCenterPosition(state)
         com.append([p.get(0), p.get(1), p.get(2)])
+        for m in marker_names:
+            g = markers.get(m).getLocationInGround(state)
+            marker_pos[m].append([g.get(0), g.get(1), g.get(2)])
     mass = model.getTotalMass(state)
     # .mot (degrees) against states.sto (radians): the two files carry the same motion.
     mot_vs_states = max(abs(q[n][i] - q_states[n][i]) for n in names for i in range(len(times)))
@@ -119,6 +126,12 @@ def main(export_dir, out_path):
         "times": times,
         "mass": mass,
         "com": com,
+        "markers": marker_pos,
+        "display_shapes": sorted(
+            c.getName()
+            for c in model.getComponentsList()
+            if c.getConcreteClassName() in ("Cylinder", "Ellipsoid")
+        ),
         "id_solver": tau,
         "mot_vs_states_max_abs_rad": mot_vs_states,
         "id_tool_ok": bool(ok),

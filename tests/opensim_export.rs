@@ -5,6 +5,7 @@
 //! `make setup` installs into `.venv`). Checked against midsole's own numbers:
 //!
 //! * model mass and whole-body centre of mass at every node: equal to 1e-9 relative;
+//!   the contact-point markers where midsole's contact points are;
 //! * OpenSim's InverseDynamicsSolver fed the collocation's q, q̇ and backward-difference
 //!   q̈ with the exported external loads: the joint moments equal the solve item's
 //!   `outputs` τ (muscle + passive, MODEL.md 4.5) at every node of the full stride to
@@ -17,7 +18,7 @@
 //! Without the virtual environment the test fails and says how to create it.
 
 use midsole::export::opensim::{MOMENTS_FILE, MOTION_FILE, moment_column};
-use midsole::model::params::{COORD_NAMES, NJOINT, NQ};
+use midsole::model::params::{CONTACT_NAMES, COORD_NAMES, NJOINT, NQ};
 use midsole::pipeline::Store;
 use midsole::stages::solve::item::{ItemOutputs, read_solution};
 use midsole::stages::solve::{SolveInputs, SolveRecord, ensure_guess};
@@ -84,6 +85,8 @@ struct OpenSimResult {
     times: Vec<f64>,
     mass: f64,
     com: Vec<[f64; 3]>,
+    markers: BTreeMap<String, Vec<[f64; 3]>>,
+    display_shapes: Vec<String>,
     id_solver: BTreeMap<String, Vec<f64>>,
     mot_vs_states_max_abs_rad: f64,
     id_tool_ok: bool,
@@ -194,6 +197,18 @@ fn opensim_inverse_dynamics_reproduces_midsole_joint_moments() {
         let e = ((c[0] - m[0]).powi(2) + (c[1] - m[1]).powi(2) + c[2].powi(2)).sqrt() / (m[0].hypot(m[1]));
         com_err = com_err.max(e);
     }
+    // The contact points as markers, where midsole's contact forces act.
+    let mut marker_err: f64 = 0.0;
+    for (c, name) in CONTACT_NAMES.iter().enumerate() {
+        let track = os.markers.get(*name).unwrap_or_else(|| panic!("marker {name} missing"));
+        for (i, m) in track.iter().enumerate() {
+            let p = model.contacts(&stride.q(i), &stride.qdot(i))[c].p;
+            marker_err = marker_err.max((m[0] - p[0]).hypot(m[1] - p[1]).max(m[2].abs()));
+        }
+    }
+    eprintln!("contact-point markers: max distance to midsole's contact points {marker_err:.1e} m");
+    assert!(marker_err <= 1e-12, "markers are {marker_err} m off the contact points");
+    assert_eq!(os.display_shapes.len(), 7, "one display shape per body: {:?}", os.display_shapes);
     eprintln!("mass: OpenSim {} kg, midsole {mass} kg, relative error {mass_err:.1e}", os.mass);
     eprintln!("whole-body CoM: max relative error over {} nodes {com_err:.1e}", os.com.len());
     assert!(mass_err <= 1e-9, "mass differs: {} vs {mass}", os.mass);

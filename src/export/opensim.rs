@@ -214,6 +214,49 @@ fn xml_text(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace("--", "- -")
 }
 
+/// Display-only shapes so that OpenSim's viewer shows the stick figure: an
+/// ellipsoid for the HAT (hip to shoulder), a cylinder along each leg segment and
+/// one from heel to ball under each foot. They carry no mass.
+fn display_geometry(p: &ModelParams, body: &str) -> String {
+    let (shape, centre, angle) = match body {
+        "hat" => {
+            let l = p.hat.length;
+            (
+                format!(
+                    "<Ellipsoid name=\"{body}_shape\">\n                  <radii>{}</radii>\n                </Ellipsoid>",
+                    vec3([0.1, 0.5 * l, 0.1])
+                ),
+                [0.0, 0.5 * l],
+                0.0,
+            )
+        }
+        b if b.starts_with("foot") => {
+            let (heel, ball) = (p.contact.heel, p.contact.ball);
+            let half = 0.5 * (ball[0] - heel[0]);
+            let y = 0.5 * (heel[1] + ball[1]) + 0.02;
+            // the cylinder's axis is its frame's y axis: turn it to lie along the foot
+            (cylinder(body, 0.02, half), [0.5 * (heel[0] + ball[0]), y], std::f64::consts::FRAC_PI_2)
+        }
+        b => {
+            let l = if b.starts_with("thigh") { p.thigh.length } else { p.shank.length };
+            (cylinder(body, 0.03, 0.5 * l), [0.0, -0.5 * l], 0.0)
+        }
+    };
+    format!(
+        "          <components>\n            <PhysicalOffsetFrame name=\"{body}_display\">\n              <attached_geometry>\n                {shape}\n              </attached_geometry>\n              <socket_parent>..</socket_parent>\n              <translation>{}</translation>\n              <orientation>{}</orientation>\n            </PhysicalOffsetFrame>\n          </components>\n",
+        vec3([centre[0], centre[1], 0.0]),
+        vec3([0.0, 0.0, angle])
+    )
+}
+
+fn cylinder(body: &str, radius: f64, half_height: f64) -> String {
+    format!(
+        "<Cylinder name=\"{body}_shape\">\n                  <radius>{}</radius>\n                  <half_height>{}</half_height>\n                </Cylinder>",
+        num(radius),
+        num(half_height)
+    )
+}
+
 /// The `.osim` model of MODEL.md 4.1 (this runner's segment lengths, masses, CoM
 /// positions and inertias), the nine coordinates with the ranges of MODEL.md 4.5
 /// and 8.6, and the contact points of MODEL.md 6.1 as markers. `default_q` is
@@ -258,7 +301,8 @@ pub fn model_osim(p: &ModelParams, info: &ExportInfo, default_q: &[f64; NQ]) -> 
         let g = segment(b);
         let _ = writeln!(
             s,
-            "        <Body name=\"{b}\">\n          <mass>{}</mass>\n          <mass_center>{}</mass_center>\n          <inertia>{} 0 0 0</inertia>\n        </Body>",
+            "        <Body name=\"{b}\">\n{}          <mass>{}</mass>\n          <mass_center>{}</mass_center>\n          <inertia>{} 0 0 0</inertia>\n        </Body>",
+            display_geometry(p, b),
             num(g.mass),
             vec3([g.com[0], g.com[1], 0.0]),
             vec3([g.inertia; 3])
