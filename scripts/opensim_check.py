@@ -3,6 +3,8 @@
 
 * the model's total mass, its whole-body centre of mass and the positions of its
   markers (the contact points) at every node of the motion;
+* the largest difference between the motion's increments (q_i − q_{i−1})/h and the
+  exported speeds (zero up to the solver tolerance for a backward-Euler solution);
 * the generalised forces of OpenSim's InverseDynamicsSolver at every node, fed the
   exported coordinates (motion.mot), speeds (states.sto) and accelerations
   (accelerations.sto), with the exported external loads (external_loads.xml + grf.mot);
@@ -99,6 +101,13 @@ def main(export_dir, out_path):
             g = markers.get(m).getLocationInGround(state)
             marker_pos[m].append([g.get(0), g.get(1), g.get(2)])
     mass = model.getTotalMass(state)
+    # The motion's increments against its speeds: backward Euler makes
+    # q̇_i = (q_i − q_{i−1})/h at every node, across the mirrored half too.
+    kinematic = max(
+        abs((q[n][i] - q[n][i - 1]) / (times[i] - times[i - 1]) - qd[n][i])
+        for n in names
+        for i in range(1, len(times))
+    )
     # .mot (degrees) against states.sto (radians): the two files carry the same motion.
     mot_vs_states = max(abs(q[n][i] - q_states[n][i]) for n in names for i in range(len(times)))
 
@@ -134,6 +143,7 @@ def main(export_dir, out_path):
         ),
         "id_solver": tau,
         "mot_vs_states_max_abs_rad": mot_vs_states,
+        "kinematic_residual_max": kinematic,
         "id_tool_ok": bool(ok),
         "id_tool_times": id_times,
         "id_tool": id_tool,

@@ -89,6 +89,7 @@ struct OpenSimResult {
     display_shapes: Vec<String>,
     id_solver: BTreeMap<String, Vec<f64>>,
     mot_vs_states_max_abs_rad: f64,
+    kinematic_residual_max: f64,
     id_tool_ok: bool,
     id_tool: BTreeMap<String, Vec<f64>>,
 }
@@ -176,6 +177,14 @@ fn opensim_inverse_dynamics_reproduces_midsole_joint_moments() {
         os.mot_vs_states_max_abs_rad < 1e-12,
         "motion.mot and states.sto differ by {}",
         os.mot_vs_states_max_abs_rad
+    );
+    // The mirrored, translated second half continues the first: its increments are its
+    // speeds (to the solver tolerance; a wrong mirror or translation gives O(1/h)).
+    eprintln!("max |(q_i − q_i−1)/h − q̇_i| over the stride: {:.1e}", os.kinematic_residual_max);
+    assert!(
+        os.kinematic_residual_max < 1e-4,
+        "the motion's increments and speeds differ by {}",
+        os.kinematic_residual_max
     );
 
     // midsole's side: the item's solution and outputs, the model of the solve stage.
