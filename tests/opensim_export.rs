@@ -113,7 +113,7 @@ fn opensim_inverse_dynamics_reproduces_midsole_joint_moments() {
         let key = &plan.iter().find(|p| p.stage == stage).unwrap().key;
         store.lookup(stage, false, key).unwrap().unwrap_or_else(|| panic!("{stage} artifact missing"))
     };
-    let inp = SolveInputs::load(config.solve.clone(), &art("cohort"), &art("tracking"), None).unwrap();
+    let inp = SolveInputs::load(&config, &art("cohort"), &art("tracking"), None).unwrap();
     let item = ensure_guess(&store, &inp, 1).unwrap();
     let item_key = item.dir.file_name().unwrap().to_string_lossy().to_string();
     let rec: SolveRecord = item.json("record").unwrap();
@@ -191,7 +191,7 @@ fn opensim_inverse_dynamics_reproduces_midsole_joint_moments() {
     let sol = read_solution(&item.table("solution").unwrap()).unwrap();
     let outputs = ItemOutputs::from_table(&item.table("outputs").unwrap()).unwrap();
     let runner = inp.runner(&rec.runner).unwrap();
-    let model = inp.model(runner, rec.material).unwrap();
+    let model = inp.model(runner, &rec.material).unwrap();
     let n = sol.n_intervals();
     assert_eq!(os.times.len(), 2 * n + 1, "a full stride of 2N + 1 nodes");
     let stride = midsole::export::opensim::Stride::from_half_cycle(sol.duration, rec.speed, &sol.x, &sol.u).unwrap();

@@ -554,7 +554,6 @@ pub fn write_files(dir: &std::path::Path, files: &[ExportFile]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ingest::recording::Material;
     use crate::model::ModelDefaults;
 
     fn half_cycle(n: usize) -> (Vec<[f64; NX]>, Vec<[f64; NU]>) {
@@ -606,7 +605,7 @@ mod tests {
 
     #[test]
     fn files_name_every_coordinate_muscle_and_foot() {
-        let p = ModelDefaults::builtin().default_model(1.8, 75.0, Material::Soft);
+        let p = ModelDefaults::builtin().default_model(1.8, 75.0, crate::contact::law::paper_tab2("soft").unwrap());
         let (x, u) = half_cycle(3);
         let st = Stride::from_half_cycle(0.35, 3.5, &x, &u).unwrap();
         let info = ExportInfo { name: "test".into(), description: vec!["runner <x>".into()] };
