@@ -471,7 +471,7 @@ pub fn parse_manifest(text: &str, path: &Path) -> Result<Manifest, InstronError>
         msg: e.message().to_string(),
     })?;
     // line of the k-th [[recording]] table, for validation errors
-    let starts: Vec<usize> = text.match_indices("[[recording]]").map(|(i, _)| line_of(i)).collect();
+    let starts: Vec<usize> = (0..m.recordings.len()).map(|k| recording_line(text, k)).collect();
     let mut files = BTreeSet::new();
     let mut keys = BTreeSet::new();
     for (k, e) in m.recordings.iter().enumerate() {
@@ -514,10 +514,15 @@ pub fn read_entries(dir: &Path, entries: Vec<ManifestEntry>) -> Result<Vec<Recor
         .collect()
 }
 
-/// The line of the `k`-th `[[recording]]` of a manifest's text (1-based).
+/// The line of the `k`-th `[[recording]]` table header of a manifest's text
+/// (1-based; a comment that mentions `[[recording]]` is not a header).
 pub fn recording_line(text: &str, k: usize) -> usize {
-    let line_of = |offset: usize| text[..offset.min(text.len())].matches('\n').count() + 1;
-    text.match_indices("[[recording]]").nth(k).map(|(i, _)| line_of(i)).unwrap_or(1)
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| l.trim_start().starts_with("[[recording]]"))
+        .nth(k)
+        .map(|(i, _)| i + 1)
+        .unwrap_or(1)
 }
 
 /// Check that a manifest covers the whole protocol for `material`: both regions,

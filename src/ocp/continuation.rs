@@ -291,6 +291,79 @@ fn polish<D: ImplicitDynamics>(
     Ok(out)
 }
 
+/// Continuation in the contact parameters (for materials far from the generic
+/// solution's, e.g. much stiffer or much softer than the paper's): when a chain's
+/// first solve from the generic solution fails, start again from the reference
+/// material's solution at the same W and move the Eq. 1 parameters from the
+/// reference's to the material's, p(λ) = p_ref + λ (p − p_ref), λ = 0 → 1, each
+/// step a warm start from the last (MODEL.md 8.9 (c) applied to the contact law
+/// instead of W). A failed step is halved, down to `min_step`.
+pub struct ContactContinuation<'a, D: ImplicitDynamics> {
+    /// The problem's dynamics at λ (λ = 1 is the chain's own).
+    pub dynamics_at: &'a dyn Fn(f64) -> Result<D>,
+    /// First step in λ.
+    pub step: f64,
+    /// Smallest step before giving up.
+    pub min_step: f64,
+}
+
+impl<D: ImplicitDynamics> ContactContinuation<'_, D> {
+    /// Solve item `w` from the reference solution `start` along λ, then as a normal
+    /// warm-started item at λ = 1 (with retry and polish). `failed` is the outcome
+    /// from the generic solution, kept (with a note) if the continuation fails too.
+    pub fn solve(
+        &self,
+        problem: &ChainProblem<'_, D>,
+        w: f64,
+        options: &ContinuationOptions,
+        start: &ChainStart,
+        failed: ItemOutcome,
+    ) -> Result<ItemOutcome> {
+        let spec = ProblemSpec { effort_weight: w, ..problem.spec.clone() };
+        let warm = options.warm();
+        let (mut lam, mut step, mut steps) = (0.0_f64, self.step, 0usize);
+        let mut guess = start.guess.clone();
+        let (mut wall, mut cpu) = (failed.wall_s, failed.cpu_s);
+        while lam < 1.0 {
+            let next = (lam + step).min(1.0);
+            let d = (self.dynamics_at)(next)?;
+            let sol = solve_running(&d, problem.tracking, &spec, &warm, &guess)?;
+            (wall, cpu) = (wall + sol.report.wall_time, cpu + sol.report.cpu_time);
+            steps += 1;
+            if check_solution(&sol, &gait_bounds()).passed() {
+                lam = next;
+                guess = sol.as_guess();
+            } else if step / 2.0 >= self.min_step {
+                step /= 2.0;
+            } else {
+                let mut out = failed;
+                out.issues.push(format!(
+                    "contact continuation from {} failed at λ = {next:.4} after {steps} solves ({})",
+                    start.description,
+                    sol.report.status_str()
+                ));
+                (out.wall_s, out.cpu_s) = (wall, cpu);
+                return Ok(out);
+            }
+        }
+        let description = format!("contact continuation ({steps} solves) from {}", start.description);
+        let last = ChainStart { guess, generic: false, description };
+        let mut out = solve_item(problem, w, options, &last)?;
+        if !out.valid {
+            let mut f = failed;
+            f.issues.push(format!("contact continuation from {} ended invalid: {}", start.description, out.status));
+            (f.wall_s, f.cpu_s) = (wall + out.wall_s, cpu + out.cpu_s);
+            return Ok(f);
+        }
+        out.issues.insert(
+            0,
+            format!("generic start failed: {} {:?}; solved by contact continuation", failed.status, failed.issues),
+        );
+        (out.wall_s, out.cpu_s) = (out.wall_s + wall, out.cpu_s + cpu);
+        Ok(out)
+    }
+}
+
 /// Storage of a chain's solutions, supplied by the caller of [`run_chain`].
 pub trait ChainCache {
     /// A stored solution (e.g. an artifact).
@@ -302,25 +375,44 @@ pub trait ChainCache {
     /// The warm start a stored item gives the next W, or `None` when it is not a
     /// valid solution (the chain then continues from the previous start).
     fn next_start(&self, k: usize, item: &Self::Item) -> Result<Option<ChainStart>>;
+    /// The start of a [`ContactContinuation`] for item `k` (one that would start
+    /// from the generic solution): the reference material's valid solution at the
+    /// same W, if there is one (`None` for the reference's own chain).
+    fn contact_start(&self, _k: usize) -> Result<Option<ChainStart>> {
+        Ok(None)
+    }
 }
 
 /// The W continuation of one chain (MODEL.md 8.9 (c)): item k solves W =
 /// `weights[k]`, the first from `start`, each further one from the last valid
 /// solution. Items found in `cache` are reused, so a resumed chain continues
-/// from the same stored primal and dual values.
+/// from the same stored primal and dual values. When the first item fails from
+/// the generic solution and `contact` is given, it is solved again by
+/// [`ContactContinuation`] from the cache's [`ChainCache::contact_start`].
 pub fn run_chain<D: ImplicitDynamics, C: ChainCache>(
     problem: &ChainProblem<'_, D>,
     weights: &[f64],
     options: &ContinuationOptions,
     start: ChainStart,
     cache: &C,
+    contact: Option<&ContactContinuation<'_, D>>,
 ) -> Result<Vec<C::Item>> {
     let mut start = start;
     let mut out = Vec::with_capacity(weights.len());
     for (k, &w) in weights.iter().enumerate() {
+        let solve = || -> Result<ItemOutcome> {
+            let o = solve_item(problem, w, options, &start)?;
+            if o.valid || !start.generic {
+                return Ok(o);
+            }
+            match (contact, cache.contact_start(k)?) {
+                (Some(c), Some(from)) => c.solve(problem, w, options, &from, o),
+                _ => Ok(o),
+            }
+        };
         let item = match cache.find(k)? {
             Some(item) => item,
-            None => cache.solve_and_store(k, &|| solve_item(problem, w, options, &start))?,
+            None => cache.solve_and_store(k, &solve)?,
         };
         if let Some(next) = cache.next_start(k, &item)? {
             start = next;

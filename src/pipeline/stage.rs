@@ -83,7 +83,12 @@ pub struct RunSummary {
 
 impl RunSummary {
     pub fn line(&self) -> String {
-        format!("ran {}, reused {}", self.ran.len(), self.reused.len())
+        let items = if self.items_ran + self.items_reused > 0 {
+            format!("; items: solved {}, reused {}", self.items_ran, self.items_reused)
+        } else {
+            String::new()
+        };
+        format!("ran {}, reused {}{items}", self.ran.len(), self.reused.len())
     }
 }
 

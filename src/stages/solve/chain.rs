@@ -7,11 +7,14 @@ use super::inputs::SolveInputs;
 use super::item::outputs_table;
 use super::key::SolveItem;
 use super::record::{RecordContext, SolveRecord, multiplier_tables, read_multipliers};
+use crate::contact::Eq1Params;
 use crate::ingest::recording::Material;
 use crate::model::Model;
 use crate::ocp::InitialGuess;
 use crate::ocp::collocation::ProblemSpec;
-use crate::ocp::continuation::{ChainCache, ChainProblem, ChainStart, ItemOutcome, generic_solution, run_chain};
+use crate::ocp::continuation::{
+    ChainCache, ChainProblem, ChainStart, ContactContinuation, ItemOutcome, generic_solution, run_chain,
+};
 use crate::ocp::guess::RunningGuessOptions;
 use crate::ocp::layout::Trajectory;
 use crate::pipeline::stage::cached_item;
@@ -110,6 +113,8 @@ struct StoreChain<'a> {
     model: &'a Model,
     ctx: RecordContext<'a>,
     mode: &'a ChainMode<'a>,
+    /// Solves the reference material's item k of the same runner (in another process).
+    solve_reference: &'a dyn Fn(usize) -> Result<()>,
 }
 
 impl ChainCache for StoreChain<'_> {
@@ -155,6 +160,30 @@ impl ChainCache for StoreChain<'_> {
         let description = format!("{} ({})", self.items[k].id, a.manifest.key);
         Ok(Some(ChainStart { guess: read_guess(a)?, generic: false, description }))
     }
+
+    fn contact_start(&self, k: usize) -> Result<Option<ChainStart>> {
+        let reference = &self.inp.cfg.reference;
+        if self.ctx.material == reference {
+            return Ok(None);
+        }
+        // The reference's item k of the same runner: solved here in a worker process
+        // of its own if no other worker has stored it yet (same key, same bits).
+        let items = self.inp.chain_items(&self.ctx.runner.runner, reference)?;
+        let Some(it) = items.get(k) else { return Ok(None) };
+        let a = match self.store.lookup("solve", true, &it.key)? {
+            Some(a) => a,
+            None => {
+                (self.solve_reference)(k).with_context(|| format!("solving the reference item {}", it.id))?;
+                self.store.lookup("solve", true, &it.key)?.ok_or_else(|| anyhow!("{} missing after solving", it.id))?
+            }
+        };
+        let rec: SolveRecord = a.json("record")?;
+        if !rec.success {
+            return Ok(None);
+        }
+        let description = format!("{} ({})", it.id, a.manifest.key);
+        Ok(Some(ChainStart { guess: read_guess(&a)?, generic: false, description }))
+    }
 }
 
 /// Solve (or reuse) the items of one chain, in W order (all of them, or up to
@@ -172,6 +201,7 @@ pub fn solve_chain(
     runner: &str,
     material: &Material,
     mode: &ChainMode<'_>,
+    solve_reference: &dyn Fn(usize) -> Result<()>,
 ) -> Result<Vec<Artifact>> {
     let r = inp.runner(runner)?.clone();
     let guess_art = ensure_guess(store, inp, r.subject)?;
@@ -197,6 +227,17 @@ pub fn solve_chain(
         model: &model,
         ctx: RecordContext { runner: &r, material, w: 0.0, contact: inp.contact(material)? },
         mode,
+        solve_reference,
     };
-    run_chain(&problem, &inp.cfg.weights[..items.len()], &inp.cfg.continuation(), start, &cache)
+    // Contact parameters between the reference's (λ = 0) and this material's (λ = 1).
+    let (target, from) = (inp.contact(material)?, inp.contact(&inp.cfg.reference)?);
+    let dynamics_at = |lam: f64| -> Result<Model> {
+        let mix = |a: Eq1Params, b: Eq1Params| {
+            let (a, b) = (a.as_array(), b.as_array());
+            Eq1Params::from_array(std::array::from_fn(|i| a[i] + lam * (b[i] - a[i])))
+        };
+        inp.model_with_contact(&r, (mix(from.0, target.0), mix(from.1, target.1)))
+    };
+    let contact = ContactContinuation { dynamics_at: &dynamics_at, step: 0.25, min_step: 1.0 / 64.0 };
+    run_chain(&problem, &inp.cfg.weights[..items.len()], &inp.cfg.continuation(), start, &cache, Some(&contact))
 }

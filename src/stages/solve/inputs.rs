@@ -139,9 +139,13 @@ impl SolveInputs {
     }
 
     pub fn model(&self, r: &RunnerRow, material: &Material) -> Result<Model> {
-        let (rf, ff) = self.contact(material)?;
+        self.model_with_contact(r, self.contact(material)?)
+    }
+
+    /// Runner `r`'s model with the (RF, FF) contact parameters `contact`.
+    pub fn model_with_contact(&self, r: &RunnerRow, contact: (Eq1Params, Eq1Params)) -> Result<Model> {
         let muscles = self.muscles(r)?.clone();
-        Ok(Model::new(ModelDefaults::builtin().instantiate(r.height_m, r.mass_kg, muscles, rf, ff)))
+        Ok(Model::new(ModelDefaults::builtin().instantiate(r.height_m, r.mass_kg, muscles, contact.0, contact.1)))
     }
 
     /// The description of `r`'s problem with `material`, without W.

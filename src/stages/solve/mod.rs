@@ -307,6 +307,11 @@ impl Stage<super::StudyConfig> for Solve {
     }
     fn run(&self, ctx: &mut RunCtx<'_>, config: &super::StudyConfig) -> Result<()> {
         let inp = inputs_from(ctx, config)?;
+        // Items to solve now (chain items and generic guesses), counted before solving.
+        let mut pending: usize = plan_chains(ctx.store, &inp, None)?.iter().map(|c| c.pending).sum();
+        for s in inp.tracking.keys() {
+            pending += usize::from(ctx.store.lookup("solve", true, &inp.guess_item(*s)?.key)?.is_none());
+        }
         let total = solve_pending(ctx.store, &ctx.study.file, &inp, None)?;
         // Assemble the solves table from the (now complete) items.
         let (mut rows, mut timings) = (Vec::new(), Vec::new());
@@ -326,12 +331,15 @@ impl Stage<super::StudyConfig> for Solve {
             let g = inp.guess_item(*s)?;
             ctx.record_item(&g.id, &g.key);
         }
-        ctx.items_ran += total;
+        let n_items = rows.len() + inp.tracking.len();
+        ctx.items_ran += pending;
+        ctx.items_reused += n_items.saturating_sub(pending);
         ctx.out.write_table("solves", &Table::from_rows(&rows)?)?;
         ctx.out.write_table("timings", &timings_table(&timings)?)?;
         ctx.note("problems", rows.len());
         ctx.note("failed", rows.iter().filter(|x| !x.success).count());
-        ctx.note("solved_now", total);
+        ctx.note("solved_now", pending);
+        ctx.note("worker_jobs", total);
         Ok(())
     }
 }

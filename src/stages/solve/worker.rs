@@ -96,25 +96,29 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
         (None, Some(c)) => {
             let (r, m) = c.split_once('/').ok_or_else(|| anyhow!("--chain must be RUNNER/MATERIAL"))?;
             let material: Material = m.parse().map_err(|e| anyhow!("--chain {c}: {e}"))?;
-            if let Some(k) = args.item {
-                return solve_chain(&store, &inp, r, &material, &ChainMode::Only(k)).map(|_| ());
-            }
             let exe = crate::pipeline::workers::worker_exe()?;
-            let spawn = |k: usize| -> Result<()> {
-                let item = WorkerArgs { item: Some(k), ..args.clone() };
+            // Item k of `chain` in a fresh worker process (one solve per process).
+            let spawn_item = |chain: &str, k: usize| -> Result<()> {
+                let item = WorkerArgs { chain: Some(chain.to_string()), item: Some(k), ..args.clone() };
                 let out = std::process::Command::new(&exe)
                     .args(item.to_args())
                     .stdin(std::process::Stdio::null())
                     .output()?;
                 if !out.status.success() {
                     bail!(
-                        "item worker {c} #{k}: {}",
+                        "item worker {chain} #{k}: {}",
                         String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or_default()
                     );
                 }
                 Ok(())
             };
-            solve_chain(&store, &inp, r, &material, &ChainMode::Spawn(&spawn)).map(|_| ())
+            let reference_chain = chain_arg(r, &inp.cfg.reference);
+            let solve_reference = |k: usize| spawn_item(&reference_chain, k);
+            if let Some(k) = args.item {
+                return solve_chain(&store, &inp, r, &material, &ChainMode::Only(k), &solve_reference).map(|_| ());
+            }
+            let spawn = |k: usize| spawn_item(c, k);
+            solve_chain(&store, &inp, r, &material, &ChainMode::Spawn(&spawn), &solve_reference).map(|_| ())
         }
         _ => bail!("worker solve needs exactly one of --subject or --chain"),
     }
