@@ -61,10 +61,20 @@ pub fn worker_solve(args: &crate::stages::solve::WorkerArgs) -> Result<String> {
     crate::stages::solve::worker(args).map(|_| String::new())
 }
 
-/// `midsole status`.
+/// `midsole status`. A solve stage that is not fresh but whose inputs are built also
+/// says how many of its problems are solved (`k of n problems done`).
 pub fn status(study_file: &Path, json: bool) -> Result<String> {
     let (study, config) = stages::load_study(study_file)?;
-    let st = stages::registry().status(&study, &config)?;
+    let mut st = stages::registry().status(&study, &config)?;
+    for x in st.iter_mut().filter(|x| x.stage == "solve" && x.state != "fresh") {
+        // Inputs not built yet: nothing is solved, and the count would need them.
+        if let Ok((store, inp)) = built_solve_inputs(&study, &config) {
+            let chains = crate::stages::solve::plan_chains(&store, &inp, None)?;
+            let total: usize = chains.iter().map(|c| c.items).sum();
+            let pending: usize = chains.iter().map(|c| c.pending).sum();
+            x.detail = Some(format!("{} of {total} problems done", total - pending));
+        }
+    }
     if json {
         return Ok(serde_json::to_string_pretty(&st)?);
     }
@@ -72,7 +82,8 @@ pub fn status(study_file: &Path, json: bool) -> Result<String> {
     for x in st {
         let rows = x.rows.map(|r| r.to_string()).unwrap_or_else(|| "-".into());
         let secs = x.seconds.map(|r| format!("{r:.2}")).unwrap_or_else(|| "-".into());
-        s += &format!("{:<16} {:<66} {:<8} {:>8} {:>9}\n", x.stage, x.key, x.state, rows, secs);
+        let detail = x.detail.map(|d| format!("  {d}")).unwrap_or_default();
+        s += &format!("{:<16} {:<66} {:<8} {:>8} {:>9}{detail}\n", x.stage, x.key, x.state, rows, secs);
     }
     Ok(s.trim_end().to_string())
 }
@@ -217,12 +228,21 @@ fn solve_inputs(
     study: &crate::pipeline::Study,
     config: &stages::StudyConfig,
 ) -> Result<(Store, crate::stages::solve::SolveInputs)> {
-    use crate::stages::solve::SolveInputs;
     let reg = stages::registry();
     let solve = reg.get("solve")?;
     for s in solve.inputs() {
         reg.run(study, config, Some(s), false)?;
     }
+    built_solve_inputs(study, config)
+}
+
+/// The solve inputs from the artifacts already in the store (runs nothing).
+fn built_solve_inputs(
+    study: &crate::pipeline::Study,
+    config: &stages::StudyConfig,
+) -> Result<(Store, crate::stages::solve::SolveInputs)> {
+    use crate::stages::solve::SolveInputs;
+    let reg = stages::registry();
     let plan = reg.plan(study, config)?;
     let store = Store::open(&study.store_dir)?;
     let art = |stage: &str| -> Result<crate::pipeline::Artifact> {

@@ -10,6 +10,9 @@ use std::path::PathBuf;
     about = "Virtual running-shoe studies: predictive simulation of midsole effects on the energy cost of running"
 )]
 struct Cli {
+    /// No progress output (the solve stage's bar or progress lines on stderr).
+    #[arg(long, global = true)]
+    quiet: bool,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -147,6 +150,7 @@ fn main() {
     // Before any thread exists; worker processes inherit it.
     midsole::ocp::solver::pin_ordering_threads();
     let cli = Cli::parse();
+    midsole::pipeline::progress::set_quiet(cli.quiet);
     let out = match cli.cmd {
         Cmd::Run { study, stage, force, shard } => {
             midsole::app::run_command(&study, stage.as_deref(), force, shard.as_deref())

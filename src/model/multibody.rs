@@ -105,6 +105,26 @@ pub struct ContactState<T> {
     pub d_dot: f64,
 }
 
+/// Points of one leg in the ground frame [m].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LegPoints {
+    pub knee: [f64; 2],
+    pub ankle: [f64; 2],
+    /// The heel and ball contact points (MODEL.md 6.1).
+    pub heel: [f64; 2],
+    pub ball: [f64; 2],
+}
+
+/// The model's joint positions at one posture, from [`Multibody::skeleton`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Skeleton {
+    pub hip: [f64; 2],
+    /// Top of the HAT segment (hip + L_HAT along the trunk, MODEL.md 4.1).
+    pub shoulder: [f64; 2],
+    /// Right, left.
+    pub legs: [LegPoints; 2],
+}
+
 /// Which external effects the multibody residual includes (the full model uses all;
 /// tests of M, C, G and energy switch them off).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -235,6 +255,20 @@ impl Multibody {
             )
         };
         (hip, trunk, [leg(3), leg(6)])
+    }
+
+    /// Joint and segment end positions at q (MODEL.md 3.2-3.3, 4.3), for drawing.
+    pub fn skeleton(&self, q: &[f64; NQ]) -> Skeleton {
+        let zero = [0.0; NQ];
+        let (hip, trunk, legs) = self.kinematics(q, &zero, &zero);
+        let top = trunk.rot([0.0, self.hat.length]);
+        let leg = |l: &LegKin<f64>| LegPoints {
+            knee: l.knee.p,
+            ankle: l.ankle.p,
+            heel: l.contact[0].p,
+            ball: l.contact[1].p,
+        };
+        Skeleton { hip: hip.p, shoulder: [hip.p[0] + top[0], hip.p[1] + top[1]], legs: [leg(&legs[0]), leg(&legs[1])] }
     }
 
     /// Contact states of heel_r, ball_r, heel_l, ball_l (MODEL.md 6.2) from q, q̇.

@@ -58,6 +58,23 @@ pub fn mirror_controls(u: &[f64]) -> [f64; NU] {
     std::array::from_fn(|k| u[CONTROL_MIRROR[k]])
 }
 
+/// A full stride, nodes 0…2N, from a simulated half cycle x_0…x_N: by the
+/// periodicity condition x_N = Π_x x_0 + vT e_x (P Eq. 6, MODEL.md 8.5) the second
+/// half is the first one mirrored (MODEL.md 3.7) and moved forward by vT, so node
+/// N + i is Π_x x_i + vT e_x. vT is read off the half cycle as x_N − x_0 of `pelvis_tx`.
+pub fn full_stride(half: &[[f64; NX]]) -> Vec<[f64; NX]> {
+    let Some((first, last)) = half.first().zip(half.last()) else {
+        return Vec::new();
+    };
+    let shift = last[TRANSLATED_STATE] - first[TRANSLATED_STATE];
+    let mirrored = half.iter().skip(1).map(|x| {
+        let mut m = mirror_state(x);
+        m[TRANSLATED_STATE] += shift;
+        m
+    });
+    half.iter().copied().chain(mirrored).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -76,5 +93,25 @@ mod tests {
         assert_eq!(STATE_MIRROR[13], 16);
         assert_eq!(STATE_MIRROR[20], 28);
         assert_eq!(STATE_MIRROR[49], 41);
+    }
+
+    #[test]
+    fn full_stride_continues_with_the_mirrored_half_moved_by_vt() {
+        // a half cycle of 3 nodes whose last node is the mirrored first one moved by 1.2 m
+        let x0: [f64; NX] = std::array::from_fn(|k| k as f64 * 0.01);
+        let x1: [f64; NX] = std::array::from_fn(|k| 1.0 + k as f64 * 0.02);
+        let mut x2 = mirror_state(&x0);
+        x2[TRANSLATED_STATE] += 1.2;
+        let s = full_stride(&[x0, x1, x2]);
+        assert_eq!(s.len(), 5);
+        assert_eq!(s[2], x2);
+        let mut m1 = mirror_state(&x1);
+        m1[TRANSLATED_STATE] += 1.2;
+        assert_eq!(s[3], m1);
+        // the stride closes: node 2N is node 0 moved by 2vT
+        let mut closed = x0;
+        closed[TRANSLATED_STATE] += 2.4;
+        assert!(s[4].iter().zip(&closed).all(|(a, b)| (a - b).abs() < 1e-12));
+        assert!(full_stride(&[]).is_empty());
     }
 }

@@ -85,6 +85,10 @@ pub struct StageStatus {
     pub state: String,
     pub rows: Option<u64>,
     pub seconds: Option<f64>,
+    /// Progress of a stage that is built in parts (the solve stage: `k of n problems done`),
+    /// filled by the command that knows the stage.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detail: Option<String>,
 }
 
 /// Context handed to `Stage::run`.
@@ -348,7 +352,14 @@ impl<C> Registry<C> {
                 None if !store.keys(p.stage).is_empty() => ("stale", None, None),
                 None => ("missing", None, None),
             };
-            v.push(StageStatus { stage: p.stage.to_string(), key: p.key, state: state.to_string(), rows, seconds });
+            v.push(StageStatus {
+                stage: p.stage.to_string(),
+                key: p.key,
+                state: state.to_string(),
+                rows,
+                seconds,
+                detail: None,
+            });
         }
         Ok(v)
     }

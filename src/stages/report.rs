@@ -6,12 +6,18 @@
 
 use super::StudyConfig;
 use super::fit_contact::parameter_rows;
+use super::solve::SolveRecord;
+use super::solve::item::{ItemOutputs, Solution, read_solution};
 use super::solve::record::{SolveRow, TimingRow};
 use super::statistics::MUSCLE_QUANTITIES;
 use super::tracking::signal_rows;
 use crate::contact::Eq1Params;
 use crate::metabolics::curves::CurveRow;
+use crate::model::multibody::Multibody;
+use crate::model::params::ModelDefaults;
+use crate::pipeline::Store;
 use crate::pipeline::{RunCtx, Stage};
+use crate::report::animation::{AnimationOptions, StrideMotion, SubjectStride, motion_section};
 use crate::report::doc::Document;
 use crate::report::sections::{
     Fig8Inputs, FitSummary, MidsoleInputs, Section, SolveSummary, TrackedPoint, comparisons_section,
@@ -42,6 +48,88 @@ fn nearest_w(ws: &[f64], main_w: f64) -> f64 {
     ws.iter().copied().min_by(|a, b| (a - main_w).abs().total_cmp(&(b - main_w).abs())).unwrap_or(main_w)
 }
 
+/// One solve item loaded for the stride animation.
+struct LoadedStride {
+    key: String,
+    record: SolveRecord,
+    solution: Solution,
+    outputs: ItemOutputs,
+}
+
+/// Per tracked subject, the solve items of its default runner (model 0) at `w`, at
+/// most two: the study's reference material and the first other one. Until the
+/// materials carry a reference flag (issue 13) the reference is the last material of
+/// the solve order (`[solve] materials`, today control, P's baseline), and the other
+/// is the first.
+fn default_runner_strides(store: &Store, solves: &[SolveRow], w: f64) -> Result<Vec<(i64, Vec<LoadedStride>)>> {
+    let mut by_subject: std::collections::BTreeMap<i64, Vec<&SolveRow>> = Default::default();
+    for r in solves.iter().filter(|r| r.model_index == 0 && r.w == w) {
+        by_subject.entry(r.subject).or_default().push(r);
+    }
+    let mut out = Vec::new();
+    for (subject, rows) in by_subject {
+        let picked: Vec<&SolveRow> = match (rows.first(), rows.last()) {
+            (Some(first), Some(last)) if first.material != last.material => vec![*last, *first],
+            (Some(first), _) => vec![*first],
+            _ => continue,
+        };
+        let mut loaded = Vec::new();
+        for r in picked {
+            let a = store
+                .lookup("solve", true, &r.item_key)?
+                .with_context(|| format!("solve item {} is missing or failed hash verification", r.item_key))?;
+            loaded.push(LoadedStride {
+                key: r.item_key.clone(),
+                record: a.json("record")?,
+                solution: read_solution(&a.table("solution")?)?,
+                outputs: ItemOutputs::from_table(&a.table("outputs")?)?,
+            });
+        }
+        out.push((subject, loaded));
+    }
+    Ok(out)
+}
+
+/// The animation's view of the loaded items (the runner's model from its record).
+fn stride_views(strides: &[(i64, Vec<LoadedStride>)]) -> Vec<SubjectStride<'_>> {
+    let defaults = ModelDefaults::builtin();
+    strides
+        .iter()
+        .filter_map(|(subject, items)| {
+            let first = items.first()?;
+            let panels = items
+                .iter()
+                .map(|it| {
+                    let rec = &it.record;
+                    // kinematics need segments and contact points only: no muscles
+                    let params =
+                        defaults.instantiate(rec.height, rec.body_mass, vec![], rec.contact_rf, rec.contact_ff);
+                    let model = Multibody::new(&params);
+                    let excluded = if rec.success { "" } else { " (excluded: failed checks)" };
+                    StrideMotion {
+                        label: format!("{}{excluded}", rec.material),
+                        body_weight: rec.body_mass * model.gravity,
+                        model,
+                        half: &it.solution.x,
+                        duration: it.solution.duration,
+                        grf: std::array::from_fn(|f| {
+                            [it.outputs.feet[f][0].as_slice(), it.outputs.feet[f][1].as_slice()]
+                        }),
+                        cop_x: std::array::from_fn(|f| it.outputs.feet[f][2].as_slice()),
+                    }
+                })
+                .collect();
+            Some(SubjectStride {
+                subject: *subject,
+                runner: first.record.runner.clone(),
+                w: first.record.w,
+                panels,
+                item_keys: items.iter().map(|it| it.key.clone()).collect(),
+            })
+        })
+        .collect()
+}
+
 pub struct Report;
 
 impl Stage<StudyConfig> for Report {
@@ -49,7 +137,7 @@ impl Stage<StudyConfig> for Report {
         "report"
     }
     fn version(&self) -> &'static str {
-        "4"
+        "5"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["fit_contact", "tracking", "solve", "metabolics", "statistics"]
@@ -111,12 +199,14 @@ impl Stage<StudyConfig> for Report {
                 flags: &s.flags,
             })
             .collect();
+        let strides = default_runner_strides(ctx.store, &solves, main_w)?;
         let sections: Vec<Section> = vec![
             headline_section(&tests, &st),
             comparisons_section(&tests, &st),
             fig8_section(&Fig8Inputs { deltas: &deltas, groups: &groups, ws: &ws, main_w, statistics: &st })?,
             table3_section(&muscle_rows, &MUSCLE_QUANTITIES, main_w, &st),
             fig7_section(&curves, &tracked, main_w, &met)?,
+            motion_section(&stride_views(&strides), &AnimationOptions::default())?,
             midsole_section(MidsoleInputs {
                 fits: &fits,
                 summary: &summary,

@@ -200,3 +200,25 @@ pub fn solve_chain(
     };
     run_chain(&problem, &inp.cfg.weights[..items.len()], &inp.cfg.continuation(), start, &cache)
 }
+
+/// The problems a run of `chains` and `guesses` will solve that are not in the store
+/// yet, as directories for [`crate::pipeline::progress`] to watch (guesses first).
+pub fn pending_problems(
+    store: &Store,
+    inp: &SolveInputs,
+    chains: &[super::ChainPlan],
+    guesses: &std::collections::BTreeSet<i64>,
+) -> Result<Vec<crate::pipeline::progress::Watched>> {
+    let mut items = Vec::new();
+    for &s in guesses {
+        items.push(inp.guess_item(s)?);
+    }
+    for c in chains {
+        items.extend(inp.chain_items(&c.runner, c.material)?);
+    }
+    Ok(items
+        .into_iter()
+        .map(|it| crate::pipeline::progress::Watched { dir: store.dir("solve", true, &it.key), label: it.id })
+        .filter(|w| !w.dir.join("manifest.json").is_file())
+        .collect())
+}

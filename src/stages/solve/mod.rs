@@ -41,6 +41,7 @@ pub use worker::{WorkerArgs, worker};
 use crate::ingest::recording::Material;
 use crate::ocp::continuation::ContinuationOptions;
 use crate::ocp::solver::{HessianMode, SolverOptions};
+use crate::pipeline::progress::{Mode, Progress};
 use crate::pipeline::workers::{Job, default_workers, run_jobs};
 use crate::pipeline::{RunCtx, Stage, Store, Table};
 use anyhow::{Result, anyhow, bail};
@@ -222,7 +223,8 @@ pub fn solve_pending(
         item: None,
     };
     let total = pending_guess.len() + chains.len();
-    let pb = crate::pipeline::progress(total as u64, "solve");
+    let watched = chain::pending_problems(store, inp, &chains, &pending_guess)?;
+    let progress = Progress::start("solve", watched, record::item_failed, Mode::detect());
     let mut failures = Vec::new();
     // Guesses first (each chain of a subject starts from its guess), then the chains.
     let guess_jobs: Vec<Job> = pending_guess
@@ -241,14 +243,13 @@ pub fn solve_pending(
         .collect();
     for jobs in [guess_jobs, chain_jobs] {
         let res = run_jobs(&jobs, workers, |o| {
-            pb.inc(1);
             if !o.ok {
-                pb.println(format!("worker {} failed: {}", o.label, o.message));
+                progress.worker_failed(&format!("worker {}", o.label), &o.message);
             }
         })?;
         failures.extend(res.into_iter().filter(|o| !o.ok).map(|o| format!("{}: {}", o.label, o.message)));
     }
-    pb.finish_and_clear();
+    progress.finish();
     if !failures.is_empty() {
         bail!(
             "{} solve workers failed (finished problems are kept; rerun to resume):\n{}",

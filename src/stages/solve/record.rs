@@ -225,6 +225,13 @@ pub fn read_multipliers(g: &Table, x: &Table) -> Result<Multipliers> {
     })
 }
 
+/// Whether the finished item in `dir` failed its checks (progress display only:
+/// reads `record.json` without hash verification; an unreadable record counts as failed).
+pub fn item_failed(dir: &std::path::Path) -> bool {
+    let rec = std::fs::read(dir.join("record.json")).ok().and_then(|b| serde_json::from_slice::<SolveRecord>(&b).ok());
+    !rec.is_some_and(|r| r.success)
+}
+
 #[cfg(test)]
 pub(super) mod tests {
     use super::*;
