@@ -3,8 +3,9 @@
 # Idempotent: does nothing (and needs no network) when everything is present.
 set -euo pipefail
 
-# Debian packages: IPOPT 3.11.9 with MUMPS (and the tools to build ipopt-sys).
-PKGS=(coinor-libipopt-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran)
+# Debian packages: IPOPT 3.11.9 with MUMPS (and the tools to build ipopt-sys);
+# chromium for the test that opens the report in a real browser (tests/report_browser.rs).
+PKGS=(coinor-libipopt-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran chromium)
 
 missing=()
 for p in "${PKGS[@]}"; do

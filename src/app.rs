@@ -69,9 +69,15 @@ pub fn status(study_file: &Path, json: bool) -> Result<String> {
     for x in st.iter_mut().filter(|x| x.stage == "solve" && x.state != "fresh") {
         // Inputs not built yet: nothing is solved, and the count would need them.
         if let Ok((store, inp)) = built_solve_inputs(&study, &config) {
+            // problems as the solve stage's progress counts them: chain items and the
+            // subjects' generic guesses
             let chains = crate::stages::solve::plan_chains(&store, &inp, None)?;
-            let total: usize = chains.iter().map(|c| c.items).sum();
-            let pending: usize = chains.iter().map(|c| c.pending).sum();
+            let (mut total, mut pending): (usize, usize) =
+                (chains.iter().map(|c| c.items).sum(), chains.iter().map(|c| c.pending).sum());
+            for s in inp.tracking.keys() {
+                total += 1;
+                pending += usize::from(store.lookup("solve", true, &inp.guess_item(*s)?.key)?.is_none());
+            }
             x.detail = Some(format!("{} of {total} problems done", total - pending));
         }
     }

@@ -1,7 +1,13 @@
 //! The CI-sized study (`pipeline/quick.toml`: subject RBDS001, 2 runners,
 //! N = 50, W = 1 → 100, SOFT and CONTROL) end to end through the `midsole`
 //! binary, in a fresh artifact store: every stage runs, the solves converge to
-//! running gaits, a second run reuses everything, and the report is complete.
+//! running gaits, a second run reuses everything, the report is complete and
+//! opens in headless Chromium with every figure loaded (screenshot kept in
+//! `$CARGO_TARGET_TMPDIR/quick-report/report.png`), and the solve stage reports
+//! its progress.
+
+#[path = "support/browser.rs"]
+mod browser;
 
 use midsole::ingest::recording::Material;
 use midsole::pipeline::{Store, Table};
@@ -47,6 +53,11 @@ fn quick_study_end_to_end() {
     assert!(ok, "first run failed:\n{out}\n{err}");
     assert!(out.contains("ran 8, reused 0"), "{out}");
     assert!(out.contains("report: ") && out.contains("W = 100: ΔE_met"), "{out}");
+    // Progress (issue 16): stderr is not a terminal here, so plain lines, one per problem
+    // (the generic guess and 2 runners × 2 materials × 2 W).
+    assert!(err.contains("solve: 0 of 9 problems done, 0 failed"), "{err}");
+    assert!(err.contains("solve: 9 of 9 problems done, 0 failed"), "{err}");
+    assert_eq!(err.matches(" problems done, ").count(), 10, "{err}");
 
     // Second run: nothing to do.
     let (ok, out, _) = midsole(&store, &["run", "--study", "pipeline/quick.toml"]);
@@ -143,6 +154,7 @@ fn quick_study_end_to_end() {
         "fig7_excitations.svg",
         "fig8_e_met.svg",
         "fig8_subjects.svg",
+        "stride_S001.svg",
     ] {
         let len = std::fs::metadata(report.join(f)).map(|m| m.len()).unwrap_or(0);
         assert!(len > 1000, "{f}: {len} bytes");
@@ -150,6 +162,24 @@ fn quick_study_end_to_end() {
     }
     assert!(html.contains(&solve.file_name().unwrap().to_string_lossy().to_string()), "solve key not in the report");
     assert!(std::fs::metadata(report.join("report.md")).unwrap().len() > 1000);
+    let stride = std::fs::read_to_string(report.join("stride_S001.svg")).unwrap();
+    assert!(stride.contains("<animate") && !stride.contains("<script"), "stride animation");
+    assert!(stride.contains("CONTROL") && stride.contains("SOFT"), "both materials side by side");
+
+    // The report in a real browser (issue 16): every image, figure and local link target
+    // loads; a full-page screenshot at laptop width is kept beside a copy of the report.
+    let view = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("quick-report");
+    let _ = std::fs::remove_dir_all(&view);
+    std::fs::create_dir_all(&view).unwrap();
+    for e in std::fs::read_dir(&report).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, view.join(p.file_name().unwrap())).unwrap();
+    }
+    let page = browser::check_page(&view, "report.html");
+    assert!(page.is_clean(), "report.html in Chromium: {page:?}");
+    assert_eq!(page.images, html.matches("<img ").count(), "{page:?}");
+    browser::screenshot(&view, "report.html", page.height, &view.join("report.png"));
+    eprintln!("report screenshot ({} px tall): {}", page.height, view.join("report.png").display());
 
     // Audit: the report's lineage reaches the raw files with their hashes.
     let (ok, out, _) = midsole(&store, &["audit", "--store", store.to_str().unwrap(), report.to_str().unwrap()]);
@@ -178,8 +208,12 @@ fn quick_study_end_to_end() {
         ["solution.parquet", "outputs.parquet"].iter().map(|f| std::fs::read(item_dir.join(f)).unwrap()).collect();
     std::fs::remove_dir_all(&item_dir).unwrap();
     std::fs::remove_dir_all(&solve).unwrap();
-    let (ok, out, err) = midsole(&store, &["run", "--study", "pipeline/quick.toml", "--stage", "solve"]);
+    let (ok, out, _) = midsole(&store, &["status", "--study", "pipeline/quick.toml"]);
+    let line = out.lines().find(|l| l.starts_with("solve ")).unwrap_or_default();
+    assert!(ok && line.contains("8 of 9 problems done"), "{out}");
+    let (ok, out, err) = midsole(&store, &["--quiet", "run", "--study", "pipeline/quick.toml", "--stage", "solve"]);
     assert!(ok && out.contains("ran 1, reused 4"), "{out}\n{err}");
+    assert!(!err.contains("problems done"), "--quiet: {err}");
     let after: Vec<Vec<u8>> =
         ["solution.parquet", "outputs.parquet"].iter().map(|f| std::fs::read(item_dir.join(f)).unwrap()).collect();
     assert!(before == after, "the re-solved item differs from the first solve");

@@ -108,8 +108,11 @@ const Y_ABOVE: f64 = 1.95;
 const TITLE_PX: f64 = 34.0;
 /// Distance of the ground ticks [m].
 const TICK_M: f64 = 0.25;
-/// Leg colours (right, left) and their GRF arrows.
+/// Leg colours (right, left).
 const LEG_COLOURS: [&str; 2] = ["#c0392b", "#2e6fb5"];
+/// GRF arrow colours (right, left): darker than the legs, so that an arrow along
+/// the shank stays visible.
+const GRF_COLOURS: [&str; 2] = ["#6e1a12", "#12385f"];
 
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
@@ -167,7 +170,7 @@ pub fn stride_svg(title: &str, panels: &[StrideMotion<'_>], opt: &AnimationOptio
     let s = opt.px_per_m;
     let panel_w = (X_BACK + X_FRONT) * s;
     let panel_h = (Y_BELOW + Y_ABOVE) * s;
-    let (width, height) = (panel_w * panels.len() as f64, TITLE_PX + panel_h + 22.0);
+    let (width, height) = (panel_w * panels.len() as f64, TITLE_PX + panel_h + 40.0);
     let mean_stride = panels.iter().map(|p| 2.0 * p.duration).sum::<f64>() / panels.len() as f64;
     let dur = opt.slowdown * mean_stride;
     let mut out = format!(
@@ -264,21 +267,20 @@ pub fn stride_svg(title: &str, panels: &[StrideMotion<'_>], opt: &AnimationOptio
                 .iter()
                 .map(|f| v.points(&arrow(f.grf[foot].0, f.grf[foot].1, opt.bw_length_m), f.pelvis_x))
                 .collect();
-            let style = format!(
-                "fill=\"none\" stroke=\"{}\" stroke-width=\"2.5\" stroke-opacity=\"0.75\" stroke-linejoin=\"round\"",
-                LEG_COLOURS[foot]
-            );
+            let style =
+                format!("fill=\"none\" stroke=\"{}\" stroke-width=\"3\" stroke-linejoin=\"round\"", GRF_COLOURS[foot]);
             animated_polyline(&mut out, &style, &arrows, dur);
         }
         out += "</g>\n";
     }
-    let legend_y = height - 7.0;
+    let legend_y = TITLE_PX + panel_h + 16.0;
     let _ = write!(
         out,
-        "<text x=\"8\" y=\"{legend_y:.1}\" font-size=\"12\" fill=\"#333\"><tspan fill=\"{}\">right leg</tspan>, <tspan fill=\"{}\">left leg</tspan>; arrows: GRF per foot from its centre of pressure, 1 BW = {:.0} cm; played {}× slower than real time</text>\n</svg>\n",
+        "<text x=\"8\" y=\"{legend_y:.1}\" font-size=\"12\" fill=\"#333\"><tspan fill=\"{}\">right leg</tspan>, <tspan fill=\"{}\">left leg</tspan>; arrows: GRF of each foot from its centre of pressure, 1 BW = {:.0} cm</text>\n<text x=\"8\" y=\"{:.1}\" font-size=\"12\" fill=\"#333\">full stride (half cycle + mirror), played {}× slower than real time</text>\n</svg>\n",
         LEG_COLOURS[0],
         LEG_COLOURS[1],
         opt.bw_length_m * 100.0,
+        legend_y + 16.0,
         opt.slowdown
     );
     Ok(out)

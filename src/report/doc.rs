@@ -48,7 +48,7 @@ impl Document {
     /// Standalone HTML page (figures referenced by relative path).
     pub fn to_html(&self) -> String {
         let mut s = format!(
-            "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{t}</title>\n<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;}}table{{border-collapse:collapse;margin:1em 0;}}td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right;}}th{{background:#eee;}}td:first-child{{text-align:left;}}figure{{margin:1em 0;}}pre{{background:#f6f6f6;padding:6px;overflow-x:auto;}}</style></head><body>\n<h1>{t}</h1>\n",
+            "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{t}</title>\n<style>body{{font-family:sans-serif;max-width:1240px;margin:2em auto;padding:0 1em;}}table{{border-collapse:collapse;margin:1em 0;}}td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right;}}td{{white-space:nowrap;}}th{{background:#eee;}}td:first-child{{text-align:left;}}figure{{display:inline-block;vertical-align:top;max-width:100%;margin:1em 2em 1em 0;}}figcaption{{font-size:0.9em;}}img{{max-width:100%;height:auto;}}pre{{background:#f6f6f6;padding:6px;overflow-x:auto;}}</style></head><body>\n<h1>{t}</h1>\n",
             t = esc(&self.title)
         );
         for b in &self.blocks {
