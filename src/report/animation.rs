@@ -142,9 +142,9 @@ impl View {
 
 /// A polyline whose points follow `frames` (first frame as the static value).
 fn animated_polyline(out: &mut String, style: &str, frames: &[String], dur: f64) {
-    let _ = write!(
+    let _ = writeln!(
         out,
-        "<polyline {style} points=\"{}\"><animate attributeName=\"points\" dur=\"{dur:.3}s\" repeatCount=\"indefinite\" values=\"{}\"/></polyline>\n",
+        "<polyline {style} points=\"{}\"><animate attributeName=\"points\" dur=\"{dur:.3}s\" repeatCount=\"indefinite\" values=\"{}\"/></polyline>",
         frames[0],
         frames.join(";")
     );
@@ -180,9 +180,9 @@ pub fn stride_svg(title: &str, panels: &[StrideMotion<'_>], opt: &AnimationOptio
     for (k, p) in panels.iter().enumerate() {
         let frames = stride_frames(p)?;
         let v = View { ox: k as f64 * panel_w, s };
-        let _ = write!(
+        let _ = writeln!(
             out,
-            "<clipPath id=\"panel{k}\"><rect x=\"{:.1}\" y=\"{TITLE_PX:.1}\" width=\"{panel_w:.1}\" height=\"{panel_h:.1}\"/></clipPath>\n",
+            "<clipPath id=\"panel{k}\"><rect x=\"{:.1}\" y=\"{TITLE_PX:.1}\" width=\"{panel_w:.1}\" height=\"{panel_h:.1}\"/></clipPath>",
             v.ox
         );
         let _ = write!(
@@ -238,9 +238,9 @@ pub fn stride_svg(title: &str, panels: &[StrideMotion<'_>], opt: &AnimationOptio
             .collect();
         let cx: Vec<String> = heads.iter().map(|c| format!("{:.1}", c.0)).collect();
         let cy: Vec<String> = heads.iter().map(|c| format!("{:.1}", c.1)).collect();
-        let _ = write!(
+        let _ = writeln!(
             out,
-            "<circle cx=\"{}\" cy=\"{}\" r=\"{:.1}\" fill=\"none\" stroke=\"#222\" stroke-width=\"3\"><animate attributeName=\"cx\" dur=\"{dur:.3}s\" repeatCount=\"indefinite\" values=\"{}\"/><animate attributeName=\"cy\" dur=\"{dur:.3}s\" repeatCount=\"indefinite\" values=\"{}\"/></circle>\n",
+            "<circle cx=\"{}\" cy=\"{}\" r=\"{:.1}\" fill=\"none\" stroke=\"#222\" stroke-width=\"3\"><animate attributeName=\"cx\" dur=\"{dur:.3}s\" repeatCount=\"indefinite\" values=\"{}\"/><animate attributeName=\"cy\" dur=\"{dur:.3}s\" repeatCount=\"indefinite\" values=\"{}\"/></circle>",
             cx[0],
             cy[0],
             head_r * s,
