@@ -119,13 +119,13 @@ impl Progress {
             let pb = indicatif::ProgressBar::new(total as u64);
             pb.set_style(
                 indicatif::ProgressStyle::with_template(
-                    "{prefix} [{bar:30}] {pos}/{len} problems, {msg}, elapsed {elapsed_precise}, eta {eta}",
+                    "{prefix} [{bar:30}] {pos}/{len} problems, elapsed {elapsed_precise}, {msg}",
                 )
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
                 .progress_chars("=> "),
             );
             pb.set_prefix(what.to_string());
-            pb.set_message("0 failed");
+            pb.set_message(bar_message(0, total, 0, Duration::ZERO));
             pb.enable_steady_tick(Duration::from_secs(1));
             pb
         });
@@ -166,7 +166,7 @@ impl Progress {
         let line = format!("{}: {label} failed: {message}", self.what);
         match &s.bar {
             Some(b) => {
-                b.set_message(format!("{} failed", s.failed));
+                b.set_message(bar_message(s.done, self.total, s.failed, self.start.elapsed()));
                 b.println(line);
             }
             None => eprintln!("{line}"),
@@ -200,17 +200,20 @@ fn poll(state: &Mutex<State>, what: &str, total: usize, mode: Mode, start: Insta
         if failed_check(&w.dir) {
             s.failed += 1;
         }
-        match (&s.bar, mode) {
-            (Some(b), _) => {
-                b.set_position(s.done as u64);
-                b.set_message(format!("{} failed", s.failed));
-            }
-            (None, Mode::Lines) if prints_line(s.done, total) => {
-                eprintln!("{}", status_line(what, s.done, total, s.failed, start.elapsed(), &w.label));
-            }
-            _ => {}
+        if mode == Mode::Lines && prints_line(s.done, total) {
+            eprintln!("{}", status_line(what, s.done, total, s.failed, start.elapsed(), &w.label));
         }
     }
+    // the bar's ETA is ours (mean pace per problem), refreshed at every look
+    if let Some(b) = &s.bar {
+        b.set_position(s.done as u64);
+        b.set_message(bar_message(s.done, total, s.failed, start.elapsed()));
+    }
+}
+
+/// The bar's text after the counts: failures and the ETA.
+fn bar_message(done: usize, total: usize, failed: usize, elapsed: Duration) -> String {
+    format!("{failed} failed, eta {}", eta(done, total, elapsed).map(clock).unwrap_or_else(|| "?".into()))
 }
 
 #[cfg(test)]
