@@ -10,8 +10,6 @@
 //! height; `--dump-dom` prints the DOM with that record. Local file references are
 //! then checked on disk (a script in a `file://` page cannot see the file system).
 
-#![allow(dead_code)]
-
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
