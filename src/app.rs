@@ -73,6 +73,9 @@ pub fn status(study_file: &Path, json: bool) -> Result<String> {
         let rows = x.rows.map(|r| r.to_string()).unwrap_or_else(|| "-".into());
         let secs = x.seconds.map(|r| format!("{r:.2}")).unwrap_or_else(|| "-".into());
         s += &format!("{:<16} {:<66} {:<8} {:>8} {:>9}\n", x.stage, x.key, x.state, rows, secs);
+        if let Some(d) = &x.detail {
+            s += &format!("  {d}\n");
+        }
     }
     Ok(s.trim_end().to_string())
 }
@@ -118,9 +121,25 @@ pub fn clean_unreferenced(studies_dir: &Path, store_override: Option<&Path>, dry
     }
     let store_dir = store_dir.ok_or_else(|| anyhow::anyhow!("no study files in {}", studies_dir.display()))?;
     let store = Store::open(&store_dir)?;
+    // Temporary folders of killed runs: listed first, since the artifact walk skips hidden folders.
+    let stale = store.stale_temporaries();
     let removed = audit::clean_unreferenced(&store, &keep, dry_run)?;
     let verb = if dry_run { "would remove" } else { "removed" };
-    Ok(format!("{warnings}{verb} {} unreferenced artifacts from {}", removed.len(), store_dir.display()))
+    let mut out = warnings;
+    for d in stale.iter().chain(&removed) {
+        out += &format!("{verb} {}\n", d.display());
+    }
+    if !dry_run {
+        for d in &stale {
+            std::fs::remove_dir_all(d).with_context(|| format!("cannot remove {}", d.display()))?;
+        }
+    }
+    Ok(format!(
+        "{out}{verb} {} unreferenced artifacts and {} stale temporary folders from {}",
+        removed.len(),
+        stale.len(),
+        store_dir.display()
+    ))
 }
 
 /// Runner description accepted by `midsole model eval --runner`.
@@ -212,26 +231,55 @@ pub fn show(path: &Path, limit: Option<usize>, columns: Option<&str>) -> Result<
     Ok(s.trim_end().to_string())
 }
 
+/// Whether building the solve stage's inputs may write to the study's store.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum UpstreamWrites {
+    /// Build missing upstream stages into the store (`run --shard`).
+    Store,
+    /// Write nothing to the store (`plan`): upstream stages that are not there are
+    /// built in a temporary store that is dropped afterwards.
+    Nothing,
+}
+
 /// Build the solve stage's inputs (running the cheap upstream stages if needed).
 fn solve_inputs(
     study: &crate::pipeline::Study,
     config: &stages::StudyConfig,
+    writes: UpstreamWrites,
 ) -> Result<(Store, crate::stages::solve::SolveInputs)> {
+    use crate::pipeline::Health;
     use crate::stages::solve::SolveInputs;
     let reg = stages::registry();
     let solve = reg.get("solve")?;
-    for s in solve.inputs() {
-        reg.run(study, config, Some(s), false)?;
-    }
     let plan = reg.plan(study, config)?;
-    let store = Store::open(&study.store_dir)?;
+    let key = |stage: &str| plan.iter().find(|p| p.stage == stage).expect("planned").key.clone();
+    let real = Store::at(&study.store_dir);
+    let present = solve.inputs().iter().all(|s| matches!(real.check(s, false, &key(s)), Health::Valid(_)));
+    let scratch = tempfile::tempdir()?;
+    let source = match writes {
+        UpstreamWrites::Nothing if present => real,
+        UpstreamWrites::Nothing => {
+            let scratch_study = crate::pipeline::Study { store_dir: scratch.path().to_path_buf(), ..study.clone() };
+            for s in solve.inputs() {
+                reg.run(&scratch_study, config, Some(s), false)?;
+            }
+            Store::at(scratch.path())
+        }
+        UpstreamWrites::Store => {
+            for s in solve.inputs() {
+                reg.run(study, config, Some(s), false)?;
+            }
+            Store::open(&study.store_dir)?
+        }
+    };
     let art = |stage: &str| -> Result<crate::pipeline::Artifact> {
-        let key = &plan.iter().find(|p| p.stage == stage).expect("planned").key;
-        store.lookup(stage, false, key)?.ok_or_else(|| anyhow::anyhow!("{stage} artifact missing"))
+        source.lookup(stage, false, &key(stage))?.ok_or_else(|| anyhow::anyhow!("{stage} artifact missing"))
     };
     let cfg = config.solve.clone();
     let fit = if cfg.contact == crate::stages::solve::ContactSource::Fitted { Some(art("fit_contact")?) } else { None };
     let inp = SolveInputs::load(cfg, &art("cohort")?, &art("tracking")?, fit.as_ref())?;
+    // Items are looked up in the study's store (read-only for `plan`).
+    let store = if writes == UpstreamWrites::Store { source } else { Store::at(&study.store_dir) };
     Ok((store, inp))
 }
 
@@ -246,7 +294,7 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
 /// `midsole plan`: the solve chains (runner × material) with their keys and what is pending.
 pub fn plan(study_file: &Path, json: bool, shards: Option<usize>) -> Result<String> {
     let (study, config) = stages::load_study(study_file)?;
-    let (store, inp) = solve_inputs(&study, &config)?;
+    let (store, inp) = solve_inputs(&study, &config, UpstreamWrites::Nothing)?;
     let chains = crate::stages::solve::plan_chains(&store, &inp, shards)?;
     if json {
         return Ok(serde_json::to_string_pretty(&chains)?);
@@ -277,7 +325,7 @@ pub fn plan(study_file: &Path, json: bool, shards: Option<usize>) -> Result<Stri
 /// `midsole run --stage solve --shard I/N`: solve shard I's chains only (no stage artifact).
 pub fn run_shard(study_file: &Path, shard: (usize, usize)) -> Result<String> {
     let (study, config) = stages::load_study(study_file)?;
-    let (store, inp) = solve_inputs(&study, &config)?;
+    let (store, inp) = solve_inputs(&study, &config, UpstreamWrites::Store)?;
     let ran = crate::stages::solve::solve_pending(&store, &study.file, &inp, Some(shard))?;
     Ok(format!("shard {}/{}: ran {ran} solve jobs", shard.0, shard.1))
 }

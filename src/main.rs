@@ -146,6 +146,8 @@ enum WorkerCmd {
 fn main() {
     // Before any thread exists; worker processes inherit it.
     midsole::ocp::solver::pin_ordering_threads();
+    // BLAS/LAPACK on one thread in this process and every worker (issue 17).
+    midsole::ocp::numenv::pin_blas_threads_for_children();
     let cli = Cli::parse();
     let out = match cli.cmd {
         Cmd::Run { study, stage, force, shard } => {
@@ -171,7 +173,15 @@ fn main() {
     match out {
         Ok(s) => {
             if !s.is_empty() {
-                println!("{s}");
+                use std::io::Write;
+                // `midsole show big.parquet | head -1`: a reader that stops early is not an
+                // error of ours (println! would panic on the broken pipe).
+                if let Err(e) = writeln!(std::io::stdout().lock(), "{s}")
+                    && e.kind() != std::io::ErrorKind::BrokenPipe
+                {
+                    eprintln!("error: cannot write the output: {e}");
+                    std::process::exit(1);
+                }
             }
         }
         Err(e) => {

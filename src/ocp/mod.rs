@@ -7,6 +7,7 @@
 //! * [`tracking`] — tracked signals and tracking data (MODEL.md 8.4).
 //! * [`guess`] — standing problem and running guess (MODEL.md 8.9).
 //! * [`hessian`] — exact Hessian of the Lagrangian of the collocation problem.
+//! * [`numenv`] — the loaded BLAS/LAPACK/MUMPS/IPOPT libraries, BLAS on one thread.
 //! * [`continuation`] — the W continuation with its warm-start, retry and polish
 //!   policy (MODEL.md 8.9–8.10), storage-agnostic.
 //!
@@ -18,6 +19,7 @@ pub mod continuation;
 pub mod guess;
 pub mod hessian;
 pub mod layout;
+pub mod numenv;
 pub mod solver;
 pub mod tracking;
 

@@ -475,6 +475,7 @@ pub fn solve<P: Nlp>(
     };
     let _guard = SOLVE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     pin_ordering_threads();
+    super::numenv::limit_blas_threads();
     let mut ip = Ipopt::new(adapter).map_err(|e| SolverError::Create(format!("{e:?}")))?;
     let mut set = |name: &str, v: OptionValue| -> Result<(), SolverError> {
         let ok = match &v {

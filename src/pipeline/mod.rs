@@ -11,7 +11,7 @@ pub mod table;
 pub mod workers;
 
 pub use stage::{Planned, RawInput, Registry, RunCtx, RunSummary, Stage, StageStatus};
-pub use store::{Artifact, Builder, Manifest, Store};
+pub use store::{Artifact, Builder, Health, Manifest, Store};
 pub use study::Study;
 pub use table::{Column, Table};
 

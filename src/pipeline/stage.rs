@@ -8,7 +8,7 @@
 //! item's own description, so adding one runner only builds what is new.
 
 use super::hash::{content_key, sha256_file};
-use super::store::{Artifact, Builder, RawFile, Spec, Store};
+use super::store::{Artifact, Builder, Health, ItemProblem, RawFile, Spec, Store};
 use super::study::Study;
 use anyhow::{Context, Result, anyhow, bail};
 use serde::Serialize;
@@ -80,11 +80,17 @@ impl RunSummary {
 pub struct StageStatus {
     pub stage: String,
     pub key: String,
-    /// `fresh` (artifact for the current key exists and verifies), `stale` (only
-    /// artifacts for other keys exist) or `missing`.
+    /// `fresh` (artifact for the current key exists and verifies, and so do the
+    /// items it was assembled from), `partial` (it verifies but some of its items
+    /// are missing or damaged: a run re-solves them), `damaged` (it fails
+    /// verification: a run rebuilds it), `stale` (only artifacts for other keys
+    /// exist) or `missing`.
     pub state: String,
     pub rows: Option<u64>,
     pub seconds: Option<f64>,
+    /// What is wrong, for `partial` and `damaged`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detail: Option<String>,
 }
 
 /// Context handed to `Stage::run`.
@@ -288,15 +294,38 @@ impl<C> Registry<C> {
         let plan = self.plan(study, config)?;
         let needed = self.closure(target)?;
         let store = Store::open(&study.store_dir)?;
+        // Builds of killed runs (or of a full disk) are never finished by anyone.
+        for d in store.remove_stale_temporaries() {
+            eprintln!("removed stale temporary folder {}", d.display());
+        }
         let mut built: BTreeMap<&'static str, Artifact> = BTreeMap::new();
         let mut summary = RunSummary::default();
         for p in plan.iter().filter(|p| needed.contains(&p.stage)) {
             let stage = self.get(p.stage)?;
-            let forced = force && target.is_none_or(|t| t == p.stage);
+            let mut forced = force && target.is_none_or(|t| t == p.stage);
             if !forced && let Some(a) = store.lookup(p.stage, false, &p.key)? {
-                summary.reused.push(p.stage.to_string());
-                built.insert(p.stage, a);
-                continue;
+                let bad = store.unusable_items(&a.manifest);
+                if bad.is_empty() {
+                    summary.reused.push(p.stage.to_string());
+                    built.insert(p.stage, a);
+                    continue;
+                }
+                // The stage's own files verify but items it was assembled from are gone
+                // or altered: move the damaged ones aside and rebuild the stage, which
+                // rebuilds exactly those items (their keys are unchanged).
+                eprintln!(
+                    "warning: stage {}: {} of its {} items are missing or damaged; rebuilding them",
+                    p.stage,
+                    bad.len(),
+                    a.manifest.items.len()
+                );
+                for (id, why) in &bad {
+                    eprintln!("  {id}: {why}");
+                    if let Some(key) = a.manifest.items.get(id) {
+                        store.lookup(p.stage, true, key)?; // moves a damaged item to the trash
+                    }
+                }
+                forced = true;
             }
             eprintln!("running {} ({})", p.stage, &p.key[..12]);
             let inputs: BTreeMap<String, Artifact> =
@@ -322,7 +351,7 @@ impl<C> Registry<C> {
             summary.items_reused += ctx.items_reused;
             let RunCtx { out, items, notes, .. } = ctx;
             if forced {
-                // A forced rebuild replaces the existing artifact of this key.
+                // A forced rebuild (or one for missing items) replaces the existing artifact of this key.
                 let dir = store.dir(p.stage, false, &p.key);
                 if dir.exists() {
                     let trash = store.root().join(".trash");
@@ -340,15 +369,38 @@ impl<C> Registry<C> {
     /// Per-stage status of a study.
     pub fn status(&self, study: &Study, config: &C) -> Result<Vec<StageStatus>> {
         let plan = self.plan(study, config)?;
-        let store = Store::open(&study.store_dir)?;
+        // Read-only: a status command reports and changes nothing (no trash, no folders).
+        let store = Store::at(&study.store_dir);
         let mut v = Vec::new();
         for p in plan {
-            let (state, rows, seconds) = match store.lookup(p.stage, false, &p.key)? {
-                Some(a) => ("fresh", Some(a.manifest.rows()), Some(a.manifest.wall_seconds)),
-                None if !store.keys(p.stage).is_empty() => ("stale", None, None),
-                None => ("missing", None, None),
+            let (state, rows, seconds, detail) = match store.check(p.stage, false, &p.key) {
+                Health::Valid(m) => {
+                    let bad = store.unusable_items(&m);
+                    let detail = (!bad.is_empty()).then(|| {
+                        let damaged = bad.iter().filter(|(_, why)| matches!(why, ItemProblem::Damaged(..))).count();
+                        format!(
+                            "{} of {} items unusable ({} missing, {damaged} damaged): {}",
+                            bad.len(),
+                            m.items.len(),
+                            bad.len() - damaged,
+                            bad.iter().map(|(id, _)| id.as_str()).collect::<Vec<_>>().join(", ")
+                        )
+                    });
+                    let state = if detail.is_some() { "partial" } else { "fresh" };
+                    (state, Some(m.rows()), Some(m.wall_seconds), detail)
+                }
+                Health::Damaged(why) => ("damaged", None, None, Some(why)),
+                Health::Missing if !store.keys(p.stage).is_empty() => ("stale", None, None, None),
+                Health::Missing => ("missing", None, None, None),
             };
-            v.push(StageStatus { stage: p.stage.to_string(), key: p.key, state: state.to_string(), rows, seconds });
+            v.push(StageStatus {
+                stage: p.stage.to_string(),
+                key: p.key,
+                state: state.to_string(),
+                rows,
+                seconds,
+                detail,
+            });
         }
         Ok(v)
     }

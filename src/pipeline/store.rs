@@ -9,11 +9,18 @@
 //! directory is renamed into place (atomic on POSIX). Two processes building the
 //! same key both succeed: the loser finds a valid artifact and discards its own.
 //! On lookup every output file is re-hashed; a truncated or altered artifact is
-//! moved to `<root>/.trash/` with a warning and rebuilt by the caller.
+//! moved to `<root>/.trash/` with a warning and rebuilt by the caller. Every read
+//! of an output ([`Artifact::bytes`], `table`, `json`) hashes the bytes it returns
+//! again, so a file changed after the lookup is never used. [`Store::check`] is
+//! the read-only form of the lookup (for `status` and `plan`).
+//!
+//! Temporary build folders are named `.tmp-<pid>-<time>-<n>@<host>` and locked
+//! (flock) by their builder while it lives, so that folders left by killed
+//! processes can be told from those being built ([`Store::stale_temporaries`]).
 
 use super::hash::{sha256_file, sha256_hex};
 use super::table::Table;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -87,28 +94,70 @@ impl Artifact {
     pub fn path(&self, file: &str) -> PathBuf {
         self.dir.join(file)
     }
-    /// Read the table `<name>.parquet` of this artifact.
+    /// The bytes of output `file`, checked against the hash in the manifest (the
+    /// lookup verified the artifact, but the file may have changed since).
+    pub fn bytes(&self, file: &str) -> Result<Vec<u8>> {
+        let o = self.manifest.outputs.iter().find(|o| o.file == file).ok_or_else(|| {
+            anyhow!("artifact {}/{} has no output `{file}`", self.manifest.stage, self.manifest.key)
+        })?;
+        let p = self.dir.join(file);
+        let bytes = std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?;
+        anyhow::ensure!(
+            sha256_hex(&bytes) == o.sha256,
+            "{} does not match its hash in the manifest (changed after it was verified)",
+            p.display()
+        );
+        Ok(bytes)
+    }
+    /// Read the table `<name>.parquet` of this artifact (hash-checked).
     pub fn table(&self, name: &str) -> Result<Table> {
         let file = format!("{name}.parquet");
-        anyhow::ensure!(
-            self.manifest.outputs.iter().any(|o| o.file == file),
-            "artifact {}/{} has no table `{name}`",
-            self.manifest.stage,
-            self.manifest.key
-        );
-        Table::read_parquet(&self.dir.join(file))
+        let bytes = self.bytes(&file)?;
+        Table::from_parquet_bytes(bytes, &self.dir.join(file).display().to_string())
     }
-    /// Deserialize the JSON file `<name>.json` of this artifact.
+    /// Deserialize the JSON file `<name>.json` of this artifact (hash-checked).
     pub fn json<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<T> {
-        let p = self.dir.join(format!("{name}.json"));
-        let text = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
-        serde_json::from_str(&text).with_context(|| format!("{} is not valid", p.display()))
+        let file = format!("{name}.json");
+        let bytes = self.bytes(&file)?;
+        serde_json::from_slice(&bytes).with_context(|| format!("{} is not valid", self.dir.join(file).display()))
+    }
+}
+
+/// What a read-only check of an artifact found ([`Store::check`]).
+#[derive(Debug, Clone)]
+pub enum Health {
+    /// Present, and every output matches its hash.
+    Valid(Box<Manifest>),
+    /// No folder for the key.
+    Missing,
+    /// Present but unusable, with the reason.
+    Damaged(String),
+}
+
+/// Why an item listed by a stage artifact cannot be used.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ItemProblem {
+    /// The item's key has no folder.
+    Missing(String),
+    /// The item's key and why it fails verification.
+    Damaged(String, String),
+}
+
+impl std::fmt::Display for ItemProblem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ItemProblem::Missing(key) => write!(f, "item {key} missing"),
+            ItemProblem::Damaged(key, why) => write!(f, "item {key} damaged: {why}"),
+        }
     }
 }
 
 /// Files being assembled for a new artifact (in a temporary directory).
 pub struct Builder {
     tmp: PathBuf,
+    /// The temporary folder opened and flock-ed while the build lives: tells
+    /// [`Store::stale_temporaries`] that a live process owns it.
+    _lock: Option<std::fs::File>,
     outputs: Vec<OutputFile>,
     started: Instant,
     started_at: String,
@@ -190,6 +239,57 @@ fn unique_suffix() -> String {
     format!("{}-{}-{}", std::process::id(), t, n)
 }
 
+/// Prefix of temporary build folders.
+const TMP_PREFIX: &str = ".tmp-";
+
+/// This machine's host name (temporary folders of a shared store name their host).
+fn host_name() -> String {
+    let mut buf = [0u8; 256];
+    // SAFETY: the buffer is valid for its length; gethostname NUL-terminates within it.
+    let rc = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) };
+    if rc != 0 {
+        return "localhost".into();
+    }
+    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    String::from_utf8_lossy(&buf[..end]).replace(['@', '/'], "_")
+}
+
+/// Try to take the exclusive flock of `file` (blocking or not); true when held.
+fn flock(file: &std::fs::File, wait: bool) -> bool {
+    use std::os::fd::AsRawFd;
+    let op = if wait { libc::LOCK_EX } else { libc::LOCK_EX | libc::LOCK_NB };
+    // SAFETY: a valid open descriptor; flock has no memory effects.
+    unsafe { libc::flock(file.as_raw_fd(), op) == 0 }
+}
+
+/// Whether a process with this pid exists on this machine (EPERM: exists, not ours).
+fn pid_alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence.
+    pid > 0 && (unsafe { libc::kill(pid, 0) } == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
+}
+
+/// Whether a temporary folder named `name` was left by a process that is gone:
+/// made on this host (or before folders named their host), its pid not running,
+/// and nobody holding its lock.
+fn temporary_is_stale(dir: &Path, name: &str) -> bool {
+    let Some(rest) = name.strip_prefix(TMP_PREFIX) else { return false };
+    let (ids, host) = match rest.split_once('@') {
+        Some((ids, host)) => (ids, Some(host)),
+        None => (rest, None),
+    };
+    if host.is_some_and(|h| h != host_name()) {
+        return false; // another machine of a shared store: its processes cannot be seen from here
+    }
+    let pid: i32 = ids.split('-').next().and_then(|p| p.parse().ok()).unwrap_or(0);
+    if pid_alive(pid) {
+        return false;
+    }
+    match std::fs::File::open(dir) {
+        Ok(f) => flock(&f, false),
+        Err(_) => false,
+    }
+}
+
 /// Sorted names of the sub-directories of `dir`, hidden ones (temporary builds,
 /// trash) excluded; empty if `dir` does not exist.
 fn list_dirs(dir: &Path) -> Vec<String> {
@@ -224,6 +324,12 @@ impl Store {
         Ok(Store { root, verified: Mutex::new(BTreeMap::new()) })
     }
 
+    /// The store at `root` for reading only: nothing is created (commands that
+    /// only report, such as `status` and `plan`, leave the disk as it was).
+    pub fn at(root: impl Into<PathBuf>) -> Store {
+        Store { root: root.into(), verified: Mutex::new(BTreeMap::new()) }
+    }
+
     pub fn root(&self) -> &Path {
         &self.root
     }
@@ -237,20 +343,68 @@ impl Store {
     /// moved to the trash with a warning and reported as absent.
     pub fn lookup(&self, stage: &str, item: bool, key: &str) -> Result<Option<Artifact>> {
         let dir = self.dir(stage, item, key);
+        match self.check(stage, item, key) {
+            Health::Valid(manifest) => Ok(Some(Artifact { dir, manifest: *manifest })),
+            Health::Missing => Ok(None),
+            Health::Damaged(why) => {
+                self.discard_corrupt(&dir, &why)?;
+                Ok(None)
+            }
+        }
+    }
+
+    /// [`Store::lookup`] without side effects: whether the artifact is there and
+    /// verifies. A damaged one stays where it is.
+    pub fn check(&self, stage: &str, item: bool, key: &str) -> Health {
+        let dir = self.dir(stage, item, key);
         if !dir.exists() {
-            return Ok(None);
+            return Health::Missing;
         }
         match self.verify(&dir) {
-            Ok(manifest) if manifest.key == key && manifest.stage == stage => Ok(Some(Artifact { dir, manifest })),
-            Ok(_) => {
-                self.discard_corrupt(&dir, "manifest names another stage or key")?;
-                Ok(None)
-            }
-            Err(e) => {
-                self.discard_corrupt(&dir, &format!("{e:#}"))?;
-                Ok(None)
+            Ok(m) if m.key == key && m.stage == stage => Health::Valid(Box::new(m)),
+            Ok(_) => Health::Damaged("manifest names another stage or key".into()),
+            Err(e) => Health::Damaged(format!("{e:#}")),
+        }
+    }
+
+    /// The items a stage artifact was assembled from (its manifest's `items`)
+    /// that are missing or damaged now, by item id. Read-only.
+    pub fn unusable_items(&self, manifest: &Manifest) -> Vec<(String, ItemProblem)> {
+        let mut bad = Vec::new();
+        for (id, key) in &manifest.items {
+            match self.check(&manifest.stage, true, key) {
+                Health::Valid(_) => {}
+                Health::Missing => bad.push((id.clone(), ItemProblem::Missing(key.clone()))),
+                Health::Damaged(why) => bad.push((id.clone(), ItemProblem::Damaged(key.clone(), why))),
             }
         }
+        bad
+    }
+
+    /// Temporary build folders (`<stage>/.tmp-*`, `<stage>/items/.tmp-*`) that no
+    /// live process owns: left by killed runs or failed writes.
+    pub fn stale_temporaries(&self) -> Vec<PathBuf> {
+        let mut v = Vec::new();
+        for stage in self.stages() {
+            for parent in [self.root.join(&stage), self.root.join(&stage).join("items")] {
+                let Ok(rd) = std::fs::read_dir(&parent) else { continue };
+                for e in rd.filter_map(|e| e.ok()) {
+                    let name = e.file_name().to_string_lossy().into_owned();
+                    if e.path().is_dir() && temporary_is_stale(&e.path(), &name) {
+                        v.push(e.path());
+                    }
+                }
+            }
+        }
+        v.sort();
+        v
+    }
+
+    /// Remove [`Store::stale_temporaries`]; returns what was removed.
+    pub fn remove_stale_temporaries(&self) -> Vec<PathBuf> {
+        let mut removed = self.stale_temporaries();
+        removed.retain(|d| std::fs::remove_dir_all(d).is_ok());
+        removed
     }
 
     /// Verify an artifact directory: parse its manifest and re-hash every output.
@@ -290,11 +444,22 @@ impl Store {
     /// Start building an artifact in a fresh temporary directory.
     pub fn begin(&self, stage: &str, item: bool) -> Result<Builder> {
         let parent = if item { self.root.join(stage).join("items") } else { self.root.join(stage) };
-        std::fs::create_dir_all(&parent).with_context(|| format!("cannot create {}", parent.display()))?;
-        let tmp = parent.join(format!(".tmp-{}", unique_suffix()));
-        std::fs::create_dir(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let tmp = parent.join(format!("{TMP_PREFIX}{}@{}", unique_suffix(), host_name()));
+        let mut attempt = 0;
+        loop {
+            std::fs::create_dir_all(&parent).with_context(|| format!("cannot create {}", parent.display()))?;
+            match std::fs::create_dir(&tmp) {
+                Ok(()) => break,
+                // Another process's abort removed the (then empty) parent in between.
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound && attempt < 3 => attempt += 1,
+                Err(e) => return Err(e).with_context(|| format!("cannot create {}", tmp.display())),
+            }
+        }
+        // The lock lives as long as the builder; filesystems without flock still work.
+        let lock = std::fs::File::open(&tmp).ok().filter(|f| flock(f, true));
         Ok(Builder {
             tmp,
+            _lock: lock,
             outputs: vec![],
             started: Instant::now(),
             started_at: chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Secs, true),
@@ -354,9 +519,18 @@ impl Store {
         bail!("could not place artifact {}", dest.display())
     }
 
-    /// Abandon a build (its temporary directory is removed).
+    /// Abandon a build (its temporary directory is removed, and the stage
+    /// folders it created if nothing else is in them: a failed stage leaves no
+    /// empty folder behind).
     pub fn abort(&self, b: Builder) {
         let _ = std::fs::remove_dir_all(&b.tmp);
+        let mut dir = b.tmp.parent();
+        while let Some(d) = dir {
+            if d == self.root || std::fs::remove_dir(d).is_err() {
+                break;
+            }
+            dir = d.parent();
+        }
     }
 
     /// Keys present on disk for a stage (stage artifacts only).

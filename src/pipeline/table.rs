@@ -187,8 +187,18 @@ impl Table {
     /// Read a Parquet file written by [`Table::to_parquet_bytes`].
     pub fn read_parquet(path: &Path) -> Result<Table> {
         let file = std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-        let builder = ParquetRecordBatchReaderBuilder::try_new(file)
-            .with_context(|| format!("{} is not a readable Parquet file", path.display()))?;
+        Table::parse_parquet(file, &path.display().to_string())
+    }
+
+    /// Parse Parquet bytes already read (and hash-checked) by the caller; `what`
+    /// names them in errors.
+    pub fn from_parquet_bytes(bytes: Vec<u8>, what: &str) -> Result<Table> {
+        Table::parse_parquet(bytes::Bytes::from(bytes), what)
+    }
+
+    fn parse_parquet<R: parquet::file::reader::ChunkReader + 'static>(source: R, what: &str) -> Result<Table> {
+        let builder = ParquetRecordBatchReaderBuilder::try_new(source)
+            .with_context(|| format!("{what} is not a readable Parquet file"))?;
         let mut meta = BTreeMap::new();
         if let Some(kv) = builder.metadata().file_metadata().key_value_metadata() {
             for e in kv {
@@ -203,8 +213,8 @@ impl Table {
         let reader = builder.build()?;
         let mut table: Option<Table> = None;
         for batch in reader {
-            let batch = batch.with_context(|| format!("reading {}", path.display()))?;
-            let t = Table::from_batch(&batch).with_context(|| path.display().to_string())?;
+            let batch = batch.with_context(|| format!("reading {what}"))?;
+            let t = Table::from_batch(&batch).with_context(|| what.to_string())?;
             match &mut table {
                 None => table = Some(t),
                 Some(acc) => acc.extend(t)?,
@@ -212,7 +222,7 @@ impl Table {
         }
         let mut table = match table {
             Some(t) => t,
-            None => Table::from_batch(&empty).with_context(|| path.display().to_string())?,
+            None => Table::from_batch(&empty).with_context(|| what.to_string())?,
         };
         table.meta = meta;
         Ok(table)

@@ -14,11 +14,15 @@ use crate::ocp::collocation::ProblemSpec;
 use crate::ocp::continuation::{ChainCache, ChainProblem, ChainStart, ItemOutcome, generic_solution, run_chain};
 use crate::ocp::guess::RunningGuessOptions;
 use crate::ocp::layout::Trajectory;
+use crate::ocp::numenv::NumericalEnvironment;
 use crate::pipeline::stage::cached_item;
 use crate::pipeline::{Artifact, Builder, Store};
 use crate::stages::solve::item::{Solution, read_solution, solution_table};
 use anyhow::{Context, Result, anyhow, bail};
 use std::collections::BTreeMap;
+
+/// Manifest note of a solve item holding its [`NumericalEnvironment`].
+pub const ENVIRONMENT_NOTE: &str = "numerical_environment";
 
 fn trajectory_table(tr: &Trajectory) -> Solution {
     Solution {
@@ -60,6 +64,8 @@ fn write_solution_item(
         ("success".to_string(), serde_json::json!(rec.success)),
         ("iterations".to_string(), serde_json::json!(rec.iterations)),
         ("objective".to_string(), serde_json::json!(rec.objective)),
+        // How it was computed (not part of the key): the libraries of this process.
+        (ENVIRONMENT_NOTE.to_string(), serde_json::json!(NumericalEnvironment::current())),
     ]))
 }
 

@@ -40,9 +40,10 @@ pub use worker::{WorkerArgs, worker};
 
 use crate::ingest::recording::Material;
 use crate::ocp::continuation::ContinuationOptions;
+use crate::ocp::numenv::NumericalEnvironment;
 use crate::ocp::solver::{HessianMode, SolverOptions};
-use crate::pipeline::workers::{Job, default_workers, run_jobs};
-use crate::pipeline::{RunCtx, Stage, Store, Table};
+use crate::pipeline::workers::{Job, default_workers, run_jobs, workers_from_env};
+use crate::pipeline::{Health, RunCtx, Stage, Store, Table};
 use anyhow::{Result, anyhow, bail};
 use record::{SolveRow, TimingRow, timings_table};
 use serde::{Deserialize, Serialize};
@@ -174,12 +175,9 @@ pub fn plan_chains(store: &Store, inp: &SolveInputs, shards: Option<usize>) -> R
     let mut v = Vec::new();
     for (r, m) in inp.chains() {
         let items = inp.chain_items(&r, m)?;
-        let mut pending = 0;
-        for it in &items {
-            if store.lookup("solve", true, &it.key)?.is_none() {
-                pending += 1;
-            }
-        }
+        // Read-only (`plan` uses this): a damaged item counts as pending and is moved
+        // aside by the chain that re-solves it.
+        let pending = items.iter().filter(|it| !matches!(store.check("solve", true, &it.key), Health::Valid(_))).count();
         let key = items.last().map(|x| x.key.clone()).unwrap_or_default();
         let shard = shards.map(|n| shard_of(&key, n));
         v.push(ChainPlan { runner: r, material: m, key, items: items.len(), pending, shard });
@@ -208,10 +206,10 @@ pub fn solve_pending(
         }
     }
     // MIDSOLE_WORKERS (e.g. set from SLURM_CPUS_PER_TASK by the sbatch script) overrides the study.
-    let workers = match std::env::var("MIDSOLE_WORKERS").ok().and_then(|v| v.parse::<usize>().ok()) {
-        Some(w) if w > 0 => w,
-        _ if inp.cfg.workers == 0 => default_workers(),
-        _ => inp.cfg.workers,
+    let workers = match workers_from_env()? {
+        Some(w) => w,
+        None if inp.cfg.workers == 0 => default_workers(),
+        None => inp.cfg.workers,
     };
     let base = WorkerArgs {
         study: study_file.to_path_buf(),
@@ -288,12 +286,14 @@ impl Stage<super::StudyConfig> for Solve {
         let total = solve_pending(ctx.store, &ctx.study.file, &inp, None)?;
         // Assemble the solves table from the (now complete) items.
         let (mut rows, mut timings) = (Vec::new(), Vec::new());
+        let mut environments = Environments::default();
         for (r, m) in inp.chains() {
             for it in inp.chain_items(&r, m)? {
                 let a = ctx
                     .store
                     .lookup("solve", true, &it.key)?
                     .ok_or_else(|| anyhow!("item {} missing after solving", it.id))?;
+                environments.add(&it.id, &a);
                 let rec: SolveRecord = a.json("record")?;
                 ctx.record_item(&it.id, &it.key);
                 timings.push(TimingRow { item_key: it.key.clone(), wall_s: rec.wall_s, cpu_s: rec.cpu_s });
@@ -310,7 +310,52 @@ impl Stage<super::StudyConfig> for Solve {
         ctx.note("problems", rows.len());
         ctx.note("failed", rows.iter().filter(|x| !x.success).count());
         ctx.note("solved_now", total);
+        if let Some(w) = environments.warning() {
+            eprintln!("{w}");
+            ctx.note("mixed_numerical_environments", w);
+        }
         Ok(())
+    }
+}
+
+/// The numerical environments the items of one table were made in.
+#[derive(Default)]
+struct Environments {
+    /// Environment → ids of the items made in it.
+    seen: Vec<(NumericalEnvironment, Vec<String>)>,
+    /// Items made before environments were recorded.
+    unrecorded: usize,
+}
+
+impl Environments {
+    fn add(&mut self, id: &str, a: &crate::pipeline::Artifact) {
+        let env = a.manifest.notes.get(chain::ENVIRONMENT_NOTE).cloned().map(serde_json::from_value);
+        match env {
+            Some(Ok(env)) => match self.seen.iter_mut().find(|(e, _)| *e == env) {
+                Some((_, ids)) => ids.push(id.to_string()),
+                None => self.seen.push((env, vec![id.to_string()])),
+            },
+            _ => self.unrecorded += 1,
+        }
+    }
+
+    /// A warning when the items come from more than one recorded environment.
+    fn warning(&self) -> Option<String> {
+        if self.seen.len() < 2 {
+            return None;
+        }
+        let mut w = format!(
+            "warning: the solves table mixes items made in {} numerical environments (results may differ in the \
+             last digits or, for threaded BLAS, more; rebuild in one environment to compare):",
+            self.seen.len()
+        );
+        for (env, ids) in &self.seen {
+            w += &format!("\n  {} items ({}…): {}", ids.len(), ids[0], env.summary());
+        }
+        if self.unrecorded > 0 {
+            w += &format!("\n  {} items made before environments were recorded", self.unrecorded);
+        }
+        Some(w)
     }
 }
 

@@ -101,12 +101,16 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
                 return solve_chain(&store, &inp, r, material, &ChainMode::Only(k)).map(|_| ());
             }
             let exe = crate::pipeline::workers::worker_exe()?;
+            // SAFETY: getppid has no preconditions.
+            let parent = unsafe { libc::getppid() };
             let spawn = |k: usize| -> Result<()> {
+                // The parent-death signal stops a running item; this stops the next one
+                // from starting if the run that wanted it is gone.
+                if crate::pipeline::workers::parent_gone(parent) {
+                    bail!("{c}: the run that started this worker is gone; item {k} not started");
+                }
                 let item = WorkerArgs { item: Some(k), ..args.clone() };
-                let out = std::process::Command::new(&exe)
-                    .args(item.to_args())
-                    .stdin(std::process::Stdio::null())
-                    .output()?;
+                let out = crate::pipeline::workers::worker_command(&exe).args(item.to_args()).output()?;
                 if !out.status.success() {
                     bail!(
                         "item worker {c} #{k}: {}",

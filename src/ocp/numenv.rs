@@ -1,0 +1,183 @@
+//! The numerical environment of a solve: which BLAS/LAPACK, MUMPS and IPOPT
+//! libraries this process has loaded, and their thread count.
+//!
+//! Solutions depend on it: Debian's threaded OpenBLAS (libopenblas0-pthread)
+//! takes priority over the serial one once both are installed, and on more than
+//! one thread its reductions round differently (issue 17: 238 of 240 solves of the
+//! default study changed). Worker processes therefore run the BLAS on one thread
+//! ([`crate::pipeline::workers::SINGLE_THREAD_ENV`] in their environment, and
+//! [`limit_blas_threads`] for the library already loaded in this process), and
+//! every solve item records [`NumericalEnvironment::current`] in its manifest.
+//! The record is not part of any key: it says how an item was made, and the solve
+//! stage warns when one table would mix items made in different environments.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
+use std::ffi::{CStr, c_char, c_int};
+
+/// A shared library mapped into this process.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct LoadedLibrary {
+    /// The file's real path (symbolic links such as Debian's alternatives resolved).
+    pub path: String,
+    /// Version read from the file name (`libipopt.so.1.9.9` → `1.9.9`,
+    /// `libopenblasp-r0.3.21.so` → `r0.3.21`), when it carries one.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub version: Option<String>,
+}
+
+/// The numerical libraries of this process and how the BLAS is threaded.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NumericalEnvironment {
+    /// BLAS, LAPACK, MUMPS (and its orderings), IPOPT and threading runtimes, sorted by path.
+    pub libraries: Vec<LoadedLibrary>,
+    /// `openblas_get_config()` when OpenBLAS is loaded (version, core, build options).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub openblas: Option<String>,
+    /// Threads the BLAS uses (`openblas_get_num_threads()`), when it says.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub blas_threads: Option<i32>,
+}
+
+/// File-name fragments of the libraries that change a solve's arithmetic.
+const NUMERICAL: [&str; 10] = ["blas", "lapack", "mumps", "ipopt", "scotch", "metis", "mkl", "blis", "gomp", "gfortran"];
+
+/// Version in a library file name: after `.so.`, else between the last `-` and `.so`.
+fn version_of(file: &str) -> Option<String> {
+    if let Some((_, v)) = file.split_once(".so.") {
+        return Some(v.to_string());
+    }
+    let stem = file.strip_suffix(".so")?;
+    let (_, v) = stem.rsplit_once('-')?;
+    v.chars().any(|c| c.is_ascii_digit()).then(|| v.to_string())
+}
+
+/// The numerical libraries among the file paths of a `/proc/<pid>/maps` text.
+pub fn numerical_libraries(maps: &str) -> Vec<LoadedLibrary> {
+    let mut paths = BTreeSet::new();
+    for line in maps.lines() {
+        // address perms offset dev inode path (the path may be absent)
+        let Some(path) = line.split_whitespace().nth(5) else { continue };
+        let file = path.rsplit('/').next().unwrap_or(path);
+        if path.starts_with('/') && file.contains(".so") && NUMERICAL.iter().any(|n| file.contains(n)) {
+            paths.insert(path.to_string());
+        }
+    }
+    paths
+        .into_iter()
+        .map(|path| {
+            let file = path.rsplit('/').next().unwrap_or(&path).to_string();
+            LoadedLibrary { version: version_of(&file), path }
+        })
+        .collect()
+}
+
+/// The address of a symbol loaded anywhere in this process, if any.
+fn symbol(name: &CStr) -> Option<*mut libc::c_void> {
+    // SAFETY: dlsym with RTLD_DEFAULT only searches the loaded objects.
+    let p = unsafe { libc::dlsym(libc::RTLD_DEFAULT, name.as_ptr()) };
+    (!p.is_null()).then_some(p)
+}
+
+impl NumericalEnvironment {
+    /// This process's environment (from `/proc/self/maps` and OpenBLAS's own report).
+    pub fn current() -> NumericalEnvironment {
+        let maps = std::fs::read_to_string("/proc/self/maps").unwrap_or_default();
+        let openblas = symbol(c"openblas_get_config").map(|p| {
+            // SAFETY: OpenBLAS's `char* openblas_get_config(void)` returns a static string.
+            let f: extern "C" fn() -> *const c_char = unsafe { std::mem::transmute(p) };
+            // SAFETY: a NUL-terminated static string (checked non-null).
+            let s = f();
+            if s.is_null() { String::new() } else { unsafe { CStr::from_ptr(s) }.to_string_lossy().trim().to_string() }
+        });
+        let blas_threads = symbol(c"openblas_get_num_threads").map(|p| {
+            // SAFETY: OpenBLAS's `int openblas_get_num_threads(void)`.
+            let f: extern "C" fn() -> c_int = unsafe { std::mem::transmute(p) };
+            f()
+        });
+        NumericalEnvironment { libraries: numerical_libraries(&maps), openblas, blas_threads }
+    }
+
+    /// One line naming the libraries (for warnings).
+    pub fn summary(&self) -> String {
+        let mut parts: Vec<String> = self.libraries.iter().map(|l| l.path.clone()).collect();
+        if let Some(t) = self.blas_threads {
+            parts.push(format!("{t} BLAS thread(s)"));
+        }
+        parts.join(", ")
+    }
+}
+
+/// Run the BLAS already loaded in this process on one thread, whatever its
+/// environment said when it was loaded (OpenBLAS, MKL, BLIS, OpenMP runtimes;
+/// each only if present). Worker processes also get the thread variables in
+/// their environment; this covers solves in a process started otherwise (tests,
+/// library use). Cheap and idempotent.
+pub fn limit_blas_threads() {
+    for name in [c"openblas_set_num_threads", c"goto_set_num_threads", c"bli_thread_set_num_threads"] {
+        if let Some(p) = symbol(name) {
+            // SAFETY: these all take one int (`void f(int)`; BLIS's takes dim_t, i64 on
+            // x86-64 Linux, for which passing 1 in the first register is the same call).
+            let f: extern "C" fn(c_int) = unsafe { std::mem::transmute(p) };
+            f(1);
+        }
+    }
+    for name in [c"MKL_Set_Num_Threads", c"omp_set_num_threads"] {
+        if let Some(p) = symbol(name) {
+            // SAFETY: `void MKL_Set_Num_Threads(int)`, `void omp_set_num_threads(int)`.
+            let f: extern "C" fn(c_int) = unsafe { std::mem::transmute(p) };
+            f(1);
+        }
+    }
+}
+
+/// Put the single-thread variables into this process's environment so that
+/// every process it starts inherits them. Call at the start of the binary,
+/// before any thread exists (as for SCOTCH, [`super::solver::pin_ordering_threads`]).
+pub fn pin_blas_threads_for_children() {
+    for v in crate::pipeline::workers::SINGLE_THREAD_ENV {
+        // SAFETY: called in main before any other thread runs.
+        unsafe { std::env::set_var(v, "1") };
+    }
+    limit_blas_threads();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn libraries_and_versions_are_read_from_a_maps_listing() {
+        let maps = "\
+7f00-7f01 r-xp 00000000 08:01 1 /usr/lib/x86_64-linux-gnu/openblas-pthread/libopenblasp-r0.3.21.so
+7f01-7f02 r--p 00001000 08:01 1 /usr/lib/x86_64-linux-gnu/openblas-pthread/libopenblasp-r0.3.21.so
+7f02-7f03 r-xp 00000000 08:01 2 /usr/lib/libipopt.so.1.9.9
+7f03-7f04 r-xp 00000000 08:01 3 /usr/lib/x86_64-linux-gnu/libdmumps_seq-5.5.so
+7f04-7f05 r-xp 00000000 08:01 4 /usr/lib/x86_64-linux-gnu/libc.so.6
+7f05-7f06 rw-p 00000000 00:00 0
+7f06-7f07 r-xp 00000000 08:01 5 /usr/lib/x86_64-linux-gnu/liblapack.so.3
+";
+        let libs = numerical_libraries(maps);
+        let got: Vec<(&str, Option<&str>)> = libs.iter().map(|l| (l.path.as_str(), l.version.as_deref())).collect();
+        assert_eq!(
+            got,
+            [
+                ("/usr/lib/libipopt.so.1.9.9", Some("1.9.9")),
+                ("/usr/lib/x86_64-linux-gnu/libdmumps_seq-5.5.so", Some("5.5")),
+                ("/usr/lib/x86_64-linux-gnu/liblapack.so.3", Some("3")),
+                ("/usr/lib/x86_64-linux-gnu/openblas-pthread/libopenblasp-r0.3.21.so", Some("r0.3.21")),
+            ]
+        );
+    }
+
+    #[test]
+    fn this_process_reports_ipopt_and_a_blas() {
+        let env = NumericalEnvironment::current();
+        assert!(env.libraries.iter().any(|l| l.path.contains("ipopt")), "{env:?}");
+        assert!(env.libraries.iter().any(|l| l.path.contains("blas")), "{env:?}");
+        limit_blas_threads();
+        if let Some(t) = NumericalEnvironment::current().blas_threads {
+            assert_eq!(t, 1);
+        }
+    }
+}
