@@ -22,6 +22,28 @@ pub const SOFT: RGBColor = RGBColor(0, 114, 178);
 pub const CONTROL: RGBColor = RGBColor(213, 94, 0);
 pub const DATA: RGBColor = RGBColor(120, 120, 120);
 
+/// Largest magnitude an axis end may have: far beyond any plotted quantity, and
+/// small enough that the span and its padding stay finite.
+const AXIS_LIMIT: f64 = 1e150;
+
+/// A drawable axis range `lo..hi` from the extremes of the data, padded by
+/// `pad` × the span. plotters' tick search does not end on an infinite, NaN or
+/// empty range (issue 17: the report hung at 100 % CPU when no solve succeeded),
+/// so such input gives `0..1` and a single value gets a span around it.
+pub fn axis_range(lo: f64, hi: f64, pad: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = if lo.is_finite() && hi.is_finite() && lo <= hi {
+        (lo.clamp(-AXIS_LIMIT, AXIS_LIMIT), hi.clamp(-AXIS_LIMIT, AXIS_LIMIT))
+    } else {
+        (0.0, 1.0)
+    };
+    if hi - lo <= 1e-9 * lo.abs().max(hi.abs()) {
+        let half = (0.05 * lo.abs()).max(0.5);
+        (lo, hi) = (lo - half, hi + half);
+    }
+    let pad = if pad.is_finite() { pad.max(0.0) * (hi - lo) } else { 0.0 };
+    (lo - pad, hi + pad)
+}
+
 fn bounds(series: &[BandSeries]) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for s in series {
@@ -33,15 +55,9 @@ fn bounds(series: &[BandSeries]) -> (f64, f64, f64, f64) {
             y1 = y1.max(y + b);
         }
     }
-    if !(x1 > x0) {
-        x1 = x0 + 1.0;
-    }
-    if !(y1 > y0) {
-        y0 -= 0.5;
-        y1 += 0.5;
-    }
-    let pad = 0.05 * (y1 - y0);
-    (x0, x1, y0 - pad, y1 + pad)
+    let (x0, x1) = axis_range(x0, x1, 0.0);
+    let (y0, y1) = axis_range(y0, y1, 0.05);
+    (x0, x1, y0, y1)
 }
 
 /// One panel of a band figure.
@@ -166,12 +182,8 @@ pub fn box_plot_svg(title: &str, y_label: &str, groups: &[(String, Vec<f64>)], s
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
         let all: Vec<f64> = groups.iter().flat_map(|g| g.1.iter().copied()).filter(|x| x.is_finite()).collect();
-        let (mut y0, mut y1) = all.iter().fold((0.0f64, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
-        if !(y1 > y0) {
-            y0 -= 1.0;
-            y1 += 1.0;
-        }
-        let pad = 0.08 * (y1 - y0);
+        let (y0, y1) = all.iter().fold((0.0f64, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+        let (y0, y1) = axis_range(y0, y1, 0.08);
         let n = groups.len().max(1);
         let labels: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
         let mut chart = ChartBuilder::on(&root)
@@ -179,7 +191,7 @@ pub fn box_plot_svg(title: &str, y_label: &str, groups: &[(String, Vec<f64>)], s
             .margin(8)
             .x_label_area_size(40)
             .y_label_area_size(52)
-            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), (y0 - pad)..(y1 + pad))
+            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), y0..y1)
             .map_err(|e| anyhow!("{e}"))?;
         chart
             .configure_mesh()

@@ -8,6 +8,7 @@
 
 use crate::contact::fit::AveragedSetup;
 use crate::contact::law::Eq1Params;
+use crate::report::figures::axis_range;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -111,6 +112,8 @@ fn draw_fit<DB: DrawingBackend>(
         .fold(0.0_f64, f64::min)
         .min(0.0)
         * 1.05;
+    // NaN or infinite samples must not reach plotters' tick search (it does not end).
+    let (d_range, f_range) = (axis_range(0.0, d_max, 0.0), axis_range(f_min, f_max, 0.0));
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let mut builder = ChartBuilder::on(root);
     if !title.is_empty() {
@@ -120,7 +123,7 @@ fn draw_fit<DB: DrawingBackend>(
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..d_max, f_min..f_max)
+        .build_cartesian_2d(d_range.0..d_range.1, f_range.0..f_range.1)
         .map_err(|e| err(&e))?;
     chart.configure_mesh().x_desc("deformation δ [mm]").y_desc("force F [N]").draw().map_err(|e| err(&e))?;
     let colours = [RGBColor(0, 90, 170), RGBColor(200, 60, 30), RGBColor(30, 140, 60), RGBColor(120, 60, 160)];

@@ -5,4 +5,5 @@ pub mod doc;
 pub mod figures;
 pub mod fit_plot;
 pub mod fonts;
+pub mod gaps;
 pub mod sections;

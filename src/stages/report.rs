@@ -112,6 +112,7 @@ impl Stage<StudyConfig> for Report {
             })
             .collect();
         let sections: Vec<Section> = vec![
+            crate::report::gaps::gaps_section(&summaries, curves.len(), &tests, config.report.main_w),
             headline_section(&tests, &st),
             comparisons_section(&tests, &st),
             fig8_section(&Fig8Inputs { deltas: &deltas, groups: &groups, ws: &ws, main_w, statistics: &st })?,
