@@ -6,6 +6,23 @@ set -euo pipefail
 # Debian packages: IPOPT 3.11.9 with MUMPS (and the tools to build ipopt-sys).
 PKGS=(coinor-libipopt-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran)
 
+# Debian's threaded OpenBLAS, unpacked (not installed: installing it would make it the
+# system's BLAS through the alternatives) for tests/hardening.rs, which checks that a
+# worker gives the serial bits whatever BLAS the system selects.
+THREADED_BLAS_DIR="${MIDSOLE_THREADED_BLAS_ROOT:-/var/cache/midsole/openblas-pthread}"
+if [ ! -e "$THREADED_BLAS_DIR/usr/lib/x86_64-linux-gnu/openblas-pthread/libblas.so.3" ] && [ "$(uname -m)" = x86_64 ]; then
+  echo "setup: unpacking libopenblas0-pthread into $THREADED_BLAS_DIR"
+  tmp="$(mktemp -d)"
+  chmod 777 "$tmp" # apt's download user (_apt) writes there
+  if [ -z "$(ls /var/lib/apt/lists/ 2>/dev/null | grep -v lock)" ]; then
+    $( [ "$(id -u)" -ne 0 ] && echo sudo ) apt-get update -qq
+  fi
+  (cd "$tmp" && apt-get download -qq libopenblas0-pthread)
+  mkdir -p "$THREADED_BLAS_DIR"
+  dpkg-deb -x "$tmp"/libopenblas0-pthread_*.deb "$THREADED_BLAS_DIR"
+  rm -rf "$tmp"
+fi
+
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -40,7 +40,8 @@ pub struct NumericalEnvironment {
 }
 
 /// File-name fragments of the libraries that change a solve's arithmetic.
-const NUMERICAL: [&str; 10] = ["blas", "lapack", "mumps", "ipopt", "scotch", "metis", "mkl", "blis", "gomp", "gfortran"];
+const NUMERICAL: [&str; 10] =
+    ["blas", "lapack", "mumps", "ipopt", "scotch", "metis", "mkl", "blis", "gomp", "gfortran"];
 
 /// Version in a library file name: after `.so.`, else between the last `-` and `.so`.
 fn version_of(file: &str) -> Option<String> {

@@ -97,9 +97,10 @@ impl Artifact {
     /// The bytes of output `file`, checked against the hash in the manifest (the
     /// lookup verified the artifact, but the file may have changed since).
     pub fn bytes(&self, file: &str) -> Result<Vec<u8>> {
-        let o = self.manifest.outputs.iter().find(|o| o.file == file).ok_or_else(|| {
-            anyhow!("artifact {}/{} has no output `{file}`", self.manifest.stage, self.manifest.key)
-        })?;
+        let o =
+            self.manifest.outputs.iter().find(|o| o.file == file).ok_or_else(|| {
+                anyhow!("artifact {}/{} has no output `{file}`", self.manifest.stage, self.manifest.key)
+            })?;
         let p = self.dir.join(file);
         let bytes = std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?;
         anyhow::ensure!(
@@ -262,10 +263,19 @@ fn flock(file: &std::fs::File, wait: bool) -> bool {
     unsafe { libc::flock(file.as_raw_fd(), op) == 0 }
 }
 
-/// Whether a process with this pid exists on this machine (EPERM: exists, not ours).
+/// Whether a process with this pid runs on this machine (EPERM: exists, not ours).
+/// A zombie (killed, not yet reaped by its new parent) does not count.
 fn pid_alive(pid: i32) -> bool {
     // SAFETY: signal 0 only checks for existence.
-    pid > 0 && (unsafe { libc::kill(pid, 0) } == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
+    let exists = pid > 0
+        && (unsafe { libc::kill(pid, 0) } == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM));
+    let zombie = || {
+        std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .ok()
+            .and_then(|s| s.rsplit_once(')').map(|(_, rest)| rest.trim_start().starts_with('Z')))
+            .unwrap_or(false)
+    };
+    exists && !zombie()
 }
 
 /// Whether a temporary folder named `name` was left by a process that is gone:

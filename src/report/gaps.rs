@@ -34,7 +34,8 @@ pub fn gaps_section(solves: &[SolveSummary<'_>], n_curve_rows: usize, tests: &[T
     unpaired.dedup();
     if !unpaired.is_empty() && succeeded > 0 {
         let ws: Vec<String> = unpaired.iter().map(|w| format!("{w}")).collect();
-        lines.push(format!("No valid SOFT/CONTROL pair at W = {}: those comparisons are undefined (–).", ws.join(", ")));
+        lines
+            .push(format!("No valid SOFT/CONTROL pair at W = {}: those comparisons are undefined (–).", ws.join(", ")));
     }
     if !tests.is_empty() && !tests.iter().any(|t| t.w == main_w) {
         lines.push(format!("The report's main W = {main_w} was not solved; the nearest solved W is shown."));

@@ -177,7 +177,8 @@ pub fn plan_chains(store: &Store, inp: &SolveInputs, shards: Option<usize>) -> R
         let items = inp.chain_items(&r, m)?;
         // Read-only (`plan` uses this): a damaged item counts as pending and is moved
         // aside by the chain that re-solves it.
-        let pending = items.iter().filter(|it| !matches!(store.check("solve", true, &it.key), Health::Valid(_))).count();
+        let pending =
+            items.iter().filter(|it| !matches!(store.check("solve", true, &it.key), Health::Valid(_))).count();
         let key = items.last().map(|x| x.key.clone()).unwrap_or_default();
         let shard = shards.map(|n| shard_of(&key, n));
         v.push(ChainPlan { runner: r, material: m, key, items: items.len(), pending, shard });
@@ -302,6 +303,10 @@ impl Stage<super::StudyConfig> for Solve {
         }
         for s in inp.tracking.keys() {
             let g = inp.guess_item(*s)?;
+            // The chains start from the guesses: their environment matters as much.
+            if let Some(a) = ctx.store.lookup("solve", true, &g.key)? {
+                environments.add(&g.id, &a);
+            }
             ctx.record_item(&g.id, &g.key);
         }
         ctx.items_ran += total;
