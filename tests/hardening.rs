@@ -93,6 +93,10 @@ fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     v
 }
 
+fn paths(dir: &Path) -> Vec<PathBuf> {
+    snapshot(dir).into_iter().map(|(p, _)| p).collect()
+}
+
 fn dirs(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect())
@@ -240,11 +244,11 @@ fn plan_and_status_write_nothing() {
     let (ok, out, err) = midsole(tmp.path(), &["plan", "--study", s]);
     assert!(ok, "{err}");
     assert!(out.contains("1 chains, 1 of 1 problems pending"), "{out}");
-    assert!(!store.exists(), "plan wrote {:?}", snapshot(&store));
+    assert!(!store.exists(), "plan wrote {:?}", paths(&store));
     let (ok, out, err) = midsole(tmp.path(), &["status", "--study", s]);
     assert!(ok, "{err}");
     assert!(out.contains("missing"), "{out}");
-    assert!(!store.exists(), "status wrote {:?}", snapshot(&store));
+    assert!(!store.exists(), "status wrote {:?}", paths(&store));
 }
 
 #[test]

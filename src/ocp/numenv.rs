@@ -172,13 +172,14 @@ mod tests {
     }
 
     #[test]
-    fn this_process_reports_ipopt_and_a_blas() {
-        let env = NumericalEnvironment::current();
-        assert!(env.libraries.iter().any(|l| l.path.contains("ipopt")), "{env:?}");
-        assert!(env.libraries.iter().any(|l| l.path.contains("blas")), "{env:?}");
+    fn a_loaded_openblas_is_limited_to_one_thread() {
+        // (The worker processes' records, with IPOPT and MUMPS, are checked in
+        // tests/hardening.rs; this test binary may not load them at all.)
         limit_blas_threads();
-        if let Some(t) = NumericalEnvironment::current().blas_threads {
-            assert_eq!(t, 1);
+        let env = NumericalEnvironment::current();
+        if let Some(t) = env.blas_threads {
+            assert_eq!(t, 1, "{env:?}");
         }
+        assert!(env.libraries.iter().all(|l| NUMERICAL.iter().any(|n| l.path.contains(n))), "{env:?}");
     }
 }

@@ -608,6 +608,51 @@ mod tests {
     }
 
     #[test]
+    fn an_aborted_build_leaves_no_empty_stage_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let b = store.begin("demo", true).unwrap();
+        assert!(dir.path().join("demo/items").is_dir());
+        store.abort(b);
+        assert!(!dir.path().join("demo").exists(), "left {:?}", std::fs::read_dir(dir.path()).unwrap().count());
+        assert!(dir.path().exists(), "the store root itself stays");
+    }
+
+    #[test]
+    fn reads_after_the_lookup_are_hash_checked_and_check_changes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let mut b = store.begin("demo", false).unwrap();
+        b.write_table("t", &Table::new().with("x", vec![1.0, 2.0])).unwrap();
+        b.write_json("r", &serde_json::json!({"a": 1})).unwrap();
+        let a = store.commit(b, spec("k1"), BTreeMap::new(), BTreeMap::new()).unwrap();
+        // Altered after the lookup verified it: every read refuses it.
+        std::fs::write(a.path("r.json"), b"{\"a\": 2}\n").unwrap();
+        let e = a.json::<serde_json::Value>("r").unwrap_err().to_string();
+        assert!(e.contains("does not match its hash"), "{e}");
+        // The read-only check reports it and leaves it in place.
+        let fresh = Store::at(dir.path());
+        assert!(matches!(fresh.check("demo", false, "k1"), Health::Damaged(_)));
+        assert!(a.dir.exists() && !dir.path().join(".trash").exists());
+        assert!(matches!(fresh.check("demo", false, "nope"), Health::Missing));
+    }
+
+    #[test]
+    fn temporaries_of_live_builders_are_not_stale_and_those_of_dead_ones_are() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let live = store.begin("demo", true).unwrap();
+        let dead = dir.path().join("demo").join(format!("{TMP_PREFIX}999999999-1-1@{}", host_name()));
+        let elsewhere = dir.path().join("demo").join(format!("{TMP_PREFIX}999999999-1-2@another-host"));
+        std::fs::create_dir_all(&dead).unwrap();
+        std::fs::create_dir_all(&elsewhere).unwrap();
+        assert_eq!(store.stale_temporaries(), vec![dead.clone()]);
+        assert_eq!(store.remove_stale_temporaries(), vec![dead.clone()]);
+        assert!(live.tmp_dir().exists() && elsewhere.exists() && !dead.exists());
+        store.abort(live);
+    }
+
+    #[test]
     fn concurrent_commits_of_one_key_leave_one_valid_artifact() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(dir.path()).unwrap();

@@ -245,6 +245,51 @@ mod tests {
     use super::*;
 
     #[test]
+    fn axis_ranges_are_finite_and_nonempty_whatever_the_data() {
+        let cases = [
+            (f64::INFINITY, f64::NEG_INFINITY), // no data
+            (f64::NAN, f64::NAN),
+            (3.0, 3.0),
+            (1e17, 1e17),
+            (-1e308, 1e308),
+            (0.0, f64::INFINITY),
+            (2.0, 1.0),
+        ];
+        for (lo, hi) in cases {
+            for pad in [0.0, 0.05] {
+                let (a, b) = axis_range(lo, hi, pad);
+                assert!(a.is_finite() && b.is_finite() && b > a && (b - a).is_finite(), "{lo}..{hi}: {a}..{b}");
+            }
+        }
+        assert_eq!(axis_range(0.0, 10.0, 0.0), (0.0, 10.0), "ordinary data keep their range");
+    }
+
+    #[test]
+    fn degenerate_panels_render() {
+        // Empty, NaN-only and single-valued series used to hang plotters' tick search.
+        let nan = BandSeries {
+            name: "nan".into(),
+            x: vec![f64::NAN; 3],
+            y: vec![f64::NAN; 3],
+            band: None,
+            color: SOFT,
+            dashed: false,
+        };
+        let one = BandSeries { name: "one".into(), x: vec![5.0], y: vec![2.0], band: Some(vec![0.0]), ..nan.clone() };
+        let panels: Vec<Panel> = [vec![], vec![nan], vec![one]]
+            .into_iter()
+            .map(|series| Panel { title: "p".into(), x_label: "x".into(), y_label: "y".into(), series })
+            .collect();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || tx.send(panel_grid_svg(&panels, 3, (200, 150)).map(|s| s.len())));
+        // A watchdog, not a timing assertion: a hang fails here instead of stalling the suite.
+        let len = rx.recv_timeout(std::time::Duration::from_secs(120)).expect("rendering hung").unwrap();
+        assert!(len > 500);
+        let groups = vec![("a".to_string(), vec![f64::NAN]), ("b".to_string(), vec![])];
+        assert!(box_plot_svg("t", "y", &groups, (200, 150)).unwrap().starts_with("<svg"));
+    }
+
+    #[test]
     fn figures_render_to_nonempty_svg() {
         let x: Vec<f64> = (0..50).map(|i| i as f64 * 2.0).collect();
         let y: Vec<f64> = x.iter().map(|v| (v / 20.0).sin()).collect();
