@@ -14,12 +14,14 @@ if [ ! -e "$THREADED_BLAS_DIR/usr/lib/x86_64-linux-gnu/openblas-pthread/libblas.
   echo "setup: unpacking libopenblas0-pthread into $THREADED_BLAS_DIR"
   tmp="$(mktemp -d)"
   chmod 777 "$tmp" # apt's download user (_apt) writes there
-  if [ -z "$(ls /var/lib/apt/lists/ 2>/dev/null | grep -v lock)" ]; then
+  if [ -z "$(ls /var/lib/apt/lists/ 2>/dev/null | grep -v -e lock -e partial)" ]; then
     $( [ "$(id -u)" -ne 0 ] && echo sudo ) apt-get update -qq
   fi
-  (cd "$tmp" && apt-get download -qq libopenblas0-pthread)
-  mkdir -p "$THREADED_BLAS_DIR"
-  dpkg-deb -x "$tmp"/libopenblas0-pthread_*.deb "$THREADED_BLAS_DIR"
+  # Only one test needs it: a failure here is reported by that test, not fatal to setup.
+  if (cd "$tmp" && apt-get download -qq libopenblas0-pthread) && mkdir -p "$THREADED_BLAS_DIR" \
+    && dpkg-deb -x "$tmp"/libopenblas0-pthread_*.deb "$THREADED_BLAS_DIR"; then :; else
+    echo "setup: could not unpack libopenblas0-pthread (tests/hardening.rs will say so)" >&2
+  fi
   rm -rf "$tmp"
 fi
 
