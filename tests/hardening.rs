@@ -425,3 +425,24 @@ fn a_threaded_openblas_gives_the_serial_bits_and_mixed_environments_are_reported
     assert!(out.status.success(), "{err}");
     assert!(err.contains("mixes items made in 2 numerical environments"), "{err}");
 }
+
+#[test]
+fn a_worker_solve_prints_no_debug_lines() {
+    let tmp = tempfile::tempdir().unwrap();
+    let study = tiny_study(tmp.path(), 5);
+    let s = study.to_str().unwrap();
+    let (ok, _, err) = midsole(tmp.path(), &["run", "--study", s, "--stage", "cohort"]);
+    assert!(ok, "{err}");
+    let (_, out, _) = midsole(tmp.path(), &["status", "--study", s, "--json"]);
+    let st: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let key = |stage: &str| st.as_array().unwrap().iter().find(|x| x["stage"] == stage).unwrap()["key"].clone();
+    let inputs = format!("cohort={},tracking={}", key("cohort").as_str().unwrap(), key("tracking").as_str().unwrap());
+    let store = tmp.path().join("artifacts");
+    // The generic guess: a standing solve and a running solve, each ending in ipopt's Solution.
+    let (ok, _, err) = midsole(
+        tmp.path(),
+        &["worker", "solve", "--study", s, "--store", store.to_str().unwrap(), "--inputs", &inputs, "--subject", "1"],
+    );
+    assert!(ok, "{err}");
+    assert!(!err.contains("num_dual_vars") && !err.contains("mult_g"), "the ipopt crate's dbg! output:\n{err}");
+}
