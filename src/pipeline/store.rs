@@ -502,7 +502,11 @@ impl Store {
         };
         let mut bytes = serde_json::to_vec_pretty(&manifest)?;
         bytes.push(b'\n');
-        write_synced(&b.tmp.join("manifest.json"), &bytes)?;
+        if let Err(e) = write_synced(&b.tmp.join("manifest.json"), &bytes) {
+            // E.g. a full disk: leave no half-built folder behind.
+            self.abort(b);
+            return Err(e);
+        }
         sync_dir(&b.tmp);
         let dest = self.dir(&spec.stage, spec.item.is_some(), &spec.key);
         for _attempt in 0..3 {
