@@ -8,6 +8,25 @@ set -euo pipefail
 # chromium for the test that opens the report in a real browser (tests/report_browser.rs).
 PKGS=(coinor-libipopt-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran chromium)
 
+# Debian's threaded OpenBLAS, unpacked (not installed: installing it would make it the
+# system's BLAS through the alternatives) for tests/hardening.rs, which checks that a
+# worker gives the serial bits whatever BLAS the system selects.
+THREADED_BLAS_DIR="${MIDSOLE_THREADED_BLAS_ROOT:-/var/cache/midsole/openblas-pthread}"
+if [ ! -e "$THREADED_BLAS_DIR/usr/lib/x86_64-linux-gnu/openblas-pthread/libblas.so.3" ] && [ "$(uname -m)" = x86_64 ]; then
+  echo "setup: unpacking libopenblas0-pthread into $THREADED_BLAS_DIR"
+  tmp="$(mktemp -d)"
+  chmod 777 "$tmp" # apt's download user (_apt) writes there
+  if [ -z "$(ls /var/lib/apt/lists/ 2>/dev/null | grep -v -e lock -e partial)" ]; then
+    $( [ "$(id -u)" -ne 0 ] && echo sudo ) apt-get update -qq
+  fi
+  # Only one test needs it: a failure here is reported by that test, not fatal to setup.
+  if (cd "$tmp" && apt-get download -qq libopenblas0-pthread) && mkdir -p "$THREADED_BLAS_DIR" \
+    && dpkg-deb -x "$tmp"/libopenblas0-pthread_*.deb "$THREADED_BLAS_DIR"; then :; else
+    echo "setup: could not unpack libopenblas0-pthread (tests/hardening.rs will say so)" >&2
+  fi
+  rm -rf "$tmp"
+fi
+
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -31,6 +31,28 @@ pub fn material_color(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]
 }
 
+/// Largest magnitude an axis end may have: far beyond any plotted quantity, and
+/// small enough that the span and its padding stay finite.
+const AXIS_LIMIT: f64 = 1e150;
+
+/// A drawable axis range `lo..hi` from the extremes of the data, padded by
+/// `pad` × the span. plotters' tick search does not end on an infinite, NaN or
+/// empty range (issue 17: the report hung at 100 % CPU when no solve succeeded),
+/// so such input gives `0..1` and a single value gets a span around it.
+pub fn axis_range(lo: f64, hi: f64, pad: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = if lo.is_finite() && hi.is_finite() && lo <= hi {
+        (lo.clamp(-AXIS_LIMIT, AXIS_LIMIT), hi.clamp(-AXIS_LIMIT, AXIS_LIMIT))
+    } else {
+        (0.0, 1.0)
+    };
+    if hi - lo <= 1e-9 * lo.abs().max(hi.abs()) {
+        let half = (0.05 * lo.abs()).max(0.5);
+        (lo, hi) = (lo - half, hi + half);
+    }
+    let pad = if pad.is_finite() { pad.max(0.0) * (hi - lo) } else { 0.0 };
+    (lo - pad, hi + pad)
+}
+
 fn bounds(series: &[BandSeries]) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for s in series {
@@ -42,15 +64,9 @@ fn bounds(series: &[BandSeries]) -> (f64, f64, f64, f64) {
             y1 = y1.max(y + b);
         }
     }
-    if !(x1 > x0) {
-        x1 = x0 + 1.0;
-    }
-    if !(y1 > y0) {
-        y0 -= 0.5;
-        y1 += 0.5;
-    }
-    let pad = 0.05 * (y1 - y0);
-    (x0, x1, y0 - pad, y1 + pad)
+    let (x0, x1) = axis_range(x0, x1, 0.0);
+    let (y0, y1) = axis_range(y0, y1, 0.05);
+    (x0, x1, y0, y1)
 }
 
 /// One panel of a band figure.
@@ -175,12 +191,8 @@ pub fn box_plot_svg(title: &str, y_label: &str, groups: &[(String, Vec<f64>)], s
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
         let all: Vec<f64> = groups.iter().flat_map(|g| g.1.iter().copied()).filter(|x| x.is_finite()).collect();
-        let (mut y0, mut y1) = all.iter().fold((0.0f64, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
-        if !(y1 > y0) {
-            y0 -= 1.0;
-            y1 += 1.0;
-        }
-        let pad = 0.08 * (y1 - y0);
+        let (y0, y1) = all.iter().fold((0.0f64, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+        let (y0, y1) = axis_range(y0, y1, 0.08);
         let n = groups.len().max(1);
         let labels: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
         let mut chart = ChartBuilder::on(&root)
@@ -188,7 +200,7 @@ pub fn box_plot_svg(title: &str, y_label: &str, groups: &[(String, Vec<f64>)], s
             .margin(8)
             .x_label_area_size(40)
             .y_label_area_size(52)
-            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), (y0 - pad)..(y1 + pad))
+            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), y0..y1)
             .map_err(|e| anyhow!("{e}"))?;
         chart
             .configure_mesh()
@@ -240,6 +252,51 @@ pub fn box_plot_svg(title: &str, y_label: &str, groups: &[(String, Vec<f64>)], s
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn axis_ranges_are_finite_and_nonempty_whatever_the_data() {
+        let cases = [
+            (f64::INFINITY, f64::NEG_INFINITY), // no data
+            (f64::NAN, f64::NAN),
+            (3.0, 3.0),
+            (1e17, 1e17),
+            (-1e308, 1e308),
+            (0.0, f64::INFINITY),
+            (2.0, 1.0),
+        ];
+        for (lo, hi) in cases {
+            for pad in [0.0, 0.05] {
+                let (a, b) = axis_range(lo, hi, pad);
+                assert!(a.is_finite() && b.is_finite() && b > a && (b - a).is_finite(), "{lo}..{hi}: {a}..{b}");
+            }
+        }
+        assert_eq!(axis_range(0.0, 10.0, 0.0), (0.0, 10.0), "ordinary data keep their range");
+    }
+
+    #[test]
+    fn degenerate_panels_render() {
+        // Empty, NaN-only and single-valued series used to hang plotters' tick search.
+        let nan = BandSeries {
+            name: "nan".into(),
+            x: vec![f64::NAN; 3],
+            y: vec![f64::NAN; 3],
+            band: None,
+            color: SOFT,
+            dashed: false,
+        };
+        let one = BandSeries { name: "one".into(), x: vec![5.0], y: vec![2.0], band: Some(vec![0.0]), ..nan.clone() };
+        let panels: Vec<Panel> = [vec![], vec![nan], vec![one]]
+            .into_iter()
+            .map(|series| Panel { title: "p".into(), x_label: "x".into(), y_label: "y".into(), series })
+            .collect();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || tx.send(panel_grid_svg(&panels, 3, (200, 150)).map(|s| s.len())));
+        // A watchdog, not a timing assertion: a hang fails here instead of stalling the suite.
+        let len = rx.recv_timeout(std::time::Duration::from_secs(120)).expect("rendering hung").unwrap();
+        assert!(len > 500);
+        let groups = vec![("a".to_string(), vec![f64::NAN]), ("b".to_string(), vec![])];
+        assert!(box_plot_svg("t", "y", &groups, (200, 150)).unwrap().starts_with("<svg"));
+    }
 
     #[test]
     fn figures_render_to_nonempty_svg() {

@@ -565,8 +565,9 @@ pub struct MidsoleInputs<'a> {
     /// lists them); a sentence for this section.
     pub contact_note: String,
     /// Fig. 5 of the fit, SVG and PNG.
-    pub fig5_svg: Vec<u8>,
-    pub fig5_png: Vec<u8>,
+    /// `None` when no material of the study has recordings (nothing was fitted).
+    pub fig5_svg: Option<Vec<u8>>,
+    pub fig5_png: Option<Vec<u8>>,
     pub fit: &'a Artifact,
 }
 
@@ -595,10 +596,14 @@ pub fn midsole_section(inp: MidsoleInputs<'_>) -> Result<Section> {
     d.p("Paper (P Tab. 2): SOFT-RF 27.48 / 2.80 / 0.14 / 0.03, SOFT-FF 111.50 / −6.63 / 1.67 / 0.15, CONTROL-RF 42.28 / 4.01 / 0.24 / 0.07, CONTROL-FF 111.30 / −3.24 / 2.02 / 0.29. The Instron files shipped in data/instron are synthetic stand-ins (see data/instron/README.md).");
     d.p(&inp.contact_note);
     d.p(&source(inp.fit, "parameters.parquet"));
-    d.figure(
-        "fig5.svg",
-        "Fig. 5: measured vs fitted force–deformation, RF-1, every material with recordings (also fig5.png)",
-    );
+    if inp.fig5_svg.is_some() {
+        d.figure(
+            "fig5.svg",
+            "Fig. 5: measured vs fitted force–deformation, RF-1, every material with recordings (also fig5.png)",
+        );
+    } else {
+        d.p("No material of this study has Instron recordings: nothing was fitted (no Fig. 5).");
+    }
     for c in inp.summary.get("energy_tests").and_then(|v| v.as_array()).into_iter().flatten() {
         let name = |k: &str| c[k].as_str().unwrap_or("?").to_uppercase();
         for (k, label) in [("energy_test_measured", "measured"), ("energy_test_fitted", "fitted")] {
@@ -616,7 +621,11 @@ pub fn midsole_section(inp: MidsoleInputs<'_>) -> Result<Section> {
         }
     }
     d.p(&source(inp.fit, "summary.json"));
-    Ok(Section { blocks: d.blocks, files: vec![("fig5.svg".into(), inp.fig5_svg), ("fig5.png".into(), inp.fig5_png)] })
+    let files = [("fig5.svg", inp.fig5_svg), ("fig5.png", inp.fig5_png)]
+        .into_iter()
+        .filter_map(|(n, b)| b.map(|b| (n.to_string(), b)))
+        .collect();
+    Ok(Section { blocks: d.blocks, files })
 }
 
 /// One solve as the convergence section reports it.

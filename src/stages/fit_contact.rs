@@ -222,7 +222,9 @@ impl Stage<super::StudyConfig> for FitContact {
             })
             .collect();
         ctx.out.write_json("summary", &serde_json::json!({ "report": report, "energy_tests": tests }))?;
-        write_fig5(ctx, &report, &averaged)?;
+        if !report.fits.is_empty() {
+            write_fig5(ctx, &report, &averaged)?;
+        }
         ctx.note("table2", report.table2_markdown());
         Ok(())
     }

@@ -236,7 +236,16 @@ impl Stage<StudyConfig> for Report {
             serde_json::to_value(config.solve.contact)?.as_str().unwrap_or_default()
         );
         let strides = default_runner_strides(ctx.store, &solves, &config.solve.reference, main_w)?;
+        // Fig. 5 exists when something was fitted; a listed file must verify.
+        let fig5 = |name: &str| -> Result<Option<Vec<u8>>> {
+            if fit.manifest.outputs.iter().any(|o| o.file == name) {
+                Ok(Some(fit.bytes(name).with_context(|| format!("fit_contact {name}"))?))
+            } else {
+                Ok(None)
+            }
+        };
         let sections: Vec<Section> = vec![
+            crate::report::gaps::gaps_section(&summaries, curves.len(), &tests, config.report.main_w),
             headline_section(&tests, &st),
             materials_section(&MaterialsInputs {
                 laws: &laws,
@@ -256,8 +265,8 @@ impl Stage<StudyConfig> for Report {
                 fits: &fits,
                 summary: &summary,
                 contact_note,
-                fig5_svg: std::fs::read(fit.path("fig5.svg")).context("fit_contact fig5.svg")?,
-                fig5_png: std::fs::read(fit.path("fig5.png")).context("fit_contact fig5.png")?,
+                fig5_svg: fig5("fig5.svg")?,
+                fig5_png: fig5("fig5.png")?,
                 fit: &fit,
             })?,
             convergence_section(&summaries, &solve),

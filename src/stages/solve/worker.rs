@@ -97,13 +97,17 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
             let (r, m) = c.split_once('/').ok_or_else(|| anyhow!("--chain must be RUNNER/MATERIAL"))?;
             let material: Material = m.parse().map_err(|e| anyhow!("--chain {c}: {e}"))?;
             let exe = crate::pipeline::workers::worker_exe()?;
+            // SAFETY: getppid has no preconditions.
+            let parent = unsafe { libc::getppid() };
             // Item k of `chain` in a fresh worker process (one solve per process).
             let spawn_item = |chain: &str, k: usize| -> Result<()> {
+                // The parent-death signal stops a running item; this stops the next one
+                // from starting if the run that wanted it is gone.
+                if crate::pipeline::workers::parent_gone(parent) {
+                    bail!("{chain}: the run that started this worker is gone; item {k} not started");
+                }
                 let item = WorkerArgs { chain: Some(chain.to_string()), item: Some(k), ..args.clone() };
-                let out = std::process::Command::new(&exe)
-                    .args(item.to_args())
-                    .stdin(std::process::Stdio::null())
-                    .output()?;
+                let out = crate::pipeline::workers::worker_command(&exe).args(item.to_args()).output()?;
                 if !out.status.success() {
                     bail!(
                         "item worker {chain} #{k}: {}",
