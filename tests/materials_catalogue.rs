@@ -205,10 +205,9 @@ fn adding_a_material_solves_only_its_problems() {
     let (ok, out, err) = midsole(&store, &["run", "--study", three.to_str().unwrap()]);
     assert!(ok && out.contains("ran 0, reused 8"), "{out}\n{err}");
 
-    // Removing a material solves nothing.
+    // Removing a material reruns nothing: the two-material study's artifacts are all there.
     let (ok, out, err) = midsole(&store, &["run", "--study", two.to_str().unwrap()]);
-    assert!(ok, "{out}\n{err}");
-    assert!(out.contains("items: solved 0, reused 7"), "{out}");
+    assert!(ok && out.contains("ran 0, reused 8"), "{out}\n{err}");
 
     // New explicit parameters for a material re-solve that material only.
     let p = cat.join("soft.toml");

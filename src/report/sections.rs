@@ -171,7 +171,6 @@ pub fn materials_section(inp: &MaterialsInputs<'_>) -> Result<Section> {
             let mine: Vec<&SolveSummary<'_>> = inp.solves.iter().filter(|s| s.material == l.material).collect();
             vec![
                 l.material.label(),
-                l.description.clone(),
                 l.source.clone(),
                 eq(&l.rf),
                 eq(&l.ff),
@@ -180,16 +179,12 @@ pub fn materials_section(inp: &MaterialsInputs<'_>) -> Result<Section> {
         })
         .collect();
     d.table(
-        header([
-            "material",
-            "description",
-            "contact law from",
-            "RF α1 / α2 / α3 / β",
-            "FF α1 / α2 / α3 / β",
-            "solves passed",
-        ]),
+        header(["material", "contact law from", "RF α1 / α2 / α3 / β", "FF α1 / α2 / α3 / β", "solves passed"]),
         rows,
     );
+    for l in inp.laws {
+        d.p(&format!("{}: {}", l.material.label(), l.description));
+    }
     // Comparison table: one row per compared material and W.
     let get = |t: &TestRow| (t.material.clone(), t.w.to_bits());
     let mut by: BTreeMap<(Material, u64), BTreeMap<Measure, &TestRow>> = BTreeMap::new();

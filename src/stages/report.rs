@@ -153,7 +153,7 @@ impl Stage<StudyConfig> for Report {
         "report"
     }
     fn version(&self) -> &'static str {
-        "5"
+        "6"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["fit_contact", "tracking", "solve", "metabolics", "statistics"]
