@@ -17,12 +17,11 @@ fn repo() -> PathBuf {
 fn tiny_study(dir: &Path, max_iter: i32) -> PathBuf {
     let data = repo().join("../shared/data");
     let text = format!(
-        "[study]\nname = \"tiny\"\nartifacts = \"artifacts\"\n\
-         [ingest_instron]\ndir = \"{instron}\"\n\
+        "[study]\nname = \"tiny\"\nartifacts = \"artifacts\"\ncatalogue = \"{catalogue}\"\n\
          [tracking]\ndata_dir = \"{data}\"\nsubjects = [1]\nnodes = 50\n\
          [cohort]\nseed = 2019\nrandomized_per_subject = 0\n\
-         [solve]\nmaterials = [\"soft\"]\nweights = [100.0]\nmax_iter = {max_iter}\nworkers = 1\n",
-        instron = repo().join("data/instron").display(),
+         [solve]\nmaterials = [\"soft\"]\nreference = \"soft\"\nweights = [100.0]\nmax_iter = {max_iter}\nworkers = 1\n",
+        catalogue = repo().join("data/materials").display(),
         data = data.display(),
     );
     let p = dir.join("tiny.toml");

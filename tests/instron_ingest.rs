@@ -125,8 +125,10 @@ fn manifest_rejects_unknown_fields_and_bad_entries() {
     let e = parse_manifest(&ok.replace("setup = 1", "setup = 1\nshoe = \"x\""), p).unwrap_err();
     assert!(e.to_string().starts_with("data/manifest.toml:"), "{e}");
     assert!(e.to_string().contains("shoe"), "{e}");
-    let e = parse_manifest(&ok.replace("\"soft\"", "\"boost\""), p).unwrap_err();
-    assert_eq!(e.line(), Some(3), "{e}");
+    // A material name that cannot be one (whether the catalogue has it is the stage's check).
+    let e = parse_manifest(&ok.replace("\"soft\"", "\"Boost!\""), p).unwrap_err();
+    assert_eq!(e.line(), Some(1), "{e}");
+    assert!(e.to_string().contains("not a material name"), "{e}");
     let two = format!("{ok}\n{}", ok.replace("a.csv", "b.csv").replace("setup = 1", "setup = 11"));
     let e = parse_manifest(&two, p).unwrap_err();
     assert_eq!(e.line(), Some(8), "{e}");

@@ -209,10 +209,11 @@ fn adding_a_material_solves_only_its_problems() {
     let (ok, out, err) = midsole(&store, &["run", "--study", two.to_str().unwrap()]);
     assert!(ok && out.contains("ran 0, reused 8"), "{out}\n{err}");
 
-    // New explicit parameters for a material re-solve that material only.
-    let p = cat.join("soft.toml");
+    // New explicit parameters for a material re-solve that material only (CONTROL: the
+    // generic guesses are solved with `guess_material`, SOFT, whose change would re-solve all).
+    let p = cat.join("control.toml");
     let text = std::fs::read_to_string(&p).unwrap();
-    std::fs::write(&p, text.replace("alpha1 = 27.48", "alpha1 = 28.0")).unwrap();
+    std::fs::write(&p, text.replace("alpha1 = 42.28", "alpha1 = 43.0")).unwrap();
     let (ok, out, err) = midsole(&store, &["run", "--study", three.to_str().unwrap()]);
     assert!(ok, "{out}\n{err}");
     assert!(out.contains("items: solved 3, reused 7"), "{out}");

@@ -66,11 +66,11 @@ fn midsole(store: &Path, args: &[&str]) -> (bool, String) {
 fn write_study(dir: &Path, store: &Path) -> PathBuf {
     let data = repo().join("../shared/data");
     let text = format!(
-        "[study]\nname = \"opensim\"\nartifacts = {store:?}\n\n[ingest_instron]\ndir = {instron:?}\n\n\
+        "[study]\nname = \"opensim\"\nartifacts = {store:?}\ncatalogue = {catalogue:?}\n\n\
          [tracking]\ndata_dir = {data:?}\nsubjects = [1]\nnodes = 50\n\n[cohort]\nseed = 2019\nrandomized_per_subject = 0\n\n\
-         [solve]\nmaterials = [\"soft\"]\nweights = [1.0]\ncontact = \"paper\"\n",
+         [solve]\nmaterials = [\"soft\"]\nreference = \"soft\"\nweights = [1.0]\n",
         store = store.display().to_string(),
-        instron = repo().join("data/instron").display().to_string(),
+        catalogue = repo().join("data/materials").display().to_string(),
         data = data.display().to_string(),
     );
     let p = dir.join("opensim.toml");

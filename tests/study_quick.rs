@@ -190,7 +190,7 @@ fn quick_study_end_to_end() {
         ),
         "{out}"
     );
-    assert!(out.contains("raw manifest.toml"), "{out}");
+    assert!(out.contains("raw instron/manifest.toml"), "{out}");
 
     // A killed run resumes from the last finished problem, with the same numbers: drop the
     // solve artifact and one W = 100 item (as if the run died while solving it); the rerun

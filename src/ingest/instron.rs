@@ -477,6 +477,10 @@ pub fn parse_manifest(text: &str, path: &Path) -> Result<Manifest, InstronError>
     for (k, e) in m.recordings.iter().enumerate() {
         let line = starts.get(k).copied().unwrap_or(1);
         let err = |msg: String| InstronError::Manifest { path: path.to_path_buf(), line, msg };
+        // Whether the catalogue has the material is the stage's check; the name itself is checked here.
+        if let Err(why) = Material::new(e.material.as_str()) {
+            return Err(err(format!("recording '{}': {why}", e.file)));
+        }
         if !(1..=N_SETUPS).contains(&e.setup) {
             return Err(err(format!("recording '{}': setup {} outside 1..={N_SETUPS}", e.file, e.setup)));
         }
