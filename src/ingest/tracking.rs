@@ -14,6 +14,10 @@ use serde::{Deserialize, Serialize};
 
 /// Default number of collocation intervals (MODEL.md 8.2, [PAPER] N = 100).
 pub const DEFAULT_NODES: usize = 100;
+/// Fewest collocation nodes a study may ask for: the half cycle must resolve the
+/// stance phase (about a third of it at running speeds) with several nodes, and
+/// below ten the trapezoidal defects no longer describe a running stride.
+pub const MIN_NODES: usize = 10;
 
 /// σ²_min of the variance floor for angles, (2°)² in rad² (MODEL.md 8.4 step 2).
 pub fn angle_var_min() -> f64 {

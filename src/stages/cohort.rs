@@ -41,6 +41,18 @@ impl Default for CohortSection {
 }
 
 impl CohortSection {
+    /// Ranges: `randomized_per_subject` in 0..=99 (the model index has two
+    /// digits), `relative_sd` finite and ≥ 0.
+    pub fn validate(&self) -> Result<(), super::Invalid> {
+        if self.randomized_per_subject > 99 {
+            return Err(super::Invalid::new(
+                "randomized_per_subject",
+                format!("{} must be at most 99 (the model index has two digits)", self.randomized_per_subject),
+            ));
+        }
+        super::non_negative("relative_sd", self.relative_sd)
+    }
+
     /// The cohort options of this section (the redraw limit is not a study setting).
     pub fn options(&self) -> CohortOptions {
         CohortOptions {

@@ -42,6 +42,27 @@ impl Default for FitContactSection {
 }
 
 impl FitContactSection {
+    /// Ranges: `onset_fraction` in (0, 1), `sg_half_window_s` in (0, 0.1] s (a
+    /// loading lasts about 0.1 s), `min_r2` in [0, 1], `law_range_mm` > 0.
+    pub fn validate(&self) -> Result<(), super::Invalid> {
+        if let Some(f) = self.onset_fraction {
+            super::open_unit("onset_fraction", f)?;
+        }
+        if let Some(h) = self.sg_half_window_s {
+            super::positive("sg_half_window_s", h)?;
+            if h > 0.1 {
+                return Err(super::Invalid::new(
+                    "sg_half_window_s",
+                    format!("{h} s is longer than a loading (at most 0.1 s)"),
+                ));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.min_r2) {
+            return Err(super::Invalid::new("min_r2", format!("{} must lie between 0 and 1", self.min_r2)));
+        }
+        super::positive("law_range_mm", self.law_range_mm)
+    }
+
     /// The fit options: the defaults with the keys given in the study file.
     pub fn options(&self) -> FitOptions {
         let d = FitOptions::default();

@@ -36,6 +36,11 @@ impl Default for MetabolicsSection {
 }
 
 impl MetabolicsSection {
+    /// Range: `basal_w_per_kg` finite and ≥ 0.
+    pub fn validate(&self) -> Result<(), super::Invalid> {
+        super::non_negative("basal_w_per_kg", self.basal_w_per_kg)
+    }
+
     fn options(&self) -> MeasureOptions {
         MeasureOptions { basal_w_per_kg: self.basal_w_per_kg }
     }

@@ -33,6 +33,56 @@ pub struct StudySection {
     pub catalogue: String,
 }
 
+impl StudySection {
+    /// `name` and `artifacts` must not be empty (the name labels the report, the
+    /// artifacts folder is where everything is written).
+    pub fn validate(&self) -> Result<(), Invalid> {
+        if self.name.trim().is_empty() {
+            return Err(Invalid::new("name", "must not be empty"));
+        }
+        if self.artifacts.trim().is_empty() {
+            return Err(Invalid::new("artifacts", "must not be empty (a folder relative to the study file)"));
+        }
+        if self.catalogue.trim().is_empty() {
+            return Err(Invalid::new("catalogue", "must not be empty (a folder relative to the study file)"));
+        }
+        Ok(())
+    }
+}
+
+/// A study value outside its documented range or set: the key within its
+/// section and what is wrong. [`load_study`] adds the file, line and section.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Invalid {
+    pub key: &'static str,
+    pub message: String,
+}
+
+impl Invalid {
+    pub fn new(key: &'static str, message: impl Into<String>) -> Self {
+        Invalid { key, message: message.into() }
+    }
+}
+
+/// `v` must be finite and > 0.
+pub(crate) fn positive(key: &'static str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(Invalid::new(key, format!("{v} must be a finite number > 0"))) }
+}
+
+/// `v` must be finite and ≥ 0.
+pub(crate) fn non_negative(key: &'static str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Invalid::new(key, format!("{v} must be a finite number ≥ 0")))
+    }
+}
+
+/// `v` must lie in the open interval (0, 1).
+pub(crate) fn open_unit(key: &'static str, v: f64) -> Result<(), Invalid> {
+    if v > 0.0 && v < 1.0 { Ok(()) } else { Err(Invalid::new(key, format!("{v} must lie strictly between 0 and 1"))) }
+}
+
 fn default_artifacts() -> String {
     "../artifacts".into()
 }
@@ -93,6 +143,24 @@ impl StudyConfig {
 pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
     let (study, mut config) = Study::load::<StudyConfig>(path)?;
     let text = std::fs::read_to_string(path)?;
+    // Every section's values against their documented ranges, before anything runs
+    // or is written (README "Studies": the table of keys and ranges).
+    let c = &config;
+    let checks: [(&str, Result<(), Invalid>); 8] = [
+        ("study", c.study.validate()),
+        ("fit_contact", c.fit_contact.validate()),
+        ("tracking", c.tracking.validate()),
+        ("cohort", c.cohort.validate()),
+        ("solve", c.solve.validate()),
+        ("metabolics", c.metabolics.validate()),
+        ("statistics", c.statistics.validate()),
+        ("report", c.report.validate()),
+    ];
+    for (section, check) in checks {
+        if let Err(e) = check {
+            return Err(study.key_error_at(&text, section, e.key, e.message));
+        }
+    }
     let dir = study.resolve(&config.study.catalogue);
     config.catalogue =
         Catalogue::load(&dir).map_err(|e| study.key_error_at(&text, "study", "catalogue", format!("{e:#}")))?;

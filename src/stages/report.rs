@@ -47,6 +47,13 @@ impl Default for ReportSection {
     }
 }
 
+impl ReportSection {
+    /// Range: `main_w` finite and > 0 (like every W).
+    pub fn validate(&self) -> Result<(), super::Invalid> {
+        super::positive("main_w", self.main_w)
+    }
+}
+
 /// The last component of a path, for tables.
 fn file_name(p: &std::path::Path) -> String {
     p.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default()

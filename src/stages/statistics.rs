@@ -29,6 +29,13 @@ impl Default for StatisticsSection {
     }
 }
 
+impl StatisticsSection {
+    /// Range: `alpha` in (0, 1).
+    pub fn validate(&self) -> Result<(), super::Invalid> {
+        super::open_unit("alpha", self.alpha)
+    }
+}
+
 /// The value of a compared measure in a measures row.
 fn compared_value(row: &MeasuresRow, m: Measure) -> f64 {
     match m {

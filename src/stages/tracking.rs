@@ -5,7 +5,7 @@ use crate::ingest::fukuchi::{
     FigshareOptions, FootStrike, Participant, TrackingLocation, TrackingSource, load_half_cycle, locate_tracking,
     participant_table_candidates, read_participants,
 };
-use crate::ingest::tracking::{DEFAULT_NODES, check_conventions, prepare};
+use crate::ingest::tracking::{DEFAULT_NODES, MIN_NODES, check_conventions, prepare};
 use crate::pipeline::{Artifact, RawInput, RunCtx, Stage, Study, Table};
 use anyhow::{Result, anyhow};
 use serde::{Deserialize, Serialize};
@@ -31,6 +31,34 @@ impl Default for TrackingSection {
 }
 
 /// The data folder of a study: `MIDSOLE_DATA_DIR`, else `[tracking] data_dir`.
+impl TrackingSection {
+    /// Ranges: `subjects` non-empty, without repeats, each ≥ 1; `nodes` ≥
+    /// [`MIN_NODES`]; `data_dir` not empty.
+    pub fn validate(&self) -> Result<(), super::Invalid> {
+        if self.data_dir.trim().is_empty() {
+            return Err(super::Invalid::new("data_dir", "must not be empty"));
+        }
+        if self.subjects.is_empty() {
+            return Err(super::Invalid::new("subjects", "names no subject"));
+        }
+        if self.subjects.contains(&0) {
+            return Err(super::Invalid::new("subjects", "subject numbers start at 1 (RBDS001)"));
+        }
+        for (i, s) in self.subjects.iter().enumerate() {
+            if self.subjects[..i].contains(s) {
+                return Err(super::Invalid::new("subjects", format!("subject {s} is listed twice")));
+            }
+        }
+        if self.nodes < MIN_NODES {
+            return Err(super::Invalid::new(
+                "nodes",
+                format!("{} is fewer than the {MIN_NODES} collocation nodes a stride needs", self.nodes),
+            ));
+        }
+        Ok(())
+    }
+}
+
 pub fn data_dir(study: &Study, sec: &TrackingSection) -> PathBuf {
     match std::env::var_os("MIDSOLE_DATA_DIR") {
         Some(p) => PathBuf::from(p),

@@ -136,6 +136,45 @@ impl Default for SolveSection {
 }
 
 impl SolveSection {
+    /// Ranges: `materials` non-empty without repeats (that they are in the
+    /// catalogue and `reference` is one of them is checked by
+    /// [`super::load_study`], which has the catalogue); `weights` non-empty, each
+    /// finite and > 0; `speed`, `tol`, `guess_duration` finite and > 0; `w_reg`
+    /// finite and ≥ 0; `max_iter`, `warm_max_iter` ≥ 1.
+    pub fn validate(&self) -> Result<(), super::Invalid> {
+        use super::{Invalid, non_negative, positive};
+        if self.materials.is_empty() {
+            return Err(Invalid::new("materials", "names no material"));
+        }
+        for (i, m) in self.materials.iter().enumerate() {
+            if self.materials[..i].contains(m) {
+                return Err(Invalid::new("materials", format!("`{m}` is listed twice")));
+            }
+        }
+        if self.weights.is_empty() {
+            return Err(Invalid::new("weights", "names no effort weight W"));
+        }
+        for (i, &w) in self.weights.iter().enumerate() {
+            if !(w.is_finite() && w > 0.0) {
+                return Err(Invalid::new("weights", format!("weights[{i}] = {w} must be a finite number > 0")));
+            }
+            if self.weights[..i].contains(&w) {
+                return Err(Invalid::new("weights", format!("W = {w} is listed twice")));
+            }
+        }
+        positive("speed", self.speed)?;
+        non_negative("w_reg", self.w_reg)?;
+        positive("tol", self.tol)?;
+        positive("guess_duration", self.guess_duration)?;
+        if self.max_iter < 1 {
+            return Err(Invalid::new("max_iter", format!("{} must be at least 1", self.max_iter)));
+        }
+        if self.warm_max_iter < 1 {
+            return Err(Invalid::new("warm_max_iter", format!("{} must be at least 1", self.warm_max_iter)));
+        }
+        Ok(())
+    }
+
     /// IPOPT options of the cold running solves.
     pub fn solver(&self) -> SolverOptions {
         SolverOptions { tol: self.tol, max_iter: self.max_iter, ..SolverOptions::default() }
