@@ -1,6 +1,8 @@
 //! Parser tests for both Instron export layouts and every bad-input case.
 
-use midsole::ingest::instron::{InstronError, InstronFormat, parse_instron_csv, parse_manifest, read_dataset};
+use midsole::ingest::instron::{
+    InstronError, InstronFormat, decode_export, parse_instron_csv, parse_manifest, read_dataset, read_instron_csv,
+};
 use std::path::Path;
 
 fn parse(text: &str) -> Result<(midsole::ingest::instron::InstronCurve, InstronFormat), InstronError> {
@@ -86,7 +88,9 @@ fn non_numeric_cell() {
     assert_at(e, 7, "deformation cell");
     // a short row is a missing (non-numeric) cell too
     let text = BLUEHILL.replace("\"0.0010\",\"0.400\",\"60.0\"", "\"0.0010\",\"0.400\"");
-    assert_at(parse(&text).unwrap_err(), 7, "load cell ''");
+    let e = parse(&text).unwrap_err();
+    assert!(matches!(e, InstronError::ShortRow { found: 2, expected: 3, .. }), "{e}");
+    assert_at(e, 7, "the line is incomplete");
 }
 
 #[test]
@@ -149,4 +153,96 @@ fn dataset_error_names_the_file() {
     assert!(e.to_string().contains("x.csv:7:"), "{e}");
     // the reader writes nothing
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), before.len());
+}
+
+// ---- plausibility (issue 17 item 4) ------------------------------------------------
+
+#[test]
+fn a_last_line_cut_inside_a_number_is_an_error() {
+    // the export stops inside the load value of the last row, without a line break
+    let cut = BLUEHILL.strip_suffix("0\"\n").unwrap();
+    let e = parse(cut).unwrap_err();
+    assert!(matches!(e, InstronError::CutLine { .. }), "{e}");
+    assert_at(e, 8, "cut off");
+    // cut inside the deformation cell: fewer cells than the header
+    let cut = BLUEHILL.strip_suffix(",\"20.0\"\n").unwrap();
+    assert_at(parse(cut).unwrap_err(), 8, "cut off");
+    // cut after the decimal point
+    let cut = "Time (s),Extension (mm),Load (N)\n0.0000,0.000,0.0\n0.0005,0.100,12.5\n0.0010,0.400,60.";
+    assert!(matches!(parse(cut).unwrap_err(), InstronError::CutLine { line: 4, .. }));
+    // a complete last line without a line break is fine
+    assert_eq!(parse(BLUEHILL.trim_end()).unwrap().0.t_s.len(), 4);
+}
+
+#[test]
+fn values_outside_the_load_cell_and_fixture_range_are_errors() {
+    let e = parse(&BLUEHILL.replace("\"60.0\"", "\"1e308\"")).unwrap_err();
+    assert!(matches!(e, InstronError::OutOfRange { .. }), "{e}");
+    assert_at(e, 7, "load");
+    let e = parse(&BLUEHILL.replace("\"0.400\"", "\"150.0\"")).unwrap_err();
+    assert_at(e, 7, "deformation 150 mm is outside");
+    // 51 kN in kN units
+    let text = "Time (s),Extension (mm),Load (kN)\n0,0,0\n0.001,1,51\n0.002,0.5,1\n";
+    assert_at(parse(text).unwrap_err(), 3, "outside the physical range");
+}
+
+#[test]
+fn a_dead_channel_is_an_error() {
+    let dead = "\"Time (s)\",\"Extension (mm)\",\"Load (N)\"\n0.0000,0.000,0.0\n0.0005,0.000,12.5\n0.0010,0.000,60.0\n";
+    let e = parse(dead).unwrap_err();
+    assert!(matches!(e, InstronError::DeadChannel { .. }), "{e}");
+    assert_at(e, 1, "deformation channel is constant");
+    let dead = "Time (s),Extension (mm),Load (N)\n0,0,3\n1,1,3\n2,2,3\n";
+    assert_at(parse(dead).unwrap_err(), 1, "load channel is constant");
+}
+
+#[test]
+fn the_declared_sample_rate_is_checked() {
+    // BLUEHILL declares 2000 Hz (line 2); a dropped sample and a wrong rate
+    let gap = BLUEHILL.replace("\"0.0015\"", "\"0.0030\"");
+    let e = parse(&gap).unwrap_err();
+    assert!(matches!(e, InstronError::SampleRate { .. }), "{e}");
+    assert_at(e, 8, "samples are missing");
+    let wrong = BLUEHILL.replace("2000 Hz", "1 kHz");
+    assert_at(parse(&wrong).unwrap_err(), 2, "2000.0 Hz on average");
+    // no declaration: no check
+    assert!(parse(&gap.replace("\"Sample rate\",\"2000 Hz\"\n", "")).is_ok());
+}
+
+/// BLUEHILL as a German Bluehill saves it: semicolons and decimal commas.
+fn german() -> String {
+    "\"Testname\";\"SOFT RF-1\"\n\"Sample rate\";\"2000 Hz\"\n\n\"Time (s)\";\"Extension (mm)\";\"Load (N)\"\n\
+     0,0000;0,000;0,0\n0,0005;0,100;12,5\n0,0010;0,400;60,0\n0,0015;0,200;20,0\n"
+        .to_string()
+}
+
+#[test]
+fn semicolon_and_decimal_comma_exports_read_as_the_comma_ones() {
+    let (de, f) = parse(&german()).unwrap();
+    assert_eq!(f, InstronFormat::Bluehill);
+    assert_eq!(de, parse(BLUEHILL).unwrap().0);
+    // errors still name the line
+    assert_at(parse(&german().replace("60,0", "60,x")).unwrap_err(), 7, "load cell '60,x'");
+}
+
+#[test]
+fn utf16_exports_are_decoded_or_refused_with_what_was_found() {
+    let dir = tempfile::tempdir().unwrap();
+    let want = parse(BLUEHILL).unwrap().0;
+    let units: Vec<u16> = BLUEHILL.encode_utf16().collect();
+    let le: Vec<u8> = [0xFF, 0xFE].into_iter().chain(units.iter().flat_map(|u| u.to_le_bytes())).collect();
+    let be: Vec<u8> = [0xFE, 0xFF].into_iter().chain(units.iter().flat_map(|u| u.to_be_bytes())).collect();
+    for (name, bytes) in [("le.csv", &le), ("be.csv", &be)] {
+        let p = dir.path().join(name);
+        std::fs::write(&p, bytes).unwrap();
+        assert_eq!(read_instron_csv(&p).unwrap().0, want, "{name}");
+    }
+    let p = Path::new("x/no-bom.csv");
+    let e = decode_export(&le[2..], p).unwrap_err();
+    assert!(e.to_string().contains("x/no-bom.csv: UTF-16 text without a byte-order mark"), "{e}");
+    let e = decode_export(&le[..le.len() - 1], p).unwrap_err();
+    assert!(e.to_string().contains("odd number of bytes"), "{e}");
+    // UTF-8 with a byte-order mark
+    let bom: Vec<u8> = [0xEF, 0xBB, 0xBF].into_iter().chain(BLUEHILL.bytes()).collect();
+    assert_eq!(parse(&decode_export(&bom, p).unwrap()).unwrap().0, want);
 }

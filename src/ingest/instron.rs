@@ -74,6 +74,25 @@ pub enum InstronError {
     NoData { path: PathBuf, line: usize },
     #[error("{}:{line}: {msg}", path.display())]
     Manifest { path: PathBuf, line: usize, msg: String },
+    #[error("{}: {found}", path.display())]
+    Encoding { path: PathBuf, found: String },
+    #[error("{}:{line}: the row has {found} cells, the header {expected}: the line is incomplete", path.display())]
+    ShortRow { path: PathBuf, line: usize, found: usize, expected: usize },
+    #[error(
+        "{}:{line}: the file ends inside this line ({column} cell '{cell}', {digits} decimals where the line before has \
+         {previous}): the file was cut off",
+        path.display()
+    )]
+    CutLine { path: PathBuf, line: usize, column: Quantity, cell: String, digits: usize, previous: usize },
+    #[error(
+        "{}:{line}: {column} {value} {unit} is outside the physical range ±{limit} {unit} of the load cell or fixture",
+        path.display()
+    )]
+    OutOfRange { path: PathBuf, line: usize, column: Quantity, value: f64, limit: f64, unit: &'static str },
+    #[error("{}:{line}: the {column} channel is constant ({value} in every sample): a dead or unconnected channel", path.display())]
+    DeadChannel { path: PathBuf, line: usize, column: Quantity, value: f64 },
+    #[error("{}:{line}: {msg}", path.display())]
+    SampleRate { path: PathBuf, line: usize, msg: String },
 }
 
 impl InstronError {
@@ -89,7 +108,13 @@ impl InstronError {
             | InstronError::NotFinite { path, .. }
             | InstronError::TimeBackwards { path, .. }
             | InstronError::NoData { path, .. }
-            | InstronError::Manifest { path, .. } => path,
+            | InstronError::Manifest { path, .. }
+            | InstronError::Encoding { path, .. }
+            | InstronError::ShortRow { path, .. }
+            | InstronError::CutLine { path, .. }
+            | InstronError::OutOfRange { path, .. }
+            | InstronError::DeadChannel { path, .. }
+            | InstronError::SampleRate { path, .. } => path,
         }
     }
 
@@ -102,7 +127,12 @@ impl InstronError {
             | InstronError::NotFinite { line, .. }
             | InstronError::TimeBackwards { line, .. }
             | InstronError::NoData { line, .. }
-            | InstronError::Manifest { line, .. } => Some(*line),
+            | InstronError::Manifest { line, .. }
+            | InstronError::ShortRow { line, .. }
+            | InstronError::CutLine { line, .. }
+            | InstronError::OutOfRange { line, .. }
+            | InstronError::DeadChannel { line, .. }
+            | InstronError::SampleRate { line, .. } => Some(*line),
             _ => None,
         }
     }
@@ -114,12 +144,65 @@ const DEFORMATION_KEYS: [&str; 5] = ["deformation", "compressive extension", "ex
 const LOAD_KEYS: [&str; 3] = ["compressive load", "load", "force"];
 /// How many leading lines may hold metadata before the header must appear.
 const MAX_HEADER_LINE: usize = 200;
+/// Largest plausible |force| [N]: the 50 kN rating of the largest load cell of
+/// the 8800/ElectroPuls frames (a running shoe test peaks at 1–3 kN, MODEL.md
+/// 12.1); a larger reading is a glitch or a wrong unit.
+pub const MAX_ABS_FORCE_N: f64 = 50_000.0;
+/// Largest plausible |deformation or actuator position| [mm]: the ±50 mm stroke
+/// of the actuator (a midsole is 10–40 mm thick and deforms by ≤ 15 mm).
+pub const MAX_ABS_DEFORMATION_MM: f64 = 100.0;
+/// Metadata names that declare the sample rate (lower case, Bluehill/WaveMatrix,
+/// English and German exports).
+const RATE_KEYS: [&str; 4] = ["sample rate", "sampling rate", "data rate", "abtastrate"];
+/// Tolerated relative difference between the declared and the recorded mean
+/// sample rate (timestamps are written with four decimals).
+const RATE_TOLERANCE: f64 = 0.01;
 
-/// Reads one Instron CSV export (see [`parse_instron_csv`]).
+/// Reads one Instron CSV export (see [`parse_instron_csv`] and [`decode_export`]).
 pub fn read_instron_csv(path: &Path) -> Result<(InstronCurve, InstronFormat), InstronError> {
     let bytes = std::fs::read(path).map_err(|err| InstronError::Io { path: path.to_path_buf(), err })?;
-    let text = String::from_utf8_lossy(&bytes);
+    let text = decode_export(&bytes, path)?;
     parse_instron_csv(&text, path)
+}
+
+/// The text of an export: UTF-8 (with or without a byte-order mark) or UTF-16
+/// LE/BE with a byte-order mark (Windows exports of Bluehill and WaveMatrix).
+/// UTF-16 without a byte-order mark and binary files are refused with what was
+/// found; other bytes that are not UTF-8 (an 8-bit "µ") become U+FFFD.
+pub fn decode_export(bytes: &[u8], path: &Path) -> Result<String, InstronError> {
+    let err = |found: String| InstronError::Encoding { path: path.to_path_buf(), found };
+    let utf16 = |body: &[u8], big: bool, name: &str| -> Result<String, InstronError> {
+        if body.len() % 2 != 0 {
+            return Err(err(format!("{name} (byte-order mark) with an odd number of bytes: the file is cut off")));
+        }
+        let units = body
+            .chunks_exact(2)
+            .map(|c| if big { u16::from_be_bytes([c[0], c[1]]) } else { u16::from_le_bytes([c[0], c[1]]) });
+        char::decode_utf16(units)
+            .enumerate()
+            .map(|(i, r)| r.map_err(|_| err(format!("{name}: an unpaired surrogate at byte {}", 2 + 2 * i))))
+            .collect()
+    };
+    match bytes {
+        [0xFF, 0xFE, rest @ ..] => utf16(rest, false, "UTF-16 LE"),
+        [0xFE, 0xFF, rest @ ..] => utf16(rest, true, "UTF-16 BE"),
+        _ => {
+            let head = &bytes[..bytes.len().min(512)];
+            let zeros = head.iter().filter(|&&b| b == 0).count();
+            if zeros > 0 {
+                let odd_zeros = head.iter().skip(1).step_by(2).filter(|&&b| b == 0).count();
+                let even_zeros = zeros - odd_zeros;
+                return Err(err(if 4 * zeros >= head.len() && (odd_zeros == 0 || even_zeros == 0) {
+                    "UTF-16 text without a byte-order mark (every other byte is 0); save it as UTF-8 or UTF-16 with BOM"
+                        .to_string()
+                } else {
+                    format!("binary data ({zeros} zero bytes in the first {} bytes), not a CSV export", head.len())
+                }));
+            }
+            let b = bytes.strip_prefix(&[0xEF, 0xBB, 0xBF][..]).unwrap_or(bytes);
+            Ok(String::from_utf8_lossy(b).into_owned())
+        }
+    }
 }
 
 /// Parses the text of an Instron export; `path` is used in errors only.
@@ -138,6 +221,18 @@ pub fn read_instron_csv(path: &Path) -> Result<(InstronCurve, InstronFormat), In
 /// (WaveMatrix actuator position, a load cell reading compression as negative) is
 /// negated, so that deformation and force are positive in compression. Offsets
 /// (absolute actuator position, load-cell zero) are kept; taring is the fit's job.
+///
+/// Separators: a header with a ';' outside quotes marks a semicolon export with
+/// decimal commas (Bluehill on a German or French Windows); otherwise cells are
+/// split at commas and numbers use points.
+///
+/// Plausibility (each failure names the line): every data row has the header's
+/// cells; a last line without a line break that has fewer decimals than the line
+/// before, or ends in a separator, was cut off; values are finite and within
+/// ±[`MAX_ABS_FORCE_N`] and ±[`MAX_ABS_DEFORMATION_MM`]; time increases; the
+/// deformation and load channels are not constant; and when a metadata line
+/// declares the sample rate ("Sample rate: 1000 Hz"), the recorded mean rate is
+/// within 1 % of it and no interval exceeds 1.5 declared sample periods.
 pub fn parse_instron_csv(text: &str, path: &Path) -> Result<(InstronCurve, InstronFormat), InstronError> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let p = || path.to_path_buf();
@@ -148,18 +243,19 @@ pub fn parse_instron_csv(text: &str, path: &Path) -> Result<(InstronCurve, Instr
     // header: first line naming at least two of the three quantities
     let mut header = None;
     for (i, line) in lines.iter().enumerate().take(MAX_HEADER_LINE) {
-        let cells = split_csv(line);
+        let sep = separator_of(line);
+        let cells = split_csv(line, sep);
         let names: Vec<String> = cells.iter().map(|c| strip_unit(c).0.to_lowercase()).collect();
         let hits = [&TIME_KEYS[..], &DEFORMATION_KEYS[..], &LOAD_KEYS[..]]
             .iter()
             .filter(|keys| find_column(&names, keys).is_some())
             .count();
-        if hits >= 2 && cells.iter().all(|c| c.trim().parse::<f64>().is_err()) {
-            header = Some((i, cells, names));
+        if hits >= 2 && cells.iter().all(|c| parse_number(c, sep).is_none()) {
+            header = Some((i, sep, cells, names));
             break;
         }
     }
-    let (hline, cells, names) =
+    let (hline, sep, cells, names) =
         header.ok_or(InstronError::NoHeader { path: p(), lines: lines.len().min(MAX_HEADER_LINE) })?;
     let line_no = hline + 1;
     let mut cols = [0usize; 3];
@@ -186,8 +282,8 @@ pub fn parse_instron_csv(text: &str, path: &Path) -> Result<(InstronCurve, Instr
     // units: in the header cell, else in a units row below it
     let mut data_start = hline + 1;
     let units_row: Option<Vec<String>> = lines.get(hline + 1).and_then(|l| {
-        let c = split_csv(l);
-        let non_numeric = c.iter().any(|x| !x.trim().is_empty()) && c.iter().all(|x| x.trim().parse::<f64>().is_err());
+        let c = split_csv(l, sep);
+        let non_numeric = c.iter().any(|x| !x.trim().is_empty()) && c.iter().all(|x| parse_number(x, sep).is_none());
         non_numeric.then_some(c)
     });
     if units_row.is_some() {
@@ -216,17 +312,56 @@ pub fn parse_instron_csv(text: &str, path: &Path) -> Result<(InstronCurve, Instr
             unit: unit.clone(),
         })?;
     }
+    let needed = cols.iter().max().copied().unwrap_or(0) + 1;
+    // The last non-empty line, and whether the file ends without a line break there.
+    let last_line = lines.iter().rposition(|l| !l.trim().is_empty());
+    let unterminated = !text.ends_with('\n');
+    let limits = [f64::INFINITY, MAX_ABS_DEFORMATION_MM, MAX_ABS_FORCE_N];
+    let units = ["s", "mm", "N"];
     let mut curve = InstronCurve::default();
+    let mut lines_of_samples = Vec::new();
+    let mut previous_row: Option<Vec<String>> = None;
     for (i, line) in lines.iter().enumerate().skip(data_start) {
         if line.trim().is_empty() {
             continue;
         }
         let lno = i + 1;
-        let row = split_csv(line);
+        let row = split_csv(line, sep);
+        let cut = unterminated && Some(i) == last_line;
+        if row.len() < needed {
+            if cut {
+                let k = (0..3).find(|&k| cols[k] >= row.len()).unwrap_or(0);
+                let cell = row.last().map(|c| c.trim().to_string()).unwrap_or_default();
+                return Err(InstronError::CutLine {
+                    path: p(),
+                    line: lno,
+                    column: quantities[k],
+                    cell,
+                    digits: 0,
+                    previous: 0,
+                });
+            }
+            return Err(InstronError::ShortRow { path: p(), line: lno, found: row.len(), expected: needed });
+        }
         let mut vals = [0.0; 3];
         for k in 0..3 {
-            let cell = row.get(cols[k]).map(|s| s.trim()).unwrap_or("");
-            let v: f64 = cell.parse().map_err(|_| InstronError::NonNumeric {
+            let cell = row[cols[k]].trim();
+            if cut {
+                let digits = decimals(cell, sep);
+                let previous = previous_row.as_ref().map(|r| decimals(r[cols[k]].trim(), sep)).unwrap_or(digits);
+                let dangling = cell.ends_with(['.', ',', 'e', 'E', '-', '+']);
+                if digits < previous || dangling {
+                    return Err(InstronError::CutLine {
+                        path: p(),
+                        line: lno,
+                        column: quantities[k],
+                        cell: cell.to_string(),
+                        digits,
+                        previous,
+                    });
+                }
+            }
+            let v = parse_number(cell, sep).ok_or_else(|| InstronError::NonNumeric {
                 path: p(),
                 line: lno,
                 column: quantities[k],
@@ -241,6 +376,16 @@ pub fn parse_instron_csv(text: &str, path: &Path) -> Result<(InstronCurve, Instr
                 });
             }
             vals[k] = v * factors[k];
+            if !vals[k].is_finite() || vals[k].abs() > limits[k] {
+                return Err(InstronError::OutOfRange {
+                    path: p(),
+                    line: lno,
+                    column: quantities[k],
+                    value: vals[k],
+                    limit: limits[k],
+                    unit: units[k],
+                });
+            }
         }
         if let Some(&prev) = curve.t_s.last()
             && vals[0] <= prev
@@ -250,13 +395,104 @@ pub fn parse_instron_csv(text: &str, path: &Path) -> Result<(InstronCurve, Instr
         curve.t_s.push(vals[0]);
         curve.d_mm.push(vals[1]);
         curve.f_n.push(vals[2]);
+        lines_of_samples.push(lno);
+        previous_row = Some(row);
     }
     if curve.t_s.is_empty() {
         return Err(InstronError::NoData { path: p(), line: line_no });
     }
+    for (k, x) in [(1, &curve.d_mm), (2, &curve.f_n)] {
+        if x.len() > 1 && x.iter().all(|&v| v == x[0]) {
+            return Err(InstronError::DeadChannel { path: p(), line: line_no, column: quantities[k], value: x[0] });
+        }
+    }
+    if let Some((rate_line, rate_hz)) = declared_rate(&lines[..hline], sep) {
+        check_rate(&curve.t_s, &lines_of_samples, rate_hz).map_err(|(line, msg)| InstronError::SampleRate {
+            path: p(),
+            line: line.unwrap_or(rate_line),
+            msg: format!("{msg} (line {rate_line} declares {rate_hz} Hz)"),
+        })?;
+    }
     normalise_sign(&mut curve.d_mm);
     normalise_sign(&mut curve.f_n);
     Ok((curve, format))
+}
+
+/// The cell separator of a line: ';' when one occurs outside quotes (semicolon
+/// exports with decimal commas), else ','.
+fn separator_of(line: &str) -> char {
+    let mut quoted = false;
+    for c in line.chars() {
+        match c {
+            '"' => quoted = !quoted,
+            ';' if !quoted => return ';',
+            _ => {}
+        }
+    }
+    ','
+}
+
+/// A number cell; with the ';' separator the decimal mark is a comma.
+fn parse_number(cell: &str, sep: char) -> Option<f64> {
+    let c = cell.trim();
+    if sep == ';' { c.replace(',', ".").parse().ok() } else { c.parse().ok() }
+}
+
+/// Digits after the decimal mark of a number cell (0 without one), exponent excluded.
+fn decimals(cell: &str, sep: char) -> usize {
+    let mark = if sep == ';' { ',' } else { '.' };
+    let mantissa = cell.split(['e', 'E']).next().unwrap_or("");
+    mantissa.split_once(mark).map(|(_, f)| f.chars().filter(char::is_ascii_digit).count()).unwrap_or(0)
+}
+
+/// The sample rate a metadata line declares: (1-based line, Hz). The value is the
+/// cell after the name (or the text after a ':' in the same cell), a number with
+/// an optional unit Hz or kHz.
+fn declared_rate(meta: &[&str], sep: char) -> Option<(usize, f64)> {
+    for (i, line) in meta.iter().enumerate() {
+        let cells = split_csv(line, sep);
+        let Some(first) = cells.first() else { continue };
+        let name = first.to_lowercase();
+        if !RATE_KEYS.iter().any(|k| name.contains(k)) {
+            continue;
+        }
+        let value = match cells.get(1) {
+            Some(v) if !v.trim().is_empty() => v.trim().to_string(),
+            _ => first.split_once(':').map(|(_, v)| v.trim().to_string()).unwrap_or_default(),
+        };
+        let lower = value.to_lowercase();
+        let (number, factor) = match lower.strip_suffix("khz") {
+            Some(n) => (n, 1e3),
+            None => (lower.strip_suffix("hz").unwrap_or(&lower), 1.0),
+        };
+        let rate = parse_number(number, sep).map(|r| r * factor)?;
+        return (rate.is_finite() && rate > 0.0).then_some((i + 1, rate));
+    }
+    None
+}
+
+/// Compares the recorded timestamps with a declared rate: the mean rate within
+/// [`RATE_TOLERANCE`], no interval longer than 1.5 periods (a dropped sample).
+/// Errors give the data line when one interval is at fault.
+fn check_rate(t: &[f64], lines: &[usize], rate_hz: f64) -> Result<(), (Option<usize>, String)> {
+    if t.len() < 2 {
+        return Ok(());
+    }
+    let period = 1.0 / rate_hz;
+    if let Some(i) = (1..t.len()).find(|&i| t[i] - t[i - 1] > 1.5 * period) {
+        return Err((
+            Some(lines[i]),
+            format!(
+                "{:.6} s since the previous sample, more than 1.5 sample periods: samples are missing",
+                t[i] - t[i - 1]
+            ),
+        ));
+    }
+    let mean = (t.len() - 1) as f64 / (t[t.len() - 1] - t[0]);
+    if (mean / rate_hz - 1.0).abs() > RATE_TOLERANCE {
+        return Err((None, format!("the samples are recorded at {mean:.1} Hz on average")));
+    }
+    Ok(())
 }
 
 /// Negates `x` when its largest excursion from the first sample is negative.
@@ -332,7 +568,7 @@ fn unit_factor(q: Quantity, unit: &str) -> Option<f64> {
 /// (an unquoted WaveMatrix channel name such as `Load(8800 (0,1):Load) (kN)`
 /// holds a comma; numbers never hold parentheses); quotes are removed and `""`
 /// inside quotes is a literal quote.
-fn split_csv(line: &str) -> Vec<String> {
+fn split_csv(line: &str, sep: char) -> Vec<String> {
     let mut out = Vec::new();
     let mut cur = String::new();
     let mut quoted = false;
@@ -353,7 +589,8 @@ fn split_csv(line: &str) -> Vec<String> {
                 depth = depth.saturating_sub(1);
                 cur.push(c);
             }
-            ',' if !quoted && depth == 0 => out.push(std::mem::take(&mut cur)),
+            ';' if !quoted && sep == ';' => out.push(std::mem::take(&mut cur)),
+            ',' if !quoted && depth == 0 && sep == ',' => out.push(std::mem::take(&mut cur)),
             _ => cur.push(c),
         }
     }

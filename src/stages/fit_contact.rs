@@ -297,7 +297,14 @@ fn write_fig5(ctx: &mut RunCtx<'_>, report: &ContactFitReport, averaged: &[Avera
         .collect();
     let tmp = ctx.out.tmp_dir().join("fig5.svg.part");
     let title = "RF-1: measured vs Eq. 1 fit";
-    plot_fit_svg(&tmp, title, &curves, (720, 480))?;
+    // Name what was fitted, so that an empty figure says which recordings lacked RF-1.
+    let fitted = || {
+        let mut m: Vec<String> = averaged.iter().map(|a| format!("{} {}-{}", a.material, a.region, a.setup)).collect();
+        m.dedup();
+        m.join(", ")
+    };
+    plot_fit_svg(&tmp, title, &curves, (720, 480))
+        .with_context(|| format!("Fig. 5 needs a fitted RF-1 recording; the recordings fitted are: {}", fitted()))?;
     let svg = std::fs::read(&tmp).context("reading the rendered Fig. 5")?;
     std::fs::remove_file(&tmp)?;
     ctx.out.write_bytes("fig5.svg", &svg, None)?;

@@ -126,6 +126,10 @@ pub struct StoredCurve {
     pub region: Region,
     pub setup: u32,
     pub repetition: u32,
+    /// The recording's file (as the manifest names it) when the `recordings`
+    /// table gives it, else the curves table and the repetition's identity: the
+    /// fit's errors name it.
+    pub file: String,
     pub t_s: Vec<f64>,
     pub d_mm: Vec<f64>,
     pub f_n: Vec<f64>,
@@ -139,7 +143,7 @@ impl StoredCurve {
             region: self.region,
             setup: self.setup,
             repetition: self.repetition,
-            source: "ingest_instron/curves",
+            source: &self.file,
             t_s: &self.t_s,
             d_mm: &self.d_mm,
             f_n: &self.f_n,
@@ -164,6 +168,10 @@ pub fn curves_from_rows(rows: &[CurveRow]) -> Vec<StoredCurve> {
                 region: r.region,
                 setup: r.setup as u32,
                 repetition: r.rep as u32,
+                file: format!(
+                    "ingest_instron/curves ({} {} setup {} repetition {})",
+                    r.material, r.region, r.setup, r.rep
+                ),
                 t_s: Vec::new(),
                 d_mm: Vec::new(),
                 f_n: Vec::new(),
@@ -178,8 +186,19 @@ pub fn curves_from_rows(rows: &[CurveRow]) -> Vec<StoredCurve> {
 }
 
 /// The recordings of an ingest_instron artifact.
+/// Each carries its file from the `recordings` table, which the stage writes in
+/// the same order, when that table matches recording by recording.
 pub fn read_curves(ingest: &Artifact) -> Result<Vec<StoredCurve>> {
-    Ok(curves_from_rows(&ingest.table("curves")?.rows::<CurveRow>()?))
+    let mut curves = curves_from_rows(&ingest.table("curves")?.rows::<CurveRow>()?);
+    let files: Vec<RecordingRow> = ingest.table("recordings")?.rows()?;
+    let matches = files.len() == curves.len()
+        && files.iter().zip(&curves).all(|(f, c)| usize::try_from(f.samples).is_ok_and(|n| n == c.t_s.len()));
+    if matches {
+        for (c, f) in curves.iter_mut().zip(files) {
+            c.file = f.file;
+        }
+    }
+    Ok(curves)
 }
 
 /// Stage `ingest_instron`.
@@ -266,6 +285,6 @@ mod tests {
         assert_eq!(c.len(), 3);
         assert_eq!(c[0].t_s, [0.0, 0.01]);
         assert_eq!((c[1].repetition, c[2].region), (2, Region::Ff));
-        assert_eq!(c[0].repetition().source, "ingest_instron/curves");
+        assert!(c[0].repetition().source.starts_with("ingest_instron/curves ("));
     }
 }
