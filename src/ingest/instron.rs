@@ -85,14 +85,20 @@ pub enum InstronError {
     )]
     CutLine { path: PathBuf, line: usize, column: Quantity, cell: String, digits: usize, previous: usize },
     #[error(
-        "{}:{line}: {column} {value} {unit} is outside the physical range ±{limit} {unit} of the load cell or fixture",
-        path.display()
+        "{}:{line}: {column} {} {unit} is outside the physical range ±{limit} {unit} of the load cell or fixture",
+        path.display(),
+        readable(*value)
     )]
     OutOfRange { path: PathBuf, line: usize, column: Quantity, value: f64, limit: f64, unit: &'static str },
     #[error("{}:{line}: the {column} channel is constant ({value} in every sample): a dead or unconnected channel", path.display())]
     DeadChannel { path: PathBuf, line: usize, column: Quantity, value: f64 },
     #[error("{}:{line}: {msg}", path.display())]
     SampleRate { path: PathBuf, line: usize, msg: String },
+}
+
+/// A value for a message: plain unless huge or tiny (1e308 is not 309 digits).
+fn readable(v: f64) -> String {
+    if v != 0.0 && (v.abs() >= 1e6 || v.abs() < 1e-3) { format!("{v:e}") } else { format!("{v}") }
 }
 
 impl InstronError {
@@ -172,7 +178,7 @@ pub fn read_instron_csv(path: &Path) -> Result<(InstronCurve, InstronFormat), In
 pub fn decode_export(bytes: &[u8], path: &Path) -> Result<String, InstronError> {
     let err = |found: String| InstronError::Encoding { path: path.to_path_buf(), found };
     let utf16 = |body: &[u8], big: bool, name: &str| -> Result<String, InstronError> {
-        if body.len() % 2 != 0 {
+        if !body.len().is_multiple_of(2) {
             return Err(err(format!("{name} (byte-order mark) with an odd number of bytes: the file is cut off")));
         }
         let units = body
@@ -567,7 +573,8 @@ fn unit_factor(q: Quantity, unit: &str) -> Option<f64> {
 /// Splits one CSV line at commas outside double quotes and outside parentheses
 /// (an unquoted WaveMatrix channel name such as `Load(8800 (0,1):Load) (kN)`
 /// holds a comma; numbers never hold parentheses); quotes are removed and `""`
-/// inside quotes is a literal quote.
+/// inside quotes is a literal quote. With `sep` = ';' it splits at semicolons
+/// outside quotes only (commas are decimal marks there).
 fn split_csv(line: &str, sep: char) -> Vec<String> {
     let mut out = Vec::new();
     let mut cur = String::new();

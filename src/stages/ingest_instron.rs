@@ -190,15 +190,21 @@ pub fn curves_from_rows(rows: &[CurveRow]) -> Vec<StoredCurve> {
 /// the same order, when that table matches recording by recording.
 pub fn read_curves(ingest: &Artifact) -> Result<Vec<StoredCurve>> {
     let mut curves = curves_from_rows(&ingest.table("curves")?.rows::<CurveRow>()?);
-    let files: Vec<RecordingRow> = ingest.table("recordings")?.rows()?;
+    attach_files(&mut curves, ingest.table("recordings")?.rows()?);
+    Ok(curves)
+}
+
+/// Gives each curve its file from the `recordings` rows when they agree one by
+/// one (same count, same sample counts); otherwise the curves keep their
+/// table-and-identity names.
+pub fn attach_files(curves: &mut [StoredCurve], files: Vec<RecordingRow>) {
     let matches = files.len() == curves.len()
-        && files.iter().zip(&curves).all(|(f, c)| usize::try_from(f.samples).is_ok_and(|n| n == c.t_s.len()));
+        && files.iter().zip(curves.iter()).all(|(f, c)| usize::try_from(f.samples).is_ok_and(|n| n == c.t_s.len()));
     if matches {
         for (c, f) in curves.iter_mut().zip(files) {
             c.file = f.file;
         }
     }
-    Ok(curves)
 }
 
 /// Stage `ingest_instron`.
@@ -271,6 +277,33 @@ mod tests {
         let files = vec![RecordingRow { file: "a.csv".into(), format: "Bluehill".into(), samples: 2 }];
         assert_round_trip(&files);
         assert_eq!(Table::from_rows(&files).unwrap().names(), ["file", "format", "samples"]);
+    }
+
+    #[test]
+    fn fit_errors_on_stored_curves_name_the_recording_file() {
+        // a recording whose force never rises: the fit's error must say which file
+        let rows: Vec<CurveRow> = (0..200)
+            .map(|i| CurveRow { f_n: 0.0, ..row(Material::soft(), Region::Rf, 1, 1, f64::from(i) * 5e-4) })
+            .collect();
+        let mut curves = curves_from_rows(&rows);
+        attach_files(
+            &mut curves,
+            vec![RecordingRow { file: "soft/rf1_rep01.csv".into(), format: "Bluehill".into(), samples: 200 }],
+        );
+        let reps: Vec<_> = curves.iter().map(|c| c.repetition()).collect();
+        let soft = Material::soft();
+        let e = crate::contact::fit::fit_contact(
+            &reps,
+            &crate::contact::fit::FitOptions::default(),
+            std::slice::from_ref(&soft),
+            None,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("soft/rf1_rep01.csv"), "{e}");
+        // a recordings table that does not match leaves the identity in the name
+        let mut curves = curves_from_rows(&rows);
+        attach_files(&mut curves, vec![]);
+        assert_eq!(curves[0].file, format!("ingest_instron/curves ({soft} RF setup 1 repetition 1)"));
     }
 
     #[test]
