@@ -115,11 +115,12 @@ fn every_out_of_range_key_is_refused_with_file_line_and_key_and_nothing_is_writt
         ("fit_contact", "law_range_mm", "-5.0"),
         ("study", "name", "\"\""),
     ];
-    let dir = tempfile::tempdir().unwrap();
     let mut failures = Vec::new();
-    for (i, &(section, key, value)) in cases.iter().enumerate() {
+    for &(section, key, value) in cases {
+        // a folder per case: its store must stay empty
+        let dir = tempfile::tempdir().unwrap();
         let text = study_text(&[(section, key, value)]);
-        let f = dir.path().join(format!("bad{i}.toml"));
+        let f = dir.path().join("bad.toml");
         std::fs::write(&f, &text).unwrap();
         let line = text
             .lines()
