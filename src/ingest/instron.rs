@@ -78,12 +78,8 @@ pub enum InstronError {
     Encoding { path: PathBuf, found: String },
     #[error("{}:{line}: the row has {found} cells, the header {expected}: the line is incomplete", path.display())]
     ShortRow { path: PathBuf, line: usize, found: usize, expected: usize },
-    #[error(
-        "{}:{line}: the file ends inside this line ({column} cell '{cell}', {digits} decimals where the line before has \
-         {previous}): the file was cut off",
-        path.display()
-    )]
-    CutLine { path: PathBuf, line: usize, column: Quantity, cell: String, digits: usize, previous: usize },
+    #[error("{}:{line}: the file ends inside this line ({detail}): the file was cut off", path.display())]
+    CutLine { path: PathBuf, line: usize, detail: String },
     #[error(
         "{}:{line}: {column} {} {unit} is outside the physical range ±{limit} {unit} of the load cell or fixture",
         path.display(),
@@ -337,15 +333,8 @@ pub fn parse_instron_csv(text: &str, path: &Path) -> Result<(InstronCurve, Instr
         if row.len() < needed {
             if cut {
                 let k = (0..3).find(|&k| cols[k] >= row.len()).unwrap_or(0);
-                let cell = row.last().map(|c| c.trim().to_string()).unwrap_or_default();
-                return Err(InstronError::CutLine {
-                    path: p(),
-                    line: lno,
-                    column: quantities[k],
-                    cell,
-                    digits: 0,
-                    previous: 0,
-                });
+                let detail = format!("{} of {needed} cells, no {} cell", row.len(), quantities[k]);
+                return Err(InstronError::CutLine { path: p(), line: lno, detail });
             }
             return Err(InstronError::ShortRow { path: p(), line: lno, found: row.len(), expected: needed });
         }
@@ -357,14 +346,11 @@ pub fn parse_instron_csv(text: &str, path: &Path) -> Result<(InstronCurve, Instr
                 let previous = previous_row.as_ref().map(|r| decimals(r[cols[k]].trim(), sep)).unwrap_or(digits);
                 let dangling = cell.ends_with(['.', ',', 'e', 'E', '-', '+']);
                 if digits < previous || dangling {
-                    return Err(InstronError::CutLine {
-                        path: p(),
-                        line: lno,
-                        column: quantities[k],
-                        cell: cell.to_string(),
-                        digits,
-                        previous,
-                    });
+                    let detail = format!(
+                        "{} cell '{cell}' with {digits} decimals where the line before has {previous}",
+                        quantities[k]
+                    );
+                    return Err(InstronError::CutLine { path: p(), line: lno, detail });
                 }
             }
             let v = parse_number(cell, sep).ok_or_else(|| InstronError::NonNumeric {
