@@ -42,6 +42,27 @@ impl Default for FitContactSection {
 }
 
 impl FitContactSection {
+    /// Ranges: `onset_fraction` in (0, 1), `sg_half_window_s` in (0, 0.1] s (a
+    /// loading lasts about 0.1 s), `min_r2` in [0, 1], `law_range_mm` > 0.
+    pub fn validate(&self) -> Result<(), super::Invalid> {
+        if let Some(f) = self.onset_fraction {
+            super::open_unit("onset_fraction", f)?;
+        }
+        if let Some(h) = self.sg_half_window_s {
+            super::positive("sg_half_window_s", h)?;
+            if h > 0.1 {
+                return Err(super::Invalid::new(
+                    "sg_half_window_s",
+                    format!("{h} s is longer than a loading (at most 0.1 s)"),
+                ));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.min_r2) {
+            return Err(super::Invalid::new("min_r2", format!("{} must lie between 0 and 1", self.min_r2)));
+        }
+        super::positive("law_range_mm", self.law_range_mm)
+    }
+
     /// The fit options: the defaults with the keys given in the study file.
     pub fn options(&self) -> FitOptions {
         let d = FitOptions::default();
@@ -276,7 +297,14 @@ fn write_fig5(ctx: &mut RunCtx<'_>, report: &ContactFitReport, averaged: &[Avera
         .collect();
     let tmp = ctx.out.tmp_dir().join("fig5.svg.part");
     let title = "RF-1: measured vs Eq. 1 fit";
-    plot_fit_svg(&tmp, title, &curves, (720, 480))?;
+    // Name what was fitted, so that an empty figure says which recordings lacked RF-1.
+    let fitted = || {
+        let mut m: Vec<String> = averaged.iter().map(|a| format!("{} {}-{}", a.material, a.region, a.setup)).collect();
+        m.dedup();
+        m.join(", ")
+    };
+    plot_fit_svg(&tmp, title, &curves, (720, 480))
+        .with_context(|| format!("Fig. 5 needs a fitted RF-1 recording; the recordings fitted are: {}", fitted()))?;
     let svg = std::fs::read(&tmp).context("reading the rendered Fig. 5")?;
     std::fs::remove_file(&tmp)?;
     ctx.out.write_bytes("fig5.svg", &svg, None)?;
