@@ -178,15 +178,9 @@ fn adding_a_material_solves_only_its_problems() {
     // 1 generic guess + 3 runners × 2 materials
     assert!(out.contains("items: solved 7, reused 0"), "{out}");
 
-    // The third material: only its 3 problems are solved.
-    let three = study_named(
-        tmp.path(),
-        "three.toml",
-        &cat,
-        "materials = [\"soft\", \"control\", \"demo-foam\"]\nreference = \"control\"",
-        "",
-    );
-    let (ok, out, err) = midsole(&store, &["run", "--study", three.to_str().unwrap()]);
+    // The third material, through the shipped demo study (pipeline/materials-demo.toml,
+    // the repository's catalogue): only its 3 problems are solved.
+    let (ok, out, err) = midsole(&store, &["run", "--study", "pipeline/materials-demo.toml"]);
     assert!(ok, "{out}\n{err}");
     assert!(out.contains("items: solved 3, reused 7"), "{out}");
     assert!(out.contains("(DEMO-FOAM vs CONTROL)") && out.contains("(SOFT vs CONTROL)"), "{out}");
@@ -197,6 +191,17 @@ fn adding_a_material_solves_only_its_problems() {
     }
     assert!(html.contains("Materials compared") && html.contains("materials_laws.svg"));
     assert!(Path::new(report).with_file_name("materials_laws.svg").is_file());
+
+    // The same three materials from the copied catalogue: the same keys, nothing runs.
+    let three = study_named(
+        tmp.path(),
+        "three.toml",
+        &cat,
+        "materials = [\"soft\", \"control\", \"demo-foam\"]\nreference = \"control\"",
+        "",
+    );
+    let (ok, out, err) = midsole(&store, &["run", "--study", three.to_str().unwrap()]);
+    assert!(ok && out.contains("ran 0, reused 8"), "{out}\n{err}");
 
     // A new description changes no key: nothing runs.
     let p = cat.join("demo-foam.toml");
