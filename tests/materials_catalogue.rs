@@ -4,26 +4,16 @@
 //! adding a material to a finished study solves only its problems; a new
 //! description changes no key; the demo study's report lists every material.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
 fn midsole(store: &Path, args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_midsole"))
-        .args(args)
-        .current_dir(repo())
-        .env("MIDSOLE_ARTIFACTS", store)
-        .env("MIDSOLE_BIN", env!("CARGO_BIN_EXE_midsole"))
-        .output()
-        .expect("run midsole");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::midsole_in_store(store, args)
 }
 
 /// A copy of the repository's catalogue in `dir/catalogue` whose recording

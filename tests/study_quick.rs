@@ -6,6 +6,8 @@
 //! `$CARGO_TARGET_TMPDIR/quick-report/report.png`), and the solve stage reports
 //! its progress.
 
+mod common;
+
 #[path = "support/browser.rs"]
 mod browser;
 
@@ -14,25 +16,9 @@ use midsole::pipeline::{Store, Table};
 use midsole::stages::solve::SolveRecord;
 use midsole::stages::solve::item::read_solution;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 fn midsole(store: &Path, args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_midsole"))
-        .args(args)
-        .current_dir(repo())
-        .env("MIDSOLE_ARTIFACTS", store)
-        .env("MIDSOLE_BIN", env!("CARGO_BIN_EXE_midsole"))
-        .output()
-        .expect("run midsole");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::midsole_in_store(store, args)
 }
 
 fn only_key(store: &Path, stage: &str) -> PathBuf {

@@ -235,6 +235,20 @@ pub struct ContactFitReport {
 }
 
 impl ContactFitReport {
+    /// The first fit that is not usable, with why: R² (P's squared Pearson
+    /// correlation, MODEL.md 12.4) below `min_r2`, or a law that is not physical
+    /// over 0–`range_mm` ([`Eq1Params::check_physical`]).
+    pub fn first_unusable(&self, min_r2: f64, range_mm: f64) -> Option<(&RegionFit, String)> {
+        self.fits.iter().find_map(|f| {
+            let why = if f.fit.r2_pearson.is_nan() || f.fit.r2_pearson < min_r2 {
+                Some(format!("R² = {:.4} is below `fit_contact.min_r2` = {min_r2}", f.fit.r2_pearson))
+            } else {
+                f.fit.params.check_physical(range_mm).err()
+            };
+            why.map(|w| (f, w))
+        })
+    }
+
     /// The fitted parameters of one material and region (equal weight per sample).
     pub fn params(&self, material: &Material, region: Region) -> Option<Eq1Params> {
         self.fits.iter().find(|f| &f.material == material && f.region == region).map(|f| f.fit.params)

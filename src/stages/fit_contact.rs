@@ -260,30 +260,23 @@ fn fit_checked<'a>(
     let cfg = &config.fit_contact;
     let order = config.used_materials();
     let (report, averaged) = fit_contact(reps, &cfg.options(), &order, Some(&config.solve.reference))?;
-    for f in &report.fits {
-        let problem = if f.fit.r2_pearson < cfg.min_r2 || f.fit.r2_pearson.is_nan() {
-            Some(format!("R² = {:.4} is below `fit_contact.min_r2` = {}", f.fit.r2_pearson, cfg.min_r2))
-        } else {
-            f.fit.params.check_physical(cfg.law_range_mm).err()
-        };
-        if let Some(p) = problem {
-            let manifest = config
-                .material(&f.material)?
-                .instron_dir
-                .as_ref()
-                .map(|d| d.join("manifest.toml").display().to_string())
-                .unwrap_or_default();
-            anyhow::bail!(
-                "material `{}`, region {}: the Eq. 1 fit of the recordings listed in {manifest} is not usable: {p} \
-                 (fitted α1 = {:.4}, α2 = {:.4}, α3 = {:.4}, β = {:.4})",
-                f.material.as_str(),
-                f.region.as_str(),
-                f.fit.params.alpha1,
-                f.fit.params.alpha2,
-                f.fit.params.alpha3,
-                f.fit.params.beta
-            );
-        }
+    if let Some((f, why)) = report.first_unusable(cfg.min_r2, cfg.law_range_mm) {
+        let manifest = config
+            .material(&f.material)?
+            .instron_dir
+            .as_ref()
+            .map(|d| d.join("manifest.toml").display().to_string())
+            .unwrap_or_default();
+        anyhow::bail!(
+            "material `{}`, region {}: the Eq. 1 fit of the recordings listed in {manifest} is not usable: {why} \
+             (fitted α1 = {:.4}, α2 = {:.4}, α3 = {:.4}, β = {:.4})",
+            f.material.as_str(),
+            f.region.as_str(),
+            f.fit.params.alpha1,
+            f.fit.params.alpha2,
+            f.fit.params.alpha3,
+            f.fit.params.beta
+        );
     }
     Ok((report, averaged))
 }

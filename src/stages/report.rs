@@ -9,7 +9,7 @@ use super::fit_contact::fitted_parameters;
 use super::fit_contact::parameter_rows;
 use super::solve::ContactSource;
 use super::solve::SolveRecord;
-use super::solve::inputs::contact_parameters;
+use super::solve::inputs::{LawOrigin, contact_parameters, law_origin};
 use super::solve::item::{ItemOutputs, Solution, read_solution};
 use super::solve::record::{SolveRow, TimingRow};
 use super::statistics::MUSCLE_QUANTITIES;
@@ -226,10 +226,10 @@ impl Stage<StudyConfig> for Report {
         for m in &config.solve.materials {
             let e = config.material(m)?;
             let (rf, ff) = contact_parameters(config.solve.contact, e, |m| fitted_parameters(&fit, m.as_str()))?;
-            let source = match (config.solve.contact, &e.eq1, &e.instron_dir) {
-                (ContactSource::Catalogue, Some(_), _) => format!("catalogue [eq1] ({})", file_name(&e.file)),
-                (_, _, Some(dir)) => format!("fit of the Instron recordings in {}", file_name(dir)),
-                _ => "–".into(),
+            let source = match (law_origin(config.solve.contact, e), &e.instron_dir) {
+                (LawOrigin::Explicit(_), _) => format!("catalogue [eq1] ({})", file_name(&e.file)),
+                (LawOrigin::Fitted, Some(dir)) => format!("fit of the Instron recordings in {}", file_name(dir)),
+                (LawOrigin::Fitted, None) => "–".into(),
             };
             laws.push(MaterialLaw { material: m.clone(), description: e.description.clone(), source, rf, ff });
         }

@@ -80,3 +80,20 @@ pub fn small_running_problem(
     let guess = running_guess(m, &z0[..NX], &z0[NX..], &trk, &spec, &RunningGuessOptions::default());
     (trk, spec, z0, guess)
 }
+
+/// Run the `midsole` binary from the repository root with its artifact store at
+/// `store`: (success, stdout, stderr).
+pub fn midsole_in_store(store: &std::path::Path, args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_midsole"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("MIDSOLE_ARTIFACTS", store)
+        .env("MIDSOLE_BIN", env!("CARGO_BIN_EXE_midsole"))
+        .output()
+        .expect("run midsole");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}

@@ -6,7 +6,7 @@ use super::{ContactSource, SolveSection};
 use crate::contact::Eq1Params;
 use crate::ingest::fukuchi::TRACKING_VARIABLES;
 use crate::ingest::recording::Material;
-use crate::materials::MaterialEntry;
+use crate::materials::{MaterialEntry, RegionParams};
 use crate::model::{Model, ModelDefaults, MuscleParams};
 use crate::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
 use crate::pipeline::Artifact;
@@ -61,16 +61,33 @@ fn model_file_hash() -> String {
     crate::pipeline::hash::sha256_hex(include_str!("../../../data/model/gait2d_paper.toml").as_bytes())
 }
 
-/// The (RF, FF) Eq. 1 parameters of a material: the catalogue entry's explicit
-/// ones, or the fit of its recordings ([`ContactSource`]).
+/// Where a material's Eq. 1 parameters come from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LawOrigin<'a> {
+    /// The catalogue entry's `[eq1]`.
+    Explicit(&'a RegionParams),
+    /// The fit_contact stage's fit of its recordings.
+    Fitted,
+}
+
+/// The one rule of [`ContactSource`]: with `catalogue` an entry's explicit
+/// parameters when it has them, otherwise (and always with `fitted`) the fit.
+pub fn law_origin(source: ContactSource, entry: &MaterialEntry) -> LawOrigin<'_> {
+    match (source, &entry.eq1) {
+        (ContactSource::Catalogue, Some(p)) => LawOrigin::Explicit(p),
+        _ => LawOrigin::Fitted,
+    }
+}
+
+/// The (RF, FF) Eq. 1 parameters of a material ([`law_origin`]).
 pub fn contact_parameters(
     source: ContactSource,
     entry: &MaterialEntry,
     fitted: impl Fn(&Material) -> Result<(Eq1Params, Eq1Params)>,
 ) -> Result<(Eq1Params, Eq1Params)> {
-    match (source, &entry.eq1) {
-        (ContactSource::Catalogue, Some(p)) => Ok(p.pair()),
-        _ => fitted(&entry.name),
+    match law_origin(source, entry) {
+        LawOrigin::Explicit(p) => Ok(p.pair()),
+        LawOrigin::Fitted => fitted(&entry.name),
     }
 }
 
@@ -108,7 +125,7 @@ impl SolveInputs {
         let mut uses_fit = false;
         for m in config.used_materials() {
             let entry = config.material(&m)?;
-            uses_fit |= cfg.contact == ContactSource::Fitted || entry.eq1.is_none();
+            uses_fit |= law_origin(cfg.contact, entry) == LawOrigin::Fitted;
             contact.insert(m, contact_parameters(cfg.contact, entry, fitted)?);
         }
         let mut input_keys = BTreeMap::from([

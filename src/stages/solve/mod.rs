@@ -336,9 +336,9 @@ impl Stage<super::StudyConfig> for Solve {
         let mut v = Vec::new();
         for m in config.used_materials() {
             let e = config.material(&m)?;
-            let law = match (config.solve.contact, &e.eq1) {
-                (ContactSource::Catalogue, Some(p)) => serde_json::to_value(p)?,
-                _ => serde_json::json!("fit_contact"),
+            let law = match inputs::law_origin(config.solve.contact, e) {
+                inputs::LawOrigin::Explicit(p) => serde_json::to_value(p)?,
+                inputs::LawOrigin::Fitted => serde_json::json!("fit_contact"),
             };
             v.push(serde_json::json!({ "material": m, "eq1": law }));
         }
