@@ -105,6 +105,61 @@ pub fn status(study_file: &Path, json: bool) -> Result<String> {
     Ok(s.trim_end().to_string())
 }
 
+/// `midsole profile`: where the solver time of a study's stored problems went
+/// (issue 15), from the items' records, and how busy the workers of the run that
+/// built the solve stage were.
+pub fn profile(study_file: &Path, json: bool) -> Result<String> {
+    use crate::ocp::profile::{ProblemKind, SolverProfile};
+    use crate::stages::solve::SolveRecord;
+    let (study, config) = stages::load_study(study_file)?;
+    let (store, inp) = solve_inputs(&study, &config, UpstreamWrites::Nothing)?;
+    let mut p = SolverProfile::default();
+    let mut missing = 0usize;
+    let mut add = |kind: ProblemKind, key: &str| -> Result<()> {
+        match store.lookup("solve", true, key)? {
+            Some(a) => p.add(kind, &a.json::<SolveRecord>("record")?.profile),
+            None => missing += 1,
+        }
+        Ok(())
+    };
+    for s in inp.tracking.keys() {
+        add(ProblemKind::Generic, &inp.guess_item(*s)?.key)?;
+    }
+    for (r, m) in inp.chains() {
+        for (k, it) in inp.chain_items(&r, &m)?.iter().enumerate() {
+            add(if k == 0 { ProblemKind::ChainStart } else { ProblemKind::Warm }, &it.key)?;
+        }
+    }
+    let plan = stages::registry().plan(&study, &config)?;
+    let solve_key = plan.iter().find(|x| x.stage == "solve").map(|x| x.key.clone()).unwrap_or_default();
+    let notes = store.lookup("solve", false, &solve_key)?.map(|a| a.manifest.notes.clone()).unwrap_or_default();
+    if json {
+        return Ok(serde_json::to_string_pretty(&serde_json::json!({ "profile": p, "solve_stage": notes }))?);
+    }
+    let mut s = p.render();
+    if missing > 0 {
+        s += &format!("({missing} problems are not solved yet and not counted)\n");
+    }
+    let f = |k: &str| notes.get(k).and_then(|v| v.as_f64());
+    match (f("workers"), f("jobs_wall_s"), f("workers_busy_s"), f("workers_idle_s")) {
+        (Some(w), Some(wall), Some(busy), Some(idle)) => {
+            let solver = p.total().wall_s;
+            s += &format!(
+                "Workers of the run that built the solve stage: {w} workers, {wall:.1} s from the first job's \
+                 start to the last one's end, busy {busy:.1} s, idle {idle:.1} s ({:.1} % of {w} × {wall:.1} s); \
+                 busy time outside the solves (process start, inputs, artifact writing, checks) {:.1} s \
+                 (from all stored problems' solver time {solver:.1} s; exact when that run solved them all).",
+                100.0 * idle / (w * wall).max(1e-9),
+                (busy - solver).max(0.0),
+            );
+        }
+        _ => {
+            s += "The solve stage artifact of this study has no worker timeline (built before it was recorded, or not built)."
+        }
+    }
+    Ok(s)
+}
+
 /// `midsole audit`.
 pub fn audit(store_dir: &Path, key_or_path: &str, json: bool) -> Result<String> {
     let store = Store::open(store_dir)?;
@@ -359,7 +414,7 @@ pub fn plan(study_file: &Path, json: bool, shards: Option<usize>) -> Result<Stri
 pub fn run_shard(study_file: &Path, shard: (usize, usize)) -> Result<String> {
     let (study, config) = stages::load_study(study_file)?;
     let (store, inp) = solve_inputs(&study, &config, UpstreamWrites::Store)?;
-    let ran = crate::stages::solve::solve_pending(&store, &study.file, &inp, Some(shard))?;
+    let ran = crate::stages::solve::solve_pending(&store, &study.file, &inp, Some(shard))?.jobs.len();
     Ok(format!("shard {}/{}: ran {ran} solve jobs", shard.0, shard.1))
 }
 

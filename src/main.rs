@@ -32,6 +32,14 @@ enum Cmd {
         #[arg(long)]
         shard: Option<String>,
     },
+    /// Where the solver time of the study's stored problems went (callbacks, MUMPS,
+    /// IPOPT, polish; chain starts vs warm steps) and how busy the workers were.
+    Profile {
+        #[arg(long, default_value = "pipeline/study.toml")]
+        study: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     /// The solve chains (runner × material) with their content keys and pending problems.
     Plan {
         #[arg(long, default_value = "pipeline/study.toml")]
@@ -197,6 +205,7 @@ fn main() {
             midsole::app::run_command(&study, stage.as_deref(), force, shard.as_deref())
         }
         Cmd::Plan { study, json, shards } => midsole::app::plan(&study, json, shards),
+        Cmd::Profile { study, json } => midsole::app::profile(&study, json),
         Cmd::Slurm { cmd: SlurmCmd::Submit { study, tasks, partition, time, cpus_per_task, dry_run } } => {
             let o = midsole::app::SlurmOptions { tasks, partition, time, cpus_per_task, dry_run };
             midsole::app::slurm_submit(&study, &o)

@@ -45,6 +45,44 @@ fn quick_study_end_to_end() {
     assert!(err.contains("solve: 9 of 9 problems done, 0 failed"), "{err}");
     assert_eq!(err.matches(" problems done, ").count(), 10, "{err}");
 
+    // The profile (issue 15): every stored problem counted by kind, the split by
+    // component, and the worker timeline of the run that solved them.
+    let (ok, prof, err) = midsole(&store, &["profile", "--study", "pipeline/quick.toml", "--json"]);
+    assert!(ok, "{err}");
+    let prof: serde_json::Value = serde_json::from_str(&prof).unwrap();
+    let kinds = &prof["profile"]["kinds"];
+    let count = |k: &str| kinds[k]["problems"].as_u64().unwrap_or(0);
+    assert_eq!((count("Generic"), count("ChainStart"), count("Warm")), (1, 4, 4), "{prof}");
+    for k in ["Generic", "ChainStart", "Warm"] {
+        let s = &kinds[k]["solve"];
+        // IPOPT's own timing statistics were read for every solve: the linear-system
+        // time is part of the wall time, the callbacks too.
+        assert!(s["iterations"].as_u64().unwrap() > 0, "{k}: {s}");
+        let (wall, lin, cb) =
+            (s["wall_s"].as_f64().unwrap(), s["linear_system_s"].as_f64().unwrap(), s["callbacks_s"].as_f64().unwrap());
+        assert!(lin > 0.0 && cb > 0.0 && lin + cb <= wall * 1.05, "{k}: {s}");
+    }
+    assert!(kinds["Warm"]["polish"]["solves"].as_u64().unwrap() >= 4, "every valid item is polished: {prof}");
+    let notes = &prof["solve_stage"];
+    assert_eq!(notes["worker_jobs"], 5, "1 guess + 4 chains: {notes}");
+    let (busy, idle, wall) = (
+        notes["workers_busy_s"].as_f64().unwrap(),
+        notes["workers_idle_s"].as_f64().unwrap(),
+        notes["jobs_wall_s"].as_f64().unwrap(),
+    );
+    let w = notes["workers"].as_f64().unwrap();
+    assert!((busy + idle - w * wall).abs() < 1e-6 * wall.max(1.0), "{notes}");
+    let jobs = Table::read_parquet(&only_key(&store, "solve").join("jobs.parquet")).unwrap();
+    assert_eq!(jobs.n_rows(), 5);
+    // Chains wait for their subject's guess: none starts before it ends.
+    let (labels, start, end) = (jobs.str("label").unwrap(), jobs.f64("start_s").unwrap(), jobs.f64("end_s").unwrap());
+    let g = labels.iter().position(|l| l.starts_with("guess")).unwrap();
+    for i in (0..jobs.n_rows()).filter(|&i| i != g) {
+        assert!(start[i] >= end[g], "chain {} started before the guess ended", labels[i]);
+    }
+    let (ok, text, _) = midsole(&store, &["profile", "--study", "pipeline/quick.toml"]);
+    assert!(ok && text.contains("chain starts (first W)") && text.contains("Workers of the run"), "{text}");
+
     // Second run: nothing to do.
     let (ok, out, _) = midsole(&store, &["run", "--study", "pipeline/quick.toml"]);
     assert!(ok && out.contains("ran 0, reused 8"), "{out}");

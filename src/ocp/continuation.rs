@@ -18,7 +18,7 @@ use super::collocation::{ProblemSpec, gait_bounds};
 use super::guess::{
     RunningGuessOptions, StandingHooks, StandingOptions, StandingSolution, running_guess, solve_standing,
 };
-use super::solver::{HessianMode, SolverOptions};
+use super::solver::{HessianMode, SolveReport, SolverOptions};
 use super::tracking::TrackingData;
 use super::{InitialGuess, RunningSolution, SolutionCheck, check_solution, solve_running};
 use crate::model::{ImplicitDynamics, Model};
@@ -148,6 +148,74 @@ impl Attempt {
     }
 }
 
+/// Where the solver time of one phase of an item went: the sum over its solves
+/// (issue 15's profile). Wall seconds throughout.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct PhaseTime {
+    pub solves: usize,
+    pub iterations: usize,
+    pub wall_s: f64,
+    pub cpu_s: f64,
+    /// In our callbacks (objective, gradient, constraints, Jacobian, Hessian).
+    pub callbacks_s: f64,
+    /// Of which in the exact Hessian of the Lagrangian.
+    pub hessian_s: f64,
+    /// In IPOPT's primal-dual system solves (MUMPS and refinement), when timed.
+    pub linear_system_s: f64,
+    /// Of which MUMPS's analysis and its back-solves.
+    pub symbolic_s: f64,
+    pub back_solve_s: f64,
+}
+
+impl PhaseTime {
+    /// Add one solve's report.
+    pub fn add(&mut self, r: &SolveReport) {
+        self.solves += 1;
+        self.iterations += r.iterations;
+        self.wall_s += r.wall_time;
+        self.cpu_s += r.cpu_time;
+        self.callbacks_s += r.callbacks.total();
+        self.hessian_s += r.callbacks.hessian.seconds;
+        if let Some(t) = &r.ipopt_timing {
+            self.linear_system_s += t.linear_system;
+            self.symbolic_s += t.symbolic;
+            self.back_solve_s += t.back_solve;
+        }
+    }
+}
+
+/// An item's solver time by phase: the solves that produced the accepted solution
+/// and those that did not (first attempts, retries, contact-continuation steps),
+/// and the polish (accepted or not).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct ItemProfile {
+    pub solve: PhaseTime,
+    pub polish: PhaseTime,
+}
+
+impl PhaseTime {
+    /// The sum of two phases.
+    pub fn plus(&self, o: &PhaseTime) -> PhaseTime {
+        PhaseTime {
+            solves: self.solves + o.solves,
+            iterations: self.iterations + o.iterations,
+            wall_s: self.wall_s + o.wall_s,
+            cpu_s: self.cpu_s + o.cpu_s,
+            callbacks_s: self.callbacks_s + o.callbacks_s,
+            hessian_s: self.hessian_s + o.hessian_s,
+            linear_system_s: self.linear_system_s + o.linear_system_s,
+            symbolic_s: self.symbolic_s + o.symbolic_s,
+            back_solve_s: self.back_solve_s + o.back_solve_s,
+        }
+    }
+}
+
+impl ItemProfile {
+    fn plus(&self, o: &ItemProfile) -> ItemProfile {
+        ItemProfile { solve: self.solve.plus(&o.solve), polish: self.polish.plus(&o.polish) }
+    }
+}
+
 /// Iterations and status of an item's polish solve.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PolishSummary {
@@ -179,12 +247,17 @@ pub struct ItemOutcome {
     pub cpu_s: f64,
     /// The polish, when one ran (accepted or not).
     pub polish: Option<PolishSummary>,
+    /// Every solve's time, by phase.
+    pub profile: ItemProfile,
 }
 
 impl ItemOutcome {
     fn from_attempt(a: Attempt, attempts: usize, started_from: String) -> Self {
         let r = &a.solution.report;
+        let mut profile = ItemProfile::default();
+        profile.solve.add(r);
         ItemOutcome {
+            profile,
             status: r.status_str().to_string(),
             iterations: r.iterations,
             wall_s: r.wall_time,
@@ -247,6 +320,9 @@ pub fn solve_item<D: ImplicitDynamics>(
         // The item's times are those of both attempts.
         let wall = first.solution.report.wall_time + second.solution.report.wall_time;
         let cpu = first.solution.report.cpu_time + second.solution.report.cpu_time;
+        let mut both = PhaseTime::default();
+        both.add(&first.solution.report);
+        both.add(&second.solution.report);
         let mut o = if prefer_retry(first.verdict(), second.verdict()) {
             let note = format!("first attempt: {}", first.summary());
             let mut o = ItemOutcome::from_attempt(second, 2, format!("retry (cold) of {}", start.description));
@@ -259,6 +335,8 @@ pub fn solve_item<D: ImplicitDynamics>(
             o
         };
         (o.wall_s, o.cpu_s) = (wall, cpu);
+        // Both attempts' times, whichever was kept.
+        o.profile.solve = both;
         o
     };
     if options.polish && out.valid {
@@ -279,6 +357,7 @@ fn polish<D: ImplicitDynamics>(
 ) -> Result<ItemOutcome> {
     let p = solve_running(dynamics, tracking, spec, &polish_options(base), &out.solution.as_guess())?;
     let chk = check_solution(&p, &gait_bounds());
+    out.profile.polish.add(&p.report);
     out.polish = Some(PolishSummary { iterations: p.report.iterations, status: p.report.status_str().to_string() });
     if chk.passed() {
         out.wall_s += p.report.wall_time;
@@ -324,11 +403,13 @@ impl<D: ImplicitDynamics> ContactContinuation<'_, D> {
         let (mut lam, mut step, mut steps) = (0.0_f64, self.step, 0usize);
         let mut guess = start.guess.clone();
         let (mut wall, mut cpu) = (failed.wall_s, failed.cpu_s);
+        let mut steps_time = failed.profile;
         while lam < 1.0 {
             let next = (lam + step).min(1.0);
             let d = (self.dynamics_at)(next)?;
             let sol = solve_running(&d, problem.tracking, &spec, &warm, &guess)?;
             (wall, cpu) = (wall + sol.report.wall_time, cpu + sol.report.cpu_time);
+            steps_time.solve.add(&sol.report);
             steps += 1;
             if check_solution(&sol, &gait_bounds()).passed() {
                 lam = next;
@@ -343,6 +424,7 @@ impl<D: ImplicitDynamics> ContactContinuation<'_, D> {
                     sol.report.status_str()
                 ));
                 (out.wall_s, out.cpu_s) = (wall, cpu);
+                out.profile = steps_time;
                 return Ok(out);
             }
         }
@@ -353,6 +435,7 @@ impl<D: ImplicitDynamics> ContactContinuation<'_, D> {
             let mut f = failed;
             f.issues.push(format!("contact continuation from {} ended invalid: {}", start.description, out.status));
             (f.wall_s, f.cpu_s) = (wall + out.wall_s, cpu + out.cpu_s);
+            f.profile = steps_time.plus(&out.profile);
             return Ok(f);
         }
         out.issues.insert(
@@ -360,6 +443,7 @@ impl<D: ImplicitDynamics> ContactContinuation<'_, D> {
             format!("generic start failed: {} {:?}; solved by contact continuation", failed.status, failed.issues),
         );
         (out.wall_s, out.cpu_s) = (out.wall_s + wall, out.cpu_s + cpu);
+        out.profile = steps_time.plus(&out.profile);
         Ok(out)
     }
 }

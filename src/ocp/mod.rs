@@ -8,6 +8,7 @@
 //! * [`guess`] — standing problem and running guess (MODEL.md 8.9).
 //! * [`hessian`] — exact Hessian of the Lagrangian of the collocation problem.
 //! * [`numenv`] — the loaded BLAS/LAPACK/MUMPS/IPOPT libraries, BLAS on one thread.
+//! * [`profile`] — where a study's solver time went (issue 15).
 //! * [`continuation`] — the W continuation with its warm-start, retry and polish
 //!   policy (MODEL.md 8.9–8.10), storage-agnostic.
 //!
@@ -20,6 +21,7 @@ pub mod guess;
 pub mod hessian;
 pub mod layout;
 pub mod numenv;
+pub mod profile;
 pub mod solver;
 pub mod tracking;
 

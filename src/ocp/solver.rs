@@ -250,6 +250,114 @@ pub struct SolveReport {
     pub x: Vec<f64>,
     /// Final multipliers (for warm starts).
     pub multipliers: Multipliers,
+    /// Time spent in our callbacks (the rest of `wall_time` is IPOPT and its linear solver).
+    pub callbacks: CallbackTimes,
+    /// IPOPT's own timing statistics of the solve, when they could be read.
+    pub ipopt_timing: Option<IpoptTiming>,
+}
+
+/// The wall-clock buckets of IPOPT's timing statistics (`print_timing_statistics`)
+/// that split a solve between the linear solver (MUMPS) and the rest [s].
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct IpoptTiming {
+    /// The whole algorithm (`OverallAlgorithm`).
+    pub overall: f64,
+    /// Primal-dual system solves (`PDSystemSolverTotal`): MUMPS's symbolic and numeric
+    /// factorizations and back-solves plus IPOPT's residuals and refinement.
+    pub linear_system: f64,
+    /// MUMPS's analysis (`LinearSystemSymbolicFactorization`).
+    pub symbolic: f64,
+    /// MUMPS's back-solves (`LinearSystemBackSolve`).
+    pub back_solve: f64,
+    /// Our callbacks as IPOPT timed them (`Function Evaluations`).
+    pub function_evaluations: f64,
+}
+
+impl IpoptTiming {
+    /// Parse the "Timing Statistics" block of an IPOPT output file: lines
+    /// `Name....: cpu (sys: s wall: w)`; the wall values are kept. `None` if the
+    /// block or one of the buckets is missing.
+    pub fn parse(text: &str) -> Option<Self> {
+        let block = &text[text.find("Timing Statistics:")?..];
+        let wall = |name: &str| -> Option<f64> {
+            // "Name....:" (the dots tell "Objective function" from "Objective function gradient").
+            let line =
+                block.lines().find(|l| l.trim_start().strip_prefix(name).is_some_and(|rest| rest.starts_with('.')))?;
+            let w = &line[line.rfind("wall:")? + 5..];
+            w.trim().trim_end_matches(')').trim().parse().ok()
+        };
+        Some(IpoptTiming {
+            overall: wall("OverallAlgorithm")?,
+            linear_system: wall("PDSystemSolverTotal")?,
+            symbolic: wall("LinearSystemSymbolicFactorization")?,
+            back_solve: wall("LinearSystemBackSolve")?,
+            function_evaluations: wall("Function Evaluations")?,
+        })
+    }
+
+    /// MUMPS's numeric factorizations and IPOPT's work around the solves: the
+    /// linear-system time less analysis and back-solves (IPOPT 3.11 does not time
+    /// MUMPS's numeric factorization on its own).
+    pub fn factorization_and_refinement(&self) -> f64 {
+        (self.linear_system - self.symbolic - self.back_solve).max(0.0)
+    }
+}
+
+/// A temporary file for IPOPT's output of one solve (its timing statistics), removed
+/// when dropped.
+struct IpoptOutputFile(std::path::PathBuf);
+
+impl IpoptOutputFile {
+    fn new() -> Self {
+        static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let k = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        IpoptOutputFile(std::env::temp_dir().join(format!("midsole-ipopt-{}-{k}.out", std::process::id())))
+    }
+}
+
+impl Drop for IpoptOutputFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// Calls of and wall time [s] in each of our NLP callbacks during one solve: the
+/// profile's split between model evaluation and IPOPT + MUMPS (issue 15).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct CallbackTimes {
+    pub objective: CallbackTime,
+    pub gradient: CallbackTime,
+    pub constraints: CallbackTime,
+    pub jacobian: CallbackTime,
+    pub hessian: CallbackTime,
+}
+
+/// Calls and total wall time [s] of one callback.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct CallbackTime {
+    pub calls: u64,
+    pub seconds: f64,
+}
+
+impl CallbackTime {
+    fn time<R>(&mut self, f: impl FnOnce() -> R) -> R {
+        let t0 = Instant::now();
+        let r = f();
+        self.seconds += t0.elapsed().as_secs_f64();
+        self.calls += 1;
+        r
+    }
+}
+
+impl CallbackTimes {
+    /// Total seconds in all callbacks.
+    pub fn total(&self) -> f64 {
+        self.objective.seconds
+            + self.gradient.seconds
+            + self.constraints.seconds
+            + self.jacobian.seconds
+            + self.hessian.seconds
+    }
 }
 
 impl SolveReport {
@@ -281,6 +389,7 @@ struct Adapter<'a, P: Nlp> {
     x0: &'a [f64],
     warm: Option<&'a Multipliers>,
     iterations: usize,
+    times: RefCell<CallbackTimes>,
 }
 
 fn to_index(v: usize) -> Index {
@@ -313,11 +422,11 @@ impl<P: Nlp> BasicProblem for Adapter<'_, P> {
         true
     }
     fn objective(&self, x: &[Number], _new_x: bool, obj: &mut Number) -> bool {
-        *obj = self.nlp.borrow_mut().objective(x);
+        *obj = self.times.borrow_mut().objective.time(|| self.nlp.borrow_mut().objective(x));
         obj.is_finite()
     }
     fn objective_grad(&self, x: &[Number], _new_x: bool, grad_f: &mut [Number]) -> bool {
-        self.nlp.borrow_mut().gradient(x, grad_f);
+        self.times.borrow_mut().gradient.time(|| self.nlp.borrow_mut().gradient(x, grad_f));
         true
     }
     fn variable_scaling(&self, s: &mut [Number]) -> bool {
@@ -336,7 +445,7 @@ impl<P: Nlp> ConstrainedProblem for Adapter<'_, P> {
         self.nnz_jac
     }
     fn constraint(&self, x: &[Number], _new_x: bool, g: &mut [Number]) -> bool {
-        self.nlp.borrow_mut().constraints(x, g);
+        self.times.borrow_mut().constraints.time(|| self.nlp.borrow_mut().constraints(x, g));
         g.iter().all(|v| v.is_finite())
     }
     fn constraint_bounds(&self, g_l: &mut [Number], g_u: &mut [Number]) -> bool {
@@ -359,7 +468,7 @@ impl<P: Nlp> ConstrainedProblem for Adapter<'_, P> {
         true
     }
     fn constraint_jacobian_values(&self, x: &[Number], _new_x: bool, vals: &mut [Number]) -> bool {
-        self.nlp.borrow_mut().jacobian_values(x, vals);
+        self.times.borrow_mut().jacobian.time(|| self.nlp.borrow_mut().jacobian_values(x, vals));
         true
     }
     fn num_hessian_non_zeros(&self) -> usize {
@@ -385,7 +494,12 @@ impl<P: Nlp> ConstrainedProblem for Adapter<'_, P> {
         lambda: &[Number],
         vals: &mut [Number],
     ) -> bool {
-        self.exact_hessian && self.nlp.borrow_mut().hessian_values(x, obj_factor, lambda, vals)
+        self.exact_hessian
+            && self
+                .times
+                .borrow_mut()
+                .hessian
+                .time(|| self.nlp.borrow_mut().hessian_values(x, obj_factor, lambda, vals))
     }
     fn constraint_scaling(&self, s: &mut [Number]) -> bool {
         self.nlp.borrow().constraint_scaling(s)
@@ -472,6 +586,7 @@ pub fn solve<P: Nlp>(
         x0,
         warm,
         iterations: 0,
+        times: RefCell::new(CallbackTimes::default()),
     };
     let _guard = SOLVE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     pin_ordering_threads();
@@ -507,6 +622,14 @@ pub fn solve<P: Nlp>(
     if opts.warm_start && warm.is_some() {
         set("warm_start_init_point", Str("yes".into()))?;
     }
+    // IPOPT's timing statistics go to a file of their own (the terminal stays quiet at
+    // print_level 0); read after the solve for the profile. Level 3 holds the summary only.
+    let output = IpoptOutputFile::new();
+    if let Some(path) = output.0.to_str() {
+        set("output_file", Str(path.into()))?;
+        set("file_print_level", Int(3))?;
+        set("print_timing_statistics", Str("yes".into()))?;
+    }
     for (name, v) in &opts.extra {
         set(name, v.clone())?;
     }
@@ -526,7 +649,9 @@ pub fn solve<P: Nlp>(
         z_u: sol.upper_bound_multipliers.to_vec(),
     };
     let iterations = res.solver_data.problem.iterations;
-    drop(ip);
+    let callbacks = *res.solver_data.problem.times.borrow();
+    drop(ip); // closes the output file
+    let ipopt_timing = std::fs::read_to_string(&output.0).ok().as_deref().and_then(IpoptTiming::parse);
 
     let (objective, constraint_violation, bound_violation) = evaluate_at(nlp, &x);
     Ok(SolveReport {
@@ -539,6 +664,8 @@ pub fn solve<P: Nlp>(
         bound_violation,
         x,
         multipliers,
+        callbacks,
+        ipopt_timing,
     })
 }
 
@@ -630,4 +757,32 @@ pub fn check_derivatives<P: Nlp>(nlp: &mut P, x: &[f64], step: f64) -> Derivativ
         }
     }
     out
+}
+
+#[cfg(test)]
+mod timing_tests {
+    use super::IpoptTiming;
+
+    #[test]
+    fn timing_statistics_are_read_by_bucket_name() {
+        // The layout of IPOPT 3.11's block (values from a real W = 100 solve).
+        let text = "EXIT: Optimal\n\nTiming Statistics:\n\n\
+OverallAlgorithm....................:      6.977 (sys:      0.423 wall:      8.331)\n\
+ UpdateHessian......................:      1.508 (sys:      0.000 wall:      1.715)\n\
+PDSystemSolverTotal.................:      5.193 (sys:      0.420 wall:      6.308)\n\
+ LinearSystemSymbolicFactorization..:      0.223 (sys:      0.008 wall:      0.236)\n\
+ LinearSystemBackSolve..............:      1.648 (sys:      0.009 wall:      1.835)\n\
+Function Evaluations................:      1.624 (sys:      0.000 wall:      1.839)\n\
+ Objective function.................:      0.004 (sys:      0.000 wall:      0.004)\n\
+ Objective function gradient........:      0.035 (sys:      0.000 wall:      0.039)\n";
+        let t = IpoptTiming::parse(text).unwrap();
+        assert_eq!(t.overall, 8.331);
+        assert_eq!(t.linear_system, 6.308);
+        assert_eq!(t.symbolic, 0.236);
+        assert_eq!(t.back_solve, 1.835);
+        assert_eq!(t.function_evaluations, 1.839);
+        assert!((t.factorization_and_refinement() - (6.308 - 0.236 - 1.835)).abs() < 1e-12);
+        assert_eq!(IpoptTiming::parse("no statistics"), None);
+        assert_eq!(IpoptTiming::parse(&text.replace("PDSystemSolverTotal", "Other")), None);
+    }
 }

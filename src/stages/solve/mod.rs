@@ -43,7 +43,7 @@ use crate::ocp::continuation::ContinuationOptions;
 use crate::ocp::numenv::NumericalEnvironment;
 use crate::ocp::solver::{HessianMode, SolverOptions};
 use crate::pipeline::progress::{Mode, Progress};
-use crate::pipeline::workers::{Job, default_workers, run_jobs, workers_from_env};
+use crate::pipeline::workers::{Job, Utilisation, default_workers, run_jobs, workers_from_env};
 use crate::pipeline::{Health, RunCtx, Stage, Store, Table};
 use anyhow::{Result, anyhow, bail};
 use record::{SolveRow, TimingRow, timings_table};
@@ -52,8 +52,8 @@ use serde::{Deserialize, Serialize};
 /// Code version of the solve items (one solved problem): bump when a solution
 /// for the same description would change. Bumping it re-solves everything.
 pub const VERSION: &str = "6";
-/// Version of the stage artifact (the solves and timings tables).
-pub const STAGE_VERSION: &str = "6";
+/// Version of the stage artifact (the solves, timings and jobs tables).
+pub const STAGE_VERSION: &str = "7";
 
 /// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -234,14 +234,33 @@ pub fn plan_chains(store: &Store, inp: &SolveInputs, shards: Option<usize>) -> R
     Ok(v)
 }
 
+/// What one [`solve_pending`] call ran: every worker job with its worker and
+/// times, and how busy the workers were.
+#[derive(Debug, Clone, Default)]
+pub struct SolveRun {
+    pub jobs: Vec<JobRow>,
+    pub utilisation: Utilisation,
+}
+
+/// One row of the solve stage's `jobs.parquet`: a worker job of the run that built
+/// the artifact (empty when every item was reused). Times vary from run to run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobRow {
+    pub label: String,
+    pub worker: i64,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub ok: bool,
+}
+
 /// Solve every missing guess and chain item (only the chains of `shard = (i, n)`
-/// when given), in worker processes. Returns the number of jobs run.
+/// when given), in worker processes. Returns the jobs run.
 pub fn solve_pending(
     store: &Store,
     study_file: &std::path::Path,
     inp: &SolveInputs,
     shard: Option<(usize, usize)>,
-) -> Result<usize> {
+) -> Result<SolveRun> {
     let chains: Vec<ChainPlan> = plan_chains(store, inp, shard.map(|s| s.1))?
         .into_iter()
         .filter(|c| c.pending > 0 && shard.is_none_or(|(i, _)| c.shard == Some(i)))
@@ -268,34 +287,55 @@ pub fn solve_pending(
         chain: None,
         item: None,
     };
-    let total = pending_guess.len() + chains.len();
     let watched = chain::pending_problems(store, inp, &chains, &pending_guess)?;
     let progress = Progress::start("solve", watched, record::item_failed, Mode::detect());
-    let mut failures = Vec::new();
-    // Guesses first (each chain of a subject starts from its guess), then the chains.
-    let guess_jobs: Vec<Job> = pending_guess
-        .iter()
-        .map(|&s| Job {
+    // One job list: the guesses first (every chain of a subject starts from its
+    // guess), then the chains longest first (most pending items), each waiting only
+    // for its own subject's guess, so a worker starts a chain of a subject whose
+    // guess is done while another subject's guess is still running.
+    let mut jobs: Vec<Job> = Vec::new();
+    let mut guess_job = std::collections::BTreeMap::new();
+    for &s in &pending_guess {
+        guess_job.insert(s, jobs.len());
+        jobs.push(Job {
             label: format!("guess S{s:03}"),
             args: WorkerArgs { subject: Some(s), ..base.clone() }.to_args(),
-        })
-        .collect();
-    let chain_jobs: Vec<Job> = chains
-        .iter()
-        .map(|c| {
-            let chain = worker::chain_arg(&c.runner, &c.material);
-            Job { label: chain.clone(), args: WorkerArgs { chain: Some(chain), ..base.clone() }.to_args() }
-        })
-        .collect();
-    for jobs in [guess_jobs, chain_jobs] {
-        let res = run_jobs(&jobs, workers, |o| {
-            if !o.ok {
-                progress.worker_failed(&format!("worker {}", o.label), &o.message);
-            }
-        })?;
-        failures.extend(res.into_iter().filter(|o| !o.ok).map(|o| format!("{}: {}", o.label, o.message)));
+            after: Vec::new(),
+        });
     }
+    let mut order: Vec<&ChainPlan> = chains.iter().collect();
+    order.sort_by_key(|c| std::cmp::Reverse(c.pending));
+    for c in order {
+        let chain = worker::chain_arg(&c.runner, &c.material);
+        let subject = inp.runner(&c.runner)?.subject;
+        let after = guess_job.get(&subject).map(|&j| vec![j]).unwrap_or_default();
+        jobs.push(Job {
+            label: chain.clone(),
+            args: WorkerArgs { chain: Some(chain), ..base.clone() }.to_args(),
+            after,
+        });
+    }
+    let outcomes = run_jobs(&jobs, workers, |o| {
+        if !o.ok {
+            progress.worker_failed(&format!("worker {}", o.label), &o.message);
+        }
+    })?;
+    let failures: Vec<String> =
+        outcomes.iter().filter(|o| !o.ok).map(|o| format!("{}: {}", o.label, o.message)).collect();
     progress.finish();
+    let run = SolveRun {
+        utilisation: Utilisation::of(&outcomes, workers),
+        jobs: outcomes
+            .iter()
+            .map(|o| JobRow {
+                label: o.label.clone(),
+                worker: o.worker as i64,
+                start_s: o.start_s,
+                end_s: o.end_s,
+                ok: o.ok,
+            })
+            .collect(),
+    };
     if !failures.is_empty() {
         bail!(
             "{} solve workers failed (finished problems are kept; rerun to resume):\n{}",
@@ -303,7 +343,7 @@ pub fn solve_pending(
             failures.join("\n")
         );
     }
-    Ok(total)
+    Ok(run)
 }
 
 /// Stage `solve`.
@@ -351,7 +391,7 @@ impl Stage<super::StudyConfig> for Solve {
         for s in inp.tracking.keys() {
             pending += usize::from(ctx.store.lookup("solve", true, &inp.guess_item(*s)?.key)?.is_none());
         }
-        let total = solve_pending(ctx.store, &ctx.study.file, &inp, None)?;
+        let run = solve_pending(ctx.store, &ctx.study.file, &inp, None)?;
         // Assemble the solves table from the (now complete) items.
         let (mut rows, mut timings) = (Vec::new(), Vec::new());
         let mut environments = Environments::default();
@@ -364,7 +404,7 @@ impl Stage<super::StudyConfig> for Solve {
                 environments.add(&it.id, &a);
                 let rec: SolveRecord = a.json("record")?;
                 ctx.record_item(&it.id, &it.key);
-                timings.push(TimingRow { item_key: it.key.clone(), wall_s: rec.wall_s, cpu_s: rec.cpu_s });
+                timings.push(TimingRow::new(&it.key, &rec));
                 rows.push(SolveRow::new(&rec, &it.id, &it.key));
             }
         }
@@ -384,7 +424,17 @@ impl Stage<super::StudyConfig> for Solve {
         ctx.note("problems", rows.len());
         ctx.note("failed", rows.iter().filter(|x| !x.success).count());
         ctx.note("solved_now", pending);
-        ctx.note("worker_jobs", total);
+        ctx.note("worker_jobs", run.jobs.len());
+        // The profile of this run's workers (issue 15): wall time of the job phase,
+        // time spent in jobs, and idle worker time while jobs remained or ran.
+        ctx.note("workers", run.utilisation.workers);
+        ctx.note("jobs_wall_s", run.utilisation.wall_s);
+        ctx.note("workers_busy_s", run.utilisation.busy_s);
+        ctx.note("workers_idle_s", run.utilisation.idle_s);
+        ctx.out.write_table(
+            "jobs",
+            &Table::from_rows(&run.jobs)?.with_meta("note", "worker jobs of the run that built this artifact"),
+        )?;
         if let Some(w) = environments.warning() {
             eprintln!("{w}");
             ctx.note("mixed_numerical_environments", w);

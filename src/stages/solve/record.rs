@@ -3,7 +3,7 @@
 
 use crate::contact::Eq1Params;
 use crate::ingest::recording::Material;
-use crate::ocp::continuation::ItemOutcome;
+use crate::ocp::continuation::{ItemOutcome, ItemProfile};
 use crate::ocp::solver::Multipliers;
 use crate::pipeline::Table;
 use crate::stages::cohort::RunnerRow;
@@ -65,6 +65,9 @@ pub struct SolveRecord {
     /// Eq. 1 parameters used at the heel (RF) and ball (FF) points.
     pub contact_rf: Eq1Params,
     pub contact_ff: Eq1Params,
+    /// Where the solver time went, by phase (absent in records made before it was kept).
+    #[serde(default)]
+    pub profile: ItemProfile,
 }
 
 /// Who was solved, with what (the part of a record that is not the outcome).
@@ -114,6 +117,7 @@ impl SolveRecord {
             body_mass: c.runner.mass_kg,
             contact_rf: c.contact.0,
             contact_ff: c.contact.1,
+            profile: o.profile,
         }
     }
 }
@@ -185,6 +189,48 @@ pub struct TimingRow {
     pub item_key: String,
     pub wall_s: f64,
     pub cpu_s: f64,
+    /// The profile's split (issue 15): the solves and the polish, wall seconds.
+    #[serde(default)]
+    pub solve_s: f64,
+    #[serde(default)]
+    pub solve_iterations: i64,
+    #[serde(default)]
+    pub polish_s: f64,
+    #[serde(default)]
+    pub polish_iterations: i64,
+    /// In our callbacks, of which the Hessian.
+    #[serde(default)]
+    pub callbacks_s: f64,
+    #[serde(default)]
+    pub hessian_s: f64,
+    /// In IPOPT's primal-dual system solves, of which MUMPS's analysis and back-solves.
+    #[serde(default)]
+    pub linear_system_s: f64,
+    #[serde(default)]
+    pub symbolic_s: f64,
+    #[serde(default)]
+    pub back_solve_s: f64,
+}
+
+impl TimingRow {
+    pub fn new(item_key: &str, r: &SolveRecord) -> Self {
+        let p = &r.profile;
+        let both = |f: fn(&crate::ocp::continuation::PhaseTime) -> f64| f(&p.solve) + f(&p.polish);
+        TimingRow {
+            item_key: item_key.to_string(),
+            wall_s: r.wall_s,
+            cpu_s: r.cpu_s,
+            solve_s: p.solve.wall_s,
+            solve_iterations: p.solve.iterations as i64,
+            polish_s: p.polish.wall_s,
+            polish_iterations: p.polish.iterations as i64,
+            callbacks_s: both(|t| t.callbacks_s),
+            hessian_s: both(|t| t.hessian_s),
+            linear_system_s: both(|t| t.linear_system_s),
+            symbolic_s: both(|t| t.symbolic_s),
+            back_solve_s: both(|t| t.back_solve_s),
+        }
+    }
 }
 
 /// `timings.parquet`.
@@ -273,6 +319,7 @@ pub(super) mod tests {
             body_mass: 60.0,
             contact_rf: p,
             contact_ff: Eq1Params { beta: 0.2, ..p },
+            profile: ItemProfile::default(),
         }
     }
 
@@ -297,10 +344,23 @@ pub(super) mod tests {
 
     #[test]
     fn timings_table_round_trip() {
-        let rows = vec![TimingRow { item_key: "k".into(), wall_s: 1.5, cpu_s: 2.5 }];
+        let rows = vec![TimingRow {
+            item_key: "k".into(),
+            wall_s: 1.5,
+            cpu_s: 2.5,
+            solve_s: 1.0,
+            solve_iterations: 40,
+            polish_s: 0.5,
+            polish_iterations: 8,
+            callbacks_s: 0.3,
+            hessian_s: 0.25,
+            linear_system_s: 0.9,
+            symbolic_s: 0.05,
+            back_solve_s: 0.2,
+        }];
         assert_round_trip(&rows);
         let t = timings_table(&rows).unwrap();
-        assert_eq!(t.names().join(" "), "item_key wall_s cpu_s");
+        assert!(t.names().join(" ").starts_with("item_key wall_s cpu_s solve_s"), "{:?}", t.names());
         assert!(t.meta.contains_key("note"));
     }
 

@@ -1,0 +1,139 @@
+//! The solver profile of a set of solved items (issue 15): where the wall time of
+//! the solves went, by kind of problem (a subject's generic solution, a chain's
+//! first W from it, a warm-started further W) and by component (our callbacks,
+//! MUMPS as timed by IPOPT, the rest of IPOPT), with the polish apart.
+
+use super::continuation::{ItemProfile, PhaseTime};
+
+/// The kind of a solved problem, by its place in the continuation (MODEL.md 8.9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
+pub enum ProblemKind {
+    /// A subject's generic solution (standing → running guess → first W).
+    Generic,
+    /// A chain's first W, from the subject's generic solution.
+    ChainStart,
+    /// A further W, warm-started from the previous W of the same chain.
+    Warm,
+}
+
+impl ProblemKind {
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Generic => "generic solutions",
+            Self::ChainStart => "chain starts (first W)",
+            Self::Warm => "warm W steps",
+        }
+    }
+}
+
+/// Totals of one kind of problem.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct KindTotals {
+    pub problems: usize,
+    /// The solves before the polish (first attempts, retries, continuation steps).
+    pub solve: PhaseTime,
+    pub polish: PhaseTime,
+}
+
+/// The profile: totals per kind of problem.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct SolverProfile {
+    pub kinds: std::collections::BTreeMap<ProblemKind, KindTotals>,
+}
+
+impl SolverProfile {
+    pub fn add(&mut self, kind: ProblemKind, p: &ItemProfile) {
+        let t = self.kinds.entry(kind).or_default();
+        t.problems += 1;
+        t.solve = t.solve.plus(&p.solve);
+        t.polish = t.polish.plus(&p.polish);
+    }
+
+    /// Every solve of every kind, polish included.
+    pub fn total(&self) -> PhaseTime {
+        self.kinds.values().fold(PhaseTime::default(), |a, t| a.plus(&t.solve).plus(&t.polish))
+    }
+
+    /// The profile as a text table: per kind, problems, solves, iterations and wall
+    /// time with its share of all solver time, then the split of all solver time by
+    /// component.
+    pub fn render(&self) -> String {
+        let all = self.total();
+        let share = |s: f64| if all.wall_s > 0.0 { 100.0 * s / all.wall_s } else { 0.0 };
+        let mut out = format!(
+            "{:<24} {:>8} {:>7} {:>10} {:>9} {:>6} {:>9}\n",
+            "problems", "count", "solves", "iterations", "wall s", "share", "ms/iter"
+        );
+        let mut line = |label: &str, count: usize, p: &PhaseTime| {
+            let per = if p.iterations > 0 { 1e3 * p.wall_s / p.iterations as f64 } else { 0.0 };
+            out += &format!(
+                "{label:<24} {count:>8} {:>7} {:>10} {:>9.1} {:>5.1}% {per:>9.1}\n",
+                p.solves,
+                p.iterations,
+                p.wall_s,
+                share(p.wall_s)
+            );
+        };
+        for (k, t) in &self.kinds {
+            line(k.label(), t.problems, &t.solve);
+            line("  their polish", t.problems, &t.polish);
+        }
+        let n: usize = self.kinds.values().map(|t| t.problems).sum();
+        line("all", n, &all);
+        let fact = (all.linear_system_s - all.symbolic_s - all.back_solve_s).max(0.0);
+        let ipopt_rest = (all.wall_s - all.callbacks_s - all.linear_system_s).max(0.0);
+        out += &format!(
+            "\nAll solver time {:.1} s: our callbacks {:.1} s ({:.1} %; Hessian {:.1} s, {:.1} %), \
+             IPOPT's linear-system solves {:.1} s ({:.1} %: MUMPS analysis {:.1} s, back-solves {:.1} s, \
+             numeric factorizations and refinement {:.1} s), the rest of IPOPT {:.1} s ({:.1} %).\n",
+            all.wall_s,
+            all.callbacks_s,
+            share(all.callbacks_s),
+            all.hessian_s,
+            share(all.hessian_s),
+            all.linear_system_s,
+            share(all.linear_system_s),
+            all.symbolic_s,
+            all.back_solve_s,
+            fact,
+            ipopt_rest,
+            share(ipopt_rest),
+        );
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn phase(wall: f64, it: usize) -> PhaseTime {
+        PhaseTime {
+            solves: 1,
+            iterations: it,
+            wall_s: wall,
+            cpu_s: wall,
+            callbacks_s: 0.2 * wall,
+            hessian_s: 0.1 * wall,
+            linear_system_s: 0.6 * wall,
+            symbolic_s: 0.05 * wall,
+            back_solve_s: 0.1 * wall,
+        }
+    }
+
+    #[test]
+    fn totals_add_up_by_kind_and_overall() {
+        let mut p = SolverProfile::default();
+        p.add(ProblemKind::ChainStart, &ItemProfile { solve: phase(20.0, 400), polish: phase(1.0, 10) });
+        p.add(ProblemKind::Warm, &ItemProfile { solve: phase(5.0, 60), polish: phase(1.0, 8) });
+        p.add(ProblemKind::Warm, &ItemProfile { solve: phase(7.0, 80), polish: PhaseTime::default() });
+        let w = p.kinds[&ProblemKind::Warm];
+        assert_eq!((w.problems, w.solve.solves, w.solve.iterations, w.polish.iterations), (2, 2, 140, 8));
+        let all = p.total();
+        assert!((all.wall_s - 34.0).abs() < 1e-12);
+        assert_eq!(all.iterations, 558);
+        let text = p.render();
+        assert!(text.contains("chain starts (first W)") && text.contains("warm W steps"), "{text}");
+        assert!(text.contains("All solver time 34.0 s"), "{text}");
+    }
+}
