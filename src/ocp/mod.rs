@@ -7,6 +7,7 @@
 //! * [`tracking`] — tracked signals and tracking data (MODEL.md 8.4).
 //! * [`guess`] — standing problem and running guess (MODEL.md 8.9).
 //! * [`hessian`] — exact Hessian of the Lagrangian of the collocation problem.
+//! * [`multistart`] — the seeded perturbations of a chain's start (issue 18).
 //! * [`numenv`] — the loaded BLAS/LAPACK/MUMPS/IPOPT libraries, BLAS on one thread.
 //! * [`continuation`] — the W continuation with its warm-start, retry and polish
 //!   policy (MODEL.md 8.9–8.10), storage-agnostic.
@@ -19,6 +20,7 @@ pub mod continuation;
 pub mod guess;
 pub mod hessian;
 pub mod layout;
+pub mod multistart;
 pub mod numenv;
 pub mod solver;
 pub mod tracking;

@@ -3,6 +3,7 @@
 //! [`crate::report::fonts`], so no font files are needed).
 
 use anyhow::{Result, anyhow};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 /// A curve with an optional ±band (e.g. mean ± SD across runners).
@@ -78,6 +79,70 @@ pub struct Panel {
     pub series: Vec<BandSeries>,
 }
 
+/// The drawing area of a figure.
+type Root<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
+/// A chart with one category per x position and a numeric y axis.
+type CategoryChart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// An SVG document of `size` on a white background drawn by `draw` (text laid out
+/// with the bundled font).
+fn svg_figure(size: (u32, u32), draw: impl FnOnce(&Root<'_>) -> Result<()>) -> Result<String> {
+    crate::report::fonts::ensure();
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        draw(&root)?;
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    Ok(svg)
+}
+
+/// A chart with `labels[i]` at x = i (small and rotated when `vertical`),
+/// y over the padded range of `values` and 0, and a horizontal line at zero.
+fn category_chart<'a, 'b>(
+    root: &'a Root<'b>,
+    title: &str,
+    y_label: &str,
+    labels: &[String],
+    values: impl Iterator<Item = f64>,
+    vertical: bool,
+) -> Result<CategoryChart<'a, 'b>> {
+    let (y0, y1) = values.filter(|x| x.is_finite()).fold((0.0f64, 0.0f64), |(a, b), x| (a.min(x), b.max(x)));
+    let (y0, y1) = axis_range(y0, y1, 0.08);
+    let n = labels.len().max(1);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(if vertical { 60 } else { 40 })
+        .y_label_area_size(52)
+        .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), y0..y1)
+        .map_err(|e| anyhow!("{e}"))?;
+    let label = |x: &f64| {
+        let i = x.round();
+        if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < labels.len() {
+            labels[i as usize].clone()
+        } else {
+            String::new()
+        }
+    };
+    let mut mesh = chart.configure_mesh();
+    mesh.y_desc(y_label).x_labels(n).x_label_formatter(&label).light_line_style(WHITE.mix(0.0));
+    if vertical {
+        // Many labels (one per runner): small and upright.
+        mesh.x_label_style(("sans-serif", 9).into_font().transform(FontTransform::Rotate90));
+    }
+    mesh.draw().map_err(|e| anyhow!("{e}"))?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(vec![(-0.5, 0.0), (n as f64 - 0.5, 0.0)], BLACK.mix(0.5))))
+        .map_err(|e| anyhow!("{e}"))?;
+    Ok(chart)
+}
+
 /// Line plot with shaded bands; returns the SVG document.
 pub fn line_band_svg(
     title: &str,
@@ -86,15 +151,7 @@ pub fn line_band_svg(
     series: &[BandSeries],
     size: (u32, u32),
 ) -> Result<String> {
-    crate::report::fonts::ensure();
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-        draw_bands(&root, title, x_label, y_label, series, true)?;
-        root.present().map_err(|e| anyhow!("{e}"))?;
-    }
-    Ok(svg)
+    svg_figure(size, |root| draw_bands(root, title, x_label, y_label, series, true))
 }
 
 /// Several band panels in a grid of `cols` columns (legend in the first panel).
@@ -156,13 +213,21 @@ fn draw_bands<DB: DrawingBackend>(
         anno.label(s.name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
     }
     if legend {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK.mix(0.3))
-            .draw()
-            .map_err(|e| anyhow!("{e:?}"))?;
+        draw_legend(&mut chart)?;
     }
+    Ok(())
+}
+
+/// The legend of the labelled series, in the figures' style.
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK.mix(0.3))
+        .draw()
+        .map_err(|e| anyhow!("{e:?}"))?;
     Ok(())
 }
 
@@ -185,41 +250,10 @@ pub fn quartiles(v: &[f64]) -> Option<[f64; 5]> {
 /// Box plot of several groups (whiskers at min/max, points overlaid), with a
 /// horizontal reference line at zero; returns the SVG document.
 pub fn box_plot_svg(title: &str, y_label: &str, groups: &[(String, Vec<f64>)], size: (u32, u32)) -> Result<String> {
-    crate::report::fonts::ensure();
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-        let all: Vec<f64> = groups.iter().flat_map(|g| g.1.iter().copied()).filter(|x| x.is_finite()).collect();
-        let (y0, y1) = all.iter().fold((0.0f64, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
-        let (y0, y1) = axis_range(y0, y1, 0.08);
-        let n = groups.len().max(1);
+    svg_figure(size, |root| {
         let labels: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(40)
-            .y_label_area_size(52)
-            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), y0..y1)
-            .map_err(|e| anyhow!("{e}"))?;
-        chart
-            .configure_mesh()
-            .y_desc(y_label)
-            .x_labels(n)
-            .x_label_formatter(&|x| {
-                let i = x.round();
-                if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < labels.len() {
-                    labels[i as usize].clone()
-                } else {
-                    String::new()
-                }
-            })
-            .light_line_style(WHITE.mix(0.0))
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
-        chart
-            .draw_series(std::iter::once(PathElement::new(vec![(-0.5, 0.0), (n as f64 - 0.5, 0.0)], BLACK.mix(0.5))))
-            .map_err(|e| anyhow!("{e}"))?;
+        let values = groups.iter().flat_map(|g| g.1.iter().copied());
+        let mut chart = category_chart(root, title, y_label, &labels, values, false)?;
         for (i, (_, v)) in groups.iter().enumerate() {
             let Some([mn, q1, med, q3, mx]) = quartiles(v) else { continue };
             let x = i as f64;
@@ -244,9 +278,57 @@ pub fn box_plot_svg(title: &str, y_label: &str, groups: &[(String, Vec<f64>)], s
                 }))
                 .map_err(|e| anyhow!("{e}"))?;
         }
-        root.present().map_err(|e| anyhow!("{e}"))?;
-    }
-    Ok(svg)
+        Ok(())
+    })
+}
+
+/// One item of an interval plot: a label, the interval and a marked point in it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Interval {
+    pub label: String,
+    pub low: f64,
+    pub high: f64,
+    pub point: f64,
+}
+
+/// The contents of an interval plot: intervals in their order, the legend name of
+/// the marked points.
+#[derive(Debug, Clone, Copy)]
+pub struct IntervalPlot<'a> {
+    pub title: &'a str,
+    pub y_label: &'a str,
+    pub point_name: &'a str,
+    pub items: &'a [Interval],
+}
+
+/// Intervals side by side (a vertical bar from `low` to `high` with `point`
+/// marked) and a zero line; returns the SVG document.
+pub fn interval_plot_svg(plot: &IntervalPlot<'_>, size: (u32, u32)) -> Result<String> {
+    let IntervalPlot { title, y_label, point_name, items } = *plot;
+    svg_figure(size, |root| {
+        let labels: Vec<String> = items.iter().map(|i| i.label.clone()).collect();
+        let values = items.iter().flat_map(|i| [i.low, i.high, i.point]);
+        let mut chart = category_chart(root, title, y_label, &labels, values, true)?;
+        let drawn = items.iter().enumerate().filter(|(_, it)| it.low.is_finite() && it.high.is_finite());
+        chart
+            .draw_series(drawn.map(|(i, it)| {
+                let x = i as f64;
+                PathElement::new(vec![(x, it.low), (x, it.high)], SOFT.stroke_width(3))
+            }))
+            .map_err(|e| anyhow!("{e}"))?;
+        chart
+            .draw_series(
+                items
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, it)| it.point.is_finite())
+                    .map(|(i, it)| Circle::new((i as f64, it.point), 4, CONTROL.filled())),
+            )
+            .map_err(|e| anyhow!("{e}"))?
+            .label(point_name)
+            .legend(|(x, y)| Circle::new((x, y), 4, CONTROL.filled()));
+        draw_legend(&mut chart)
+    })
 }
 
 #[cfg(test)]
@@ -310,5 +392,10 @@ mod tests {
         assert!(b.contains("W=1") && b.contains("<rect"));
         assert_eq!(quartiles(&[1.0, 2.0, 3.0, 4.0, 5.0]).unwrap(), [1.0, 2.0, 3.0, 4.0, 5.0]);
         assert_eq!(quartiles(&[4.0, 1.0]).unwrap()[2], 2.5);
+        let iv = |label: &str, low, high, point| Interval { label: label.into(), low, high, point };
+        let items = [iv("S001-M00", -1.0, 0.4, -0.8), iv("S001-M01", f64::NAN, f64::NAN, f64::NAN)];
+        let plot = IntervalPlot { title: "dE over starts", y_label: "%", point_name: "best J", items: &items };
+        let i = interval_plot_svg(&plot, (400, 300)).unwrap();
+        assert!(i.starts_with("<svg") && i.contains("S001-M00") && i.contains("best J"));
     }
 }

@@ -4,12 +4,15 @@
 //! writes the files. Every section ends with the artifact its numbers come from.
 
 use super::doc::{Block, Document};
-use super::figures::{BandSeries, DATA, Panel, box_plot_svg, material_color, panel_grid_svg};
+use super::figures::{
+    BandSeries, DATA, Interval, IntervalPlot, Panel, box_plot_svg, interval_plot_svg, material_color, panel_grid_svg,
+};
 use crate::contact::Eq1Params;
 use crate::ingest::recording::{Material, Region};
 use crate::metabolics::curves::{CurveRow, curve_labels};
 use crate::model::params::MUSCLE_NAMES;
 use crate::pipeline::Artifact;
+use crate::stats::multistart::{MultistartRow, SpreadRow};
 use crate::stats::results::{DeltaRow, GroupRow, Measure, MuscleTableRow, TestRow};
 use crate::stats::summary;
 use anyhow::Result;
@@ -723,6 +726,123 @@ pub fn convergence_section(solves: &[SolveSummary<'_>], solve: &Artifact) -> Sec
     }
     d.p(&source(solve, "solves.parquet"));
     Section::new(d)
+}
+
+/// Section "Local minima" (studies with `[solve] starts` > 1, issue 18, MODEL.md
+/// 8.9): per comparison and W, a figure of each runner's ΔE_met interval over the
+/// starts (sorted by the best-J ΔE_met, which is marked), the summary (share of
+/// runners with a robust sign, range of the effect over starts, the cohort with
+/// start 1 only against the best-J pairs) and the per-runner table. Empty without
+/// multi-start rows.
+pub fn local_minima_section(
+    spreads: &[SpreadRow],
+    summary: &[MultistartRow],
+    tol: f64,
+    statistics: &Artifact,
+) -> Result<Section> {
+    if summary.is_empty() {
+        return Ok(Section::default());
+    }
+    let mut d = Document::default();
+    let mut files = Vec::new();
+    d.h(2, "Local minima");
+    d.p(&format!(
+        "Every runner and material was solved from {} starting points: the subject's generic solution (start 1) and \
+         seeded perturbations of it (duration, joint angles, excitations; the same perturbed start for every \
+         material of a runner, so each start gives a paired ΔE_met). The study's answer uses each problem's \
+         solution with the lowest J (best J). A runner's sign is robust when all its paired starts give ΔE_met of \
+         one sign; minima are distinct when their J differ by more than the solver tolerance ({tol:e}, relative).",
+        summary[0].starts
+    ));
+    let cohort =
+        |mean: f64, sd: f64, p: f64, n: i64| format!("{} ± {} (p = {}, n = {n})", f(mean, 2), f(sd, 2), p_fmt(p));
+    let rows = summary
+        .iter()
+        .map(|m| {
+            vec![
+                format!("{} vs {}", m.material.label(), m.reference.label()),
+                m.w.to_string(),
+                format!("{} of {} ({} %)", m.n_robust, m.n_compared, f(100.0 * m.share_robust, 0)),
+                format!("{} / {}", f(m.median_range_pct, 2), f(m.worst_range_pct, 2)),
+                cohort(m.start1_mean_pct, m.start1_sd_pct, m.start1_p_lower, m.start1_n),
+                cohort(m.best_mean_pct, m.best_sd_pct, m.best_p_lower, m.best_n),
+            ]
+        })
+        .collect();
+    d.table(
+        header([
+            "comparison",
+            "W",
+            "robust sign",
+            "ΔE_met range over starts, median / worst [%]",
+            "ΔE_met start 1 only [%]",
+            "ΔE_met best-J pairs [%]",
+        ]),
+        rows,
+    );
+    d.p(&source(statistics, "multistart.parquet"));
+    for m in summary {
+        let mut at: Vec<&SpreadRow> =
+            spreads.iter().filter(|s| s.w == m.w && s.material == m.material && s.reference == m.reference).collect();
+        at.sort_by(|a, b| a.delta_best_pct.total_cmp(&b.delta_best_pct));
+        let items: Vec<Interval> = at
+            .iter()
+            .map(|s| Interval {
+                label: s.runner.clone(),
+                low: s.delta_min_pct,
+                high: s.delta_max_pct,
+                point: s.delta_best_pct,
+            })
+            .collect();
+        let name = format!("local_minima_{}_W{}.svg", m.material.as_str(), m.w);
+        let title = format!("ΔE_met over starts, {} vs {}, W = {}", m.material.label(), m.reference.label(), m.w);
+        let plot = IntervalPlot { title: &title, y_label: "ΔE_met [%]", point_name: "best J", items: &items };
+        let svg = interval_plot_svg(&plot, (560, 340))?;
+        d.figure(&name, &format!("{name}: per runner (sorted by best-J ΔE_met) the range of ΔE_met over the starts, the best-J pair marked"));
+        files.push((name, svg.into_bytes()));
+        let rows = at
+            .iter()
+            .map(|s| {
+                vec![
+                    s.runner.clone(),
+                    s.n_starts.to_string(),
+                    format!("{} … {}", f(s.delta_min_pct, 2), f(s.delta_max_pct, 2)),
+                    f(s.delta_sd_pct, 2),
+                    format!("{} / {}", s.distinct_minima_material, s.distinct_minima_reference),
+                    if s.sign_robust {
+                        "yes".into()
+                    } else if s.n_starts >= 2 {
+                        "no".into()
+                    } else {
+                        "–".into()
+                    },
+                    f(s.delta_start1_pct, 2),
+                    format!(
+                        "{} (starts {} / {})",
+                        f(s.delta_best_pct, 2),
+                        s.best_start_material,
+                        s.best_start_reference
+                    ),
+                ]
+            })
+            .collect();
+        d.h(3, &format!("Per runner: {} vs {}, W = {}", m.material.label(), m.reference.label(), m.w));
+        d.table(
+            header([
+                "runner",
+                "paired starts",
+                "ΔE_met min … max [%]",
+                "SD [%]",
+                "distinct minima (material / reference)",
+                "robust sign",
+                "ΔE_met start 1 [%]",
+                "ΔE_met best J [%]",
+            ]),
+            rows,
+        );
+    }
+    d.p(&source(statistics, "start_spread.parquet"));
+    Ok(Section { blocks: d.blocks, files })
 }
 
 /// Provenance: the keys of the artifacts behind the report.

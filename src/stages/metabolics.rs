@@ -6,6 +6,7 @@
 use super::StudyConfig;
 use super::solve::SolveRecord;
 use super::solve::item::{ItemOutputs, Solution, read_solution};
+use super::solve::record::StartRow;
 use crate::ingest::recording::Material;
 use crate::metabolics::MuscleMeasures;
 use crate::metabolics::curves::{CURVES, CurveRow, CurveSource, curve_source, gait_cycle_curve};
@@ -153,7 +154,11 @@ fn load_item(store: &Store, key: &str) -> Result<Item> {
 /// The items listed in the solve stage's `solves.parquet`, in its order.
 fn solve_items(store: &Store, solve: &Artifact) -> Result<Vec<Item>> {
     let t = solve.table("solves")?;
-    let (keys, runners) = (t.str("item_key")?, t.str("runner")?);
+    load_items(store, t.str("item_key")?, t.str("runner")?)
+}
+
+/// The items of `keys` (of the solve stage's rows for `runners`), in order.
+fn load_items(store: &Store, keys: &[String], runners: &[String]) -> Result<Vec<Item>> {
     let load = |(key, runner): (&String, &String)| -> Result<Item> {
         let it = load_item(store, key).with_context(|| format!("solve item {key}"))?;
         ensure!(&it.record.runner == runner, "solves table and item {key} disagree");
@@ -222,7 +227,7 @@ impl Stage<StudyConfig> for Metabolics {
         let solve = ctx.input("solve")?.clone();
         let muscles_by_runner: BTreeMap<String, Vec<MuscleParams>> = super::cohort::muscles_by_runner(&cohort)?;
         let items = solve_items(ctx.store, &solve)?;
-        let results: Vec<ItemResult> = {
+        let measure_all = |items: &[Item]| -> Result<Vec<ItemResult>> {
             use rayon::prelude::*;
             items
                 .par_iter()
@@ -232,10 +237,26 @@ impl Stage<StudyConfig> for Metabolics {
                         .with_context(|| format!("runner {} not in cohort", it.record.runner))?;
                     measure_item(it, muscles, &opt).with_context(|| format!("solve item {}", it.key))
                 })
-                .collect::<Result<_>>()?
+                .collect()
         };
+        let results = measure_all(&items)?;
         let measures: Vec<MeasuresRow> =
             items.iter().zip(&results).map(|(it, r)| MeasuresRow::new(&it.record, &it.key, &r.measures)).collect();
+        // Multi-start (issue 18): the measures of every start's items beside today's
+        // tables, which keep start 1 (the study without multi-start).
+        if config.solve.starts > 1 {
+            let starts: Vec<StartRow> = solve.table("starts")?.rows()?;
+            let (keys, runners): (Vec<String>, Vec<String>) =
+                starts.iter().filter(|r| r.start > 1).map(|r| (r.item_key.clone(), r.runner.clone())).unzip();
+            let more = load_items(ctx.store, &keys, &runners)?;
+            let more_results = measure_all(&more)?;
+            let mut all = measures.clone();
+            all.extend(
+                more.iter().zip(&more_results).map(|(it, r)| MeasuresRow::new(&it.record, &it.key, &r.measures)),
+            );
+            ctx.out.write_table("start_measures", &Table::from_rows(&all)?)?;
+            ctx.out.write_table("starts", &Table::from_rows(&starts)?)?;
+        }
         let t = Table::from_rows(&measures)?
             .with_meta("basal_w_per_kg", format!("{:?}", cfg.basal_w_per_kg))
             .with_meta("pairing", "x_{i+1} with (x_{i+1}-x_i)/h")

@@ -26,8 +26,9 @@ use crate::report::doc::Document;
 use crate::report::sections::{
     Fig8Inputs, FitSummary, MaterialLaw, MaterialsInputs, MidsoleInputs, Section, SolveSummary, TrackedPoint,
     comparisons_section, convergence_section, fig7_section, fig8_section, headline, headline_section,
-    materials_section, midsole_section, provenance_section, table3_section,
+    local_minima_section, materials_section, midsole_section, provenance_section, table3_section,
 };
+use crate::stats::multistart::{MultistartRow, SpreadRow};
 use crate::stats::results::{GroupRow, MuscleTableRow, TestRow, read_deltas};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
@@ -180,6 +181,12 @@ impl Stage<StudyConfig> for Report {
         let groups: Vec<GroupRow> = st.table("groups")?.rows()?;
         let muscle_rows: Vec<MuscleTableRow> = st.table("muscle_table")?.rows()?;
         let curves: Vec<CurveRow> = met.table("curves")?.rows()?;
+        // Multi-start studies only (`[solve] starts` > 1): the local minima tables.
+        let (spreads, multistart): (Vec<SpreadRow>, Vec<MultistartRow>) = if config.solve.starts > 1 {
+            (st.table("start_spread")?.rows()?, st.table("multistart")?.rows()?)
+        } else {
+            (Vec::new(), Vec::new())
+        };
         let summary: serde_json::Value = fit.json("summary")?;
         let fits: Vec<FitSummary> = parameter_rows(&fit)?
             .iter()
@@ -276,6 +283,7 @@ impl Stage<StudyConfig> for Report {
                 fig5_png: fig5("fig5.png")?,
                 fit: &fit,
             })?,
+            local_minima_section(&spreads, &multistart, config.solve.tol, &st)?,
             convergence_section(&summaries, &solve),
             provenance_section(&[&fit, &tracking, &solve, &met, &st]),
         ];

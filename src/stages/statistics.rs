@@ -6,12 +6,16 @@
 
 use super::StudyConfig;
 use super::metabolics::{MeasuresRow, MuscleRow};
+use super::solve::record::StartRow;
 use crate::ingest::recording::Material;
 use crate::model::params::{MUSCLE_NAMES, NMUS_LEG};
 use crate::pipeline::{RunCtx, Stage, Table};
+use crate::stats::multistart::{
+    Candidate, MultistartRow, SpreadRow, StartObservation, best_objective, cohort_changes, start_spreads,
+};
 use crate::stats::paired::{Arm, Observation, compare_materials, compare_paired, group_summaries, pair_by_runner};
 use crate::stats::results::{DeltaRow, GroupRow, Measure, MuscleTableRow, TestRow, deltas_table};
-use anyhow::Result;
+use anyhow::{Result, anyhow};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -196,6 +200,58 @@ fn group_table(cmp: Comparison<'_>, deltas: &[DeltaRow]) -> Vec<GroupRow> {
         .collect()
 }
 
+/// What a multi-start study (`[solve] starts` > 1, issue 18) adds: the best-J
+/// measures rows (the study's answer, one per runner, material and W), the
+/// per-runner spreads over the starts and the per-W summaries of every comparison.
+struct MultistartTables {
+    best: Vec<MeasuresRow>,
+    spreads: Vec<SpreadRow>,
+    summary: Vec<MultistartRow>,
+}
+
+fn multistart_tables(config: &StudyConfig, met: &crate::pipeline::Artifact) -> Result<MultistartTables> {
+    let starts: Vec<StartRow> = met.table("starts")?.rows()?;
+    let all: Vec<MeasuresRow> = met.table("start_measures")?.rows()?;
+    let start_of: BTreeMap<&str, u32> = starts.iter().map(|r| (r.item_key.as_str(), r.start as u32)).collect();
+    let start = |m: &MeasuresRow| -> Result<u32> {
+        start_of
+            .get(m.item_key.as_str())
+            .copied()
+            .ok_or_else(|| anyhow!("item {} is not in the starts table", m.item_key))
+    };
+    let mut candidates = Vec::with_capacity(all.len());
+    for m in &all {
+        let problem = (m.runner.clone(), m.material.clone(), m.w.to_bits());
+        candidates.push(Candidate { problem, start: start(m)?, valid: m.success, objective: m.objective });
+    }
+    let best = best_objective(&candidates).values().map(|&i| all[i].clone()).collect();
+    let (mut spreads, mut summary) = (Vec::new(), Vec::new());
+    let reference = &config.solve.reference;
+    for material in config.solve.materials.iter().filter(|m| *m != reference) {
+        let cmp = Comparison { material, reference };
+        let mut obs = Vec::new();
+        for (m, c) in all.iter().zip(&candidates) {
+            if let Some(arm) = cmp.arm_of(&m.material) {
+                obs.push(StartObservation {
+                    runner: &m.runner,
+                    w: m.w,
+                    arm,
+                    start: c.start,
+                    valid: m.success,
+                    objective: m.objective,
+                    e_met: m.e_met_j_per_kg_m,
+                });
+            }
+        }
+        // Distinct minima: J differing by more than the solver tolerance (relative).
+        let s = start_spreads(&obs, config.solve.tol);
+        summary
+            .extend(cohort_changes(&s).iter().map(|c| MultistartRow::new(material, reference, config.solve.starts, c)));
+        spreads.extend(s.iter().map(|x| SpreadRow::new(material, reference, x)));
+    }
+    Ok(MultistartTables { best, spreads, summary })
+}
+
 /// Stage `statistics`.
 pub struct Statistics;
 
@@ -216,7 +272,13 @@ impl Stage<StudyConfig> for Statistics {
             .map(|r| (r.runner, r.foot_strike_right))
             .collect();
         let met = ctx.input("metabolics")?;
-        let measures: Vec<MeasuresRow> = met.table("measures")?.rows()?;
+        let mut measures: Vec<MeasuresRow> = met.table("measures")?.rows()?;
+        // With several starts the comparisons use each problem's best-J solution
+        // (the per-muscle table keeps start 1's muscles of the pairs compared).
+        let multistart = (config.solve.starts > 1).then(|| multistart_tables(config, met)).transpose()?;
+        if let Some(m) = &multistart {
+            measures = m.best.clone();
+        }
         let muscles: Vec<MuscleRow> = met.table("muscles")?.rows()?;
         let reference = &config.solve.reference;
         let (mut deltas, mut tests, mut muscle_rows, mut groups) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -238,6 +300,14 @@ impl Stage<StudyConfig> for Statistics {
             Table::from_rows(&muscle_rows)?.with_meta("test", "two one-tailed paired t-tests (MODEL.md 10.5 proposal)");
         ctx.out.write_table("muscle_table", &t)?;
         ctx.out.write_table("groups", &Table::from_rows(&groups)?)?;
+        if let Some(m) = multistart {
+            let t = Table::from_rows(&m.spreads)?.with_meta(
+                "distinct_minima",
+                format!("J differing by more than tol = {:?} relative", config.solve.tol),
+            );
+            ctx.out.write_table("start_spread", &t)?;
+            ctx.out.write_table("multistart", &Table::from_rows(&m.summary)?)?;
+        }
         Ok(())
     }
 }

@@ -3,20 +3,20 @@
 //! [`crate::ocp::continuation`]'s; this file only finds, stores and reads items.
 
 use super::VERSION;
-use super::inputs::SolveInputs;
+use super::inputs::{ChainId, SolveInputs};
 use super::item::outputs_table;
 use super::key::SolveItem;
 use super::record::{RecordContext, SolveRecord, multiplier_tables, read_multipliers};
 use crate::contact::Eq1Params;
-use crate::ingest::recording::Material;
 use crate::model::Model;
 use crate::ocp::InitialGuess;
-use crate::ocp::collocation::ProblemSpec;
+use crate::ocp::collocation::{ProblemSpec, gait_bounds};
 use crate::ocp::continuation::{
     ChainCache, ChainProblem, ChainStart, ContactContinuation, ItemOutcome, generic_solution, run_chain,
 };
 use crate::ocp::guess::RunningGuessOptions;
 use crate::ocp::layout::Trajectory;
+use crate::ocp::multistart::perturb;
 use crate::ocp::numenv::NumericalEnvironment;
 use crate::pipeline::stage::cached_item;
 use crate::pipeline::{Artifact, Builder, Store};
@@ -114,6 +114,7 @@ pub enum ChainMode<'a> {
 /// The store as the chain's [`ChainCache`].
 struct StoreChain<'a> {
     store: &'a Store,
+    chain: &'a ChainId,
     inp: &'a SolveInputs,
     items: &'a [SolveItem],
     model: &'a Model,
@@ -174,7 +175,7 @@ impl ChainCache for StoreChain<'_> {
         }
         // The reference's item k of the same runner: solved here in a worker process
         // of its own if no other worker has stored it yet (same key, same bits).
-        let items = self.inp.chain_items(&self.ctx.runner.runner, reference)?;
+        let items = self.inp.chain_items(&self.chain.with_material(reference))?;
         let Some(it) = items.get(k) else { return Ok(None) };
         let a = match self.store.lookup("solve", true, &it.key)? {
             Some(a) => a,
@@ -204,14 +205,14 @@ impl ChainCache for StoreChain<'_> {
 pub fn solve_chain(
     store: &Store,
     inp: &SolveInputs,
-    runner: &str,
-    material: &Material,
+    chain: &ChainId,
     mode: &ChainMode<'_>,
     solve_reference: &dyn Fn(usize) -> Result<()>,
 ) -> Result<Vec<Artifact>> {
-    let r = inp.runner(runner)?.clone();
+    let material = &chain.material;
+    let r = inp.runner(&chain.runner)?.clone();
     let guess_art = ensure_guess(store, inp, r.subject)?;
-    let mut items = inp.chain_items(runner, material)?;
+    let mut items = inp.chain_items(chain)?;
     if let ChainMode::Only(k) = mode {
         items.truncate(k + 1);
     }
@@ -220,14 +221,21 @@ pub fn solve_chain(
     // The generic solution's primal and dual values are a warm start for every runner
     // and material of the subject (same problem structure); SOFT and CONTROL of a runner
     // start from exactly the same point.
-    let start = ChainStart {
+    let mut start = ChainStart {
         guess: read_guess(&guess_art)?,
         generic: true,
         description: format!("generic guess {}", guess_art.manifest.key),
     };
+    // Start s ≥ 2: the same generic solution, perturbed by the start's seeded rule
+    // (the same point for every material of the runner); the chain policy is unchanged.
+    if let Some(p) = inp.start_perturbation(&r, chain.start)? {
+        start.guess.trajectory = perturb(&start.guess.trajectory, &p, &gait_bounds())?;
+        start.description = format!("{} perturbed (start {}, seed {})", start.description, p.start, p.seed);
+    }
     let problem = ChainProblem { dynamics: &model, tracking, spec: inp.spec(0.0) };
     let cache = StoreChain {
         store,
+        chain,
         inp,
         items: &items,
         model: &model,
@@ -261,7 +269,7 @@ pub fn pending_problems(
         items.push(inp.guess_item(s)?);
     }
     for c in chains {
-        items.extend(inp.chain_items(&c.runner, &c.material)?);
+        items.extend(inp.chain_items(&c.chain())?);
     }
     Ok(items
         .into_iter()

@@ -8,6 +8,7 @@ use crate::ingest::fukuchi::TRACKING_VARIABLES;
 use crate::ingest::recording::Material;
 use crate::materials::{MaterialEntry, RegionParams};
 use crate::model::{Model, ModelDefaults, MuscleParams};
+use crate::ocp::multistart::StartPerturbation;
 use crate::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
 use crate::pipeline::Artifact;
 use crate::stages::StudyConfig;
@@ -36,6 +37,32 @@ pub fn tracking_data<'a>(rows: impl Iterator<Item = (&'a str, usize, f64, f64)>)
         });
     }
     Ok(TrackingData { signals })
+}
+
+/// One chain of the solve stage: a runner and material from one starting point.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub struct ChainId {
+    pub runner: String,
+    pub material: Material,
+    /// 1 = the subject's generic solution; s ≥ 2 its perturbation s ([`StartPerturbation`]).
+    pub start: u32,
+}
+
+impl ChainId {
+    /// Start 1 of a runner and material (today's only chain).
+    pub fn first(runner: &str, material: &Material) -> Self {
+        ChainId { runner: runner.to_string(), material: material.clone(), start: 1 }
+    }
+    /// The same runner and start with another material.
+    pub fn with_material(&self, material: &Material) -> Self {
+        ChainId { material: material.clone(), ..self.clone() }
+    }
+    /// The id of its item at W: `S001-M02/soft/W100` for start 1 (as before
+    /// multi-start), `S001-M02/soft/W100/s3` for start 3.
+    pub fn item_id(&self, w: f64) -> String {
+        let id = format!("{}/{}/W{w}", self.runner, self.material.as_str());
+        if self.start == 1 { id } else { format!("{id}/s{}", self.start) }
+    }
 }
 
 /// A subject's tracking data in the OCP's form, and its content hash.
@@ -204,32 +231,49 @@ impl SolveInputs {
         SolveItem::new(format!("guess/S{subject:03}"), &self.guess_key(subject)?)
     }
 
-    /// The chains (runner, material) in deterministic order.
-    pub fn chains(&self) -> Vec<(String, Material)> {
+    /// The chains (runner, material, start) in deterministic order: every runner and
+    /// material of start 1 (today's chains), then those of start 2, … K.
+    pub fn chains(&self) -> Vec<ChainId> {
         let mut v = Vec::new();
-        for r in &self.runners {
-            for m in &self.cfg.materials {
-                v.push((r.runner.clone(), m.clone()));
+        for start in 1..=self.cfg.starts {
+            for r in &self.runners {
+                for m in &self.cfg.materials {
+                    v.push(ChainId { runner: r.runner.clone(), material: m.clone(), start });
+                }
             }
         }
         v
     }
 
-    /// The items of one chain, in W order; each key includes the previous one.
-    pub fn chain_items(&self, runner: &str, material: &Material) -> Result<Vec<SolveItem>> {
-        let r = self.runner(runner)?;
+    /// The perturbation of start `start` of runner `r` (`None` for start 1).
+    pub fn start_perturbation(&self, r: &RunnerRow, start: u32) -> Result<Option<StartPerturbation>> {
+        if start == 1 {
+            return Ok(None);
+        }
+        let seed: [u8; 32] = hex::decode(&r.seed)
+            .ok()
+            .and_then(|b| b.try_into().ok())
+            .ok_or_else(|| anyhow!("runner {}: stream seed `{}` is not 32 bytes of hex", r.runner, r.seed))?;
+        Ok(StartPerturbation::for_start(&seed, start))
+    }
+
+    /// The items of one chain, in W order; each key includes the previous one, the
+    /// first one of a start s ≥ 2 its perturbation.
+    pub fn chain_items(&self, chain: &ChainId) -> Result<Vec<SolveItem>> {
+        let r = self.runner(&chain.runner)?;
         let mut prev = self.guess_item(r.subject)?.key;
-        let base = self.problem_key(r, material)?;
+        let base = self.problem_key(r, &chain.material)?;
+        let mut perturbation = self.start_perturbation(r, chain.start)?;
         let mut out = Vec::new();
         for &w in &self.cfg.weights {
-            let id = format!("{runner}/{}/W{w}", material.as_str());
             let desc = SolveItemKey::Solve {
                 w,
                 start: prev,
                 base: base.clone(),
                 chain_solver: self.cfg.chain_solver_settings(),
+                perturbation: perturbation.take(),
             };
-            let item = SolveItem::new(id, &desc)?;
+            let item = SolveItem::new(chain.item_id(w), &desc)?;
             prev = item.key.clone();
             out.push(item);
         }
@@ -256,7 +300,7 @@ pub(super) mod tests {
                 mass_kg: 70.0,
                 foot_strike_right: "rearfoot".into(),
                 foot_strike_left: "rearfoot".into(),
-                seed: format!("{k:016x}"),
+                seed: format!("{k:064x}"),
                 redraws: 0,
             })
             .collect();

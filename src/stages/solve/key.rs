@@ -7,6 +7,7 @@ use super::{SolveSection, VERSION};
 use crate::contact::Eq1Params;
 use crate::ingest::recording::Material;
 use crate::model::MuscleParams;
+use crate::ocp::multistart::StartPerturbation;
 use crate::ocp::solver::HessianMode;
 use crate::pipeline::stage::item_key;
 use crate::stages::cohort::RunnerRow;
@@ -113,7 +114,16 @@ pub enum SolveItemKey {
     Guess { w: f64, base: ProblemKey },
     /// One W of a chain, started from the item keyed `start` (the previous W or
     /// the generic guess), so a change early in a chain re-solves what follows.
-    Solve { w: f64, start: String, base: ProblemKey, chain_solver: ChainSolverSettings },
+    /// The first item of a chain's start s ≥ 2 also holds the perturbation of the
+    /// generic solution it starts from (absent for start 1, so its keys are unchanged).
+    Solve {
+        w: f64,
+        start: String,
+        base: ProblemKey,
+        chain_solver: ChainSolverSettings,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        perturbation: Option<StartPerturbation>,
+    },
 }
 
 /// A solve item: its id, description and content key.
@@ -134,6 +144,7 @@ impl SolveItem {
 
 #[cfg(test)]
 mod tests {
+    use super::super::inputs::ChainId;
     use super::super::inputs::tests::synthetic_inputs;
     use super::*;
     use serde_json::Value;
@@ -161,8 +172,8 @@ mod tests {
 
     /// Number of fields of each struct of the description, by JSON pointer: a new
     /// field must be added here, i.e. looked at (every leaf is perturbed below).
-    const FIELDS: [(&str, usize); 5] =
-        [("", 5), ("/base", 8), ("/base/runner", 6), ("/base/solve", 6), ("/chain_solver", 4)];
+    const FIELDS: [(&str, usize); 6] =
+        [("", 5), ("/base", 8), ("/base/runner", 6), ("/base/solve", 6), ("/chain_solver", 4), ("/perturbation", 5)];
 
     #[test]
     fn changing_any_field_of_the_item_description_changes_the_key() {
@@ -170,14 +181,24 @@ mod tests {
         let guess = inp.guess_key(1).unwrap();
         let base = inp.problem_key(inp.runner("S001-M00").unwrap(), &Material::soft()).unwrap();
         let chain_solver = inp.cfg.chain_solver_settings();
-        let item = SolveItemKey::Solve { w: 10.0, start: "abc".into(), base, chain_solver };
+        let item = SolveItemKey::Solve { w: 10.0, start: "abc".into(), base, chain_solver, perturbation: None };
+        // The first item of a start ≥ 2 also holds its perturbation.
+        let r = inp.runner("S001-M01").unwrap();
+        let SolveItemKey::Solve { w, start, base, chain_solver, .. } = item.clone() else { unreachable!() };
+        let perturbation = inp.start_perturbation(r, 2).unwrap();
+        let first_of_start = SolveItemKey::Solve { w, start, base, chain_solver, perturbation };
         // Field values that stay valid after a change (enum names, other strings).
         let candidates = ["exact", "limited-memory", "soft", "control", "other"];
-        for desc in [&guess, &item] {
+        for desc in [&guess, &item, &first_of_start] {
             let json = serde_json::to_value(desc).unwrap();
             for (p, n) in FIELDS {
                 if let Some(obj) = json.pointer(p) {
-                    let n = if p.is_empty() && matches!(desc, SolveItemKey::Guess { .. }) { 3 } else { n };
+                    let n = match desc {
+                        _ if !p.is_empty() => n,
+                        SolveItemKey::Guess { .. } => 3,
+                        SolveItemKey::Solve { perturbation: Some(_), .. } => n + 1,
+                        SolveItemKey::Solve { .. } => n,
+                    };
                     assert_eq!(obj.as_object().unwrap().len(), n, "fields of {p:?}");
                 }
             }
@@ -204,10 +225,48 @@ mod tests {
     fn all_keys(cfg: SolveSection) -> Vec<String> {
         let inp = synthetic_inputs(cfg);
         let mut keys = vec![SolveItem::new("guess/S001".into(), &inp.guess_key(1).unwrap()).unwrap().key];
-        for (r, m) in inp.chains() {
-            keys.extend(inp.chain_items(&r, &m).unwrap().into_iter().map(|i| i.key));
+        for c in inp.chains() {
+            keys.extend(inp.chain_items(&c).unwrap().into_iter().map(|i| i.key));
         }
         keys
+    }
+
+    /// Item (id, key) of every chain of start `start` under `cfg`.
+    fn start_items(cfg: SolveSection, start: u32) -> Vec<SolveItem> {
+        let inp = synthetic_inputs(cfg);
+        inp.chains().into_iter().filter(|c| c.start == start).flat_map(|c| inp.chain_items(&c).unwrap()).collect()
+    }
+
+    #[test]
+    fn one_start_keeps_every_key_and_more_starts_keep_the_earlier_ones() {
+        let one = SolveSection::default();
+        assert_eq!(one.starts, 1);
+        let with = |k: u32| SolveSection { starts: k, ..SolveSection::default() };
+        // K = 1 written out is the study without the line.
+        assert_eq!(all_keys(with(1)), all_keys(one.clone()));
+        let (k1, k3, k5) = (all_keys(with(1)), all_keys(with(3)), all_keys(with(5)));
+        assert_eq!(k3.len(), 1 + 3 * (k1.len() - 1));
+        // Start 1 of a multi-start study is today's study, ids included.
+        assert_eq!(start_items(with(3), 1), start_items(one, 1));
+        // Raising K from 3 to 5 adds starts 4 and 5 and keeps starts 1-3.
+        assert!(k3.iter().all(|k| k5.contains(k)));
+        assert_eq!(k5.len() - k3.len(), 2 * (k1.len() - 1));
+        let s3 = start_items(with(3), 3);
+        assert_eq!(s3, start_items(with(5), 3));
+        assert!(s3.iter().all(|i| i.id.ends_with("/s3")), "{:?}", s3[0].id);
+        // Each start differs from the others, and every material of a runner gets the
+        // same perturbation (a paired ΔE_met per start); only the first W holds it.
+        let inp = synthetic_inputs(SolveSection { weights: vec![100.0, 1000.0], ..with(3) });
+        let pert = |c: &ChainId| -> Vec<Option<serde_json::Value>> {
+            inp.chain_items(c).unwrap().iter().map(|i| i.description.get("perturbation").cloned()).collect()
+        };
+        let soft2 = ChainId { start: 2, ..ChainId::first("S001-M01", &Material::soft()) };
+        let p = pert(&soft2);
+        assert!(p[0].is_some() && p[1].is_none());
+        assert_eq!(p, pert(&soft2.with_material(&Material::control())));
+        assert_ne!(p, pert(&ChainId { start: 3, ..soft2.clone() }));
+        assert_ne!(p, pert(&ChainId { runner: "S001-M00".into(), ..soft2 }));
+        assert!(pert(&ChainId::first("S001-M01", &Material::soft())).iter().all(Option::is_none));
     }
 
     /// `[solve]` settings that change no solution: how to run (`workers`), and

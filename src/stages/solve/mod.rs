@@ -33,7 +33,7 @@ pub mod record;
 pub mod worker;
 
 pub use chain::{ChainMode, ensure_guess, solve_chain};
-pub use inputs::{SolveInputs, tracking_data};
+pub use inputs::{ChainId, SolveInputs, tracking_data};
 pub use item::outputs_table;
 pub use record::SolveRecord;
 pub use worker::{WorkerArgs, worker};
@@ -46,7 +46,7 @@ use crate::pipeline::progress::{Mode, Progress};
 use crate::pipeline::workers::{Job, default_workers, run_jobs, workers_from_env};
 use crate::pipeline::{Health, RunCtx, Stage, Store, Table};
 use anyhow::{Result, anyhow, bail};
-use record::{SolveRow, TimingRow, timings_table};
+use record::{SolveRow, StartRow, TimingRow, timings_table};
 use serde::{Deserialize, Serialize};
 
 /// Code version of the solve items (one solved problem): bump when a solution
@@ -111,7 +111,20 @@ pub struct SolveSection {
     pub guess_material: Material,
     /// Worker processes (execution only, not part of any key; 0 = number of cores).
     pub workers: usize,
+    /// Starting points K per (runner, material) chain (issue 18, [`crate::ocp::multistart`]):
+    /// start 1 is the generic solution, starts 2…K its seeded perturbations. Serialized
+    /// only when K > 1, so a study with K = 1 keeps its stage key.
+    #[serde(skip_serializing_if = "single_start")]
+    pub starts: u32,
 }
+
+/// `starts = 1` (today's single start) is left out of the section's JSON.
+fn single_start(k: &u32) -> bool {
+    *k == 1
+}
+
+/// Most starts a study may ask for (ids carry the start as `/sK`).
+pub const MAX_STARTS: u32 = 99;
 
 impl Default for SolveSection {
     fn default() -> Self {
@@ -131,6 +144,7 @@ impl Default for SolveSection {
             polish: true,
             guess_material: Material::soft(),
             workers: 0,
+            starts: 1,
         }
     }
 }
@@ -140,7 +154,7 @@ impl SolveSection {
     /// catalogue and `reference` is one of them is checked by
     /// [`super::load_study`], which has the catalogue); `weights` non-empty, each
     /// finite and > 0; `speed`, `tol`, `guess_duration` finite and > 0; `w_reg`
-    /// finite and ≥ 0; `max_iter`, `warm_max_iter` ≥ 1.
+    /// finite and ≥ 0; `max_iter`, `warm_max_iter` ≥ 1; `starts` 1 … [`MAX_STARTS`].
     pub fn validate(&self) -> Result<(), super::Invalid> {
         use super::{Invalid, non_negative, positive};
         if self.materials.is_empty() {
@@ -171,6 +185,9 @@ impl SolveSection {
         }
         if self.warm_max_iter < 1 {
             return Err(Invalid::new("warm_max_iter", format!("{} must be at least 1", self.warm_max_iter)));
+        }
+        if !(1..=MAX_STARTS).contains(&self.starts) {
+            return Err(Invalid::new("starts", format!("{} must be between 1 and {MAX_STARTS}", self.starts)));
         }
         Ok(())
     }
@@ -204,6 +221,8 @@ impl SolveSection {
 pub struct ChainPlan {
     pub runner: String,
     pub material: Material,
+    /// Starting point (1 = the generic solution, [`SolveSection::starts`]).
+    pub start: u32,
     /// Key of the chain's last item: it depends on every earlier item, so it
     /// identifies the whole chain.
     pub key: String,
@@ -211,6 +230,12 @@ pub struct ChainPlan {
     pub pending: usize,
     /// Shard of this chain for `--shard I/N` (filled by [`plan_chains`] when N is given).
     pub shard: Option<usize>,
+}
+
+impl ChainPlan {
+    pub fn chain(&self) -> ChainId {
+        ChainId { runner: self.runner.clone(), material: self.material.clone(), start: self.start }
+    }
 }
 
 /// Deterministic shard of a chain: the first 64 bits of its key modulo `n`.
@@ -221,15 +246,16 @@ pub fn shard_of(key: &str, n: usize) -> usize {
 /// All chains with their keys and pending item counts.
 pub fn plan_chains(store: &Store, inp: &SolveInputs, shards: Option<usize>) -> Result<Vec<ChainPlan>> {
     let mut v = Vec::new();
-    for (r, m) in inp.chains() {
-        let items = inp.chain_items(&r, &m)?;
+    for c in inp.chains() {
+        let items = inp.chain_items(&c)?;
         // Read-only (`plan` uses this): a damaged item counts as pending and is moved
         // aside by the chain that re-solves it.
         let pending =
             items.iter().filter(|it| !matches!(store.check("solve", true, &it.key), Health::Valid(_))).count();
         let key = items.last().map(|x| x.key.clone()).unwrap_or_default();
         let shard = shards.map(|n| shard_of(&key, n));
-        v.push(ChainPlan { runner: r, material: m, key, items: items.len(), pending, shard });
+        let ChainId { runner, material, start } = c;
+        v.push(ChainPlan { runner, material, start, key, items: items.len(), pending, shard });
     }
     Ok(v)
 }
@@ -283,7 +309,7 @@ pub fn solve_pending(
     let chain_jobs: Vec<Job> = chains
         .iter()
         .map(|c| {
-            let chain = worker::chain_arg(&c.runner, &c.material);
+            let chain = worker::chain_arg(&c.chain());
             Job { label: chain.clone(), args: WorkerArgs { chain: Some(chain), ..base.clone() }.to_args() }
         })
         .collect();
@@ -355,8 +381,11 @@ impl Stage<super::StudyConfig> for Solve {
         // Assemble the solves table from the (now complete) items.
         let (mut rows, mut timings) = (Vec::new(), Vec::new());
         let mut environments = Environments::default();
-        for (r, m) in inp.chains() {
-            for it in inp.chain_items(&r, &m)? {
+        // `solves` and `timings` hold start 1 (the study as without multi-start);
+        // `starts` (only with K > 1) every start's items.
+        let mut starts = Vec::new();
+        for c in inp.chains() {
+            for it in inp.chain_items(&c)? {
                 let a = ctx
                     .store
                     .lookup("solve", true, &it.key)?
@@ -364,8 +393,13 @@ impl Stage<super::StudyConfig> for Solve {
                 environments.add(&it.id, &a);
                 let rec: SolveRecord = a.json("record")?;
                 ctx.record_item(&it.id, &it.key);
-                timings.push(TimingRow { item_key: it.key.clone(), wall_s: rec.wall_s, cpu_s: rec.cpu_s });
-                rows.push(SolveRow::new(&rec, &it.id, &it.key));
+                if inp.cfg.starts > 1 {
+                    starts.push(StartRow::new(&rec, c.start, &it.id, &it.key));
+                }
+                if c.start == 1 {
+                    timings.push(TimingRow { item_key: it.key.clone(), wall_s: rec.wall_s, cpu_s: rec.cpu_s });
+                    rows.push(SolveRow::new(&rec, &it.id, &it.key));
+                }
             }
         }
         for s in inp.tracking.keys() {
@@ -376,11 +410,15 @@ impl Stage<super::StudyConfig> for Solve {
             }
             ctx.record_item(&g.id, &g.key);
         }
-        let n_items = rows.len() + inp.tracking.len();
+        let n_items = rows.len().max(starts.len()) + inp.tracking.len();
         ctx.items_ran += pending;
         ctx.items_reused += n_items.saturating_sub(pending);
         ctx.out.write_table("solves", &Table::from_rows(&rows)?)?;
         ctx.out.write_table("timings", &timings_table(&timings)?)?;
+        if inp.cfg.starts > 1 {
+            ctx.out.write_table("starts", &Table::from_rows(&starts)?)?;
+            ctx.note("starts", inp.cfg.starts);
+        }
         ctx.note("problems", rows.len());
         ctx.note("failed", rows.iter().filter(|x| !x.success).count());
         ctx.note("solved_now", pending);
@@ -449,6 +487,17 @@ mod tests {
             "guess_material": "soft", "workers": 0,
         });
         assert_eq!(j, expected);
+        // `starts` enters the JSON (and so the stage key) only when it is not 1.
+        let one: SolveSection = toml::from_str("starts = 1").unwrap();
+        assert_eq!(serde_json::to_value(one).unwrap(), expected);
+        let three: SolveSection = toml::from_str("starts = 3").unwrap();
+        let mut with = expected.clone();
+        with["starts"] = serde_json::json!(3);
+        assert_eq!(serde_json::to_value(&three).unwrap(), with);
+        assert!(three.validate().is_ok());
+        for bad in [0, MAX_STARTS + 1] {
+            assert_eq!(SolveSection { starts: bad, ..SolveSection::default() }.validate().unwrap_err().key, "starts");
+        }
     }
 
     #[test]

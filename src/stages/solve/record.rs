@@ -118,6 +118,37 @@ impl SolveRecord {
     }
 }
 
+/// One row of `starts.parquet` (studies with `[solve] starts` > 1): an item of any
+/// start, with what the multi-start statistics need of its record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StartRow {
+    pub runner: String,
+    pub material: Material,
+    pub w: f64,
+    /// 1 = from the generic solution, s ≥ 2 from its perturbation s.
+    pub start: i64,
+    pub success: bool,
+    /// J at the solution.
+    pub objective: f64,
+    pub item: String,
+    pub item_key: String,
+}
+
+impl StartRow {
+    pub fn new(rec: &SolveRecord, start: u32, id: &str, key: &str) -> Self {
+        StartRow {
+            runner: rec.runner.clone(),
+            material: rec.material.clone(),
+            w: rec.w,
+            start: i64::from(start),
+            success: rec.success,
+            objective: rec.objective,
+            item: id.to_string(),
+            item_key: key.to_string(),
+        }
+    }
+}
+
 /// One row of `solves.parquet`: a chain item's record, id and key.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SolveRow {
@@ -293,6 +324,14 @@ pub(super) mod tests {
                      peak_grf_y_bw attempts polish_iterations issues flags item item_key";
         assert_eq!(t.names().join(" "), names);
         assert_eq!(t.str("issues").unwrap()[0], "first attempt: x; b");
+    }
+
+    #[test]
+    fn starts_table_round_trip() {
+        let rows =
+            vec![StartRow::new(&record(), 1, "S001-M00/soft/W1000", "k1"), StartRow::new(&record(), 3, "i/s3", "k3")];
+        assert_round_trip(&rows);
+        assert_eq!(rows[1].start, 3);
     }
 
     #[test]

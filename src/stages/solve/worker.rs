@@ -4,7 +4,7 @@
 //! spells it for the processes the solve stage starts.
 
 use super::chain::{ChainMode, ensure_guess, solve_chain};
-use super::inputs::SolveInputs;
+use super::inputs::{ChainId, SolveInputs};
 use crate::ingest::recording::Material;
 use crate::pipeline::{Artifact, Store};
 use anyhow::{Result, anyhow, bail};
@@ -37,9 +37,27 @@ pub fn inputs_arg(keys: &BTreeMap<String, String>) -> String {
     keys.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(",")
 }
 
-/// The `--chain` value of a chain.
-pub fn chain_arg(runner: &str, material: &Material) -> String {
-    format!("{runner}/{}", material.as_str())
+/// The `--chain` value of a chain: `RUNNER/MATERIAL` for start 1, `RUNNER/MATERIAL/sK`
+/// for start K ≥ 2.
+pub fn chain_arg(c: &ChainId) -> String {
+    let base = format!("{}/{}", c.runner, c.material.as_str());
+    if c.start == 1 { base } else { format!("{base}/s{}", c.start) }
+}
+
+/// The chain named by a `--chain` value ([`chain_arg`]).
+pub fn parse_chain_arg(arg: &str) -> Result<ChainId> {
+    let bad = || anyhow!("--chain {arg}: must be RUNNER/MATERIAL or RUNNER/MATERIAL/sK");
+    let mut parts = arg.split('/');
+    let (Some(runner), Some(material)) = (parts.next(), parts.next()) else { return Err(bad()) };
+    let start = match parts.next() {
+        None => 1,
+        Some(s) => s.strip_prefix('s').and_then(|k| k.parse::<u32>().ok()).filter(|k| *k >= 2).ok_or_else(bad)?,
+    };
+    if parts.next().is_some() {
+        return Err(bad());
+    }
+    let material: Material = material.parse().map_err(|e| anyhow!("--chain {arg}: {e}"))?;
+    Ok(ChainId { runner: runner.to_string(), material, start })
 }
 
 impl WorkerArgs {
@@ -94,8 +112,7 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
     match (args.subject, &args.chain) {
         (Some(s), None) => ensure_guess(&store, &inp, s).map(|_| ()),
         (None, Some(c)) => {
-            let (r, m) = c.split_once('/').ok_or_else(|| anyhow!("--chain must be RUNNER/MATERIAL"))?;
-            let material: Material = m.parse().map_err(|e| anyhow!("--chain {c}: {e}"))?;
+            let chain = parse_chain_arg(c)?;
             let exe = crate::pipeline::workers::worker_exe()?;
             // SAFETY: getppid has no preconditions.
             let parent = unsafe { libc::getppid() };
@@ -116,13 +133,13 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
                 }
                 Ok(())
             };
-            let reference_chain = chain_arg(r, &inp.cfg.reference);
+            let reference_chain = chain_arg(&chain.with_material(&inp.cfg.reference));
             let solve_reference = |k: usize| spawn_item(&reference_chain, k);
             if let Some(k) = args.item {
-                return solve_chain(&store, &inp, r, &material, &ChainMode::Only(k), &solve_reference).map(|_| ());
+                return solve_chain(&store, &inp, &chain, &ChainMode::Only(k), &solve_reference).map(|_| ());
             }
             let spawn = |k: usize| spawn_item(c, k);
-            solve_chain(&store, &inp, r, &material, &ChainMode::Spawn(&spawn), &solve_reference).map(|_| ())
+            solve_chain(&store, &inp, &chain, &ChainMode::Spawn(&spawn), &solve_reference).map(|_| ())
         }
         _ => bail!("worker solve needs exactly one of --subject or --chain"),
     }
@@ -132,6 +149,19 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
 mod tests {
     use super::*;
     use clap::Parser;
+
+    #[test]
+    fn chain_arguments_name_the_start_and_parse_back() {
+        for start in [1, 2, 17] {
+            let c = ChainId { start, ..ChainId::first("S002-M09", &Material::soft()) };
+            let arg = chain_arg(&c);
+            assert_eq!(arg.ends_with("/soft"), start == 1, "{arg}");
+            assert_eq!(parse_chain_arg(&arg).unwrap(), c);
+        }
+        for bad in ["S001", "S001-M00/soft/3", "S001-M00/soft/s1", "S001-M00/soft/s2/x", "S001-M00/Soft!"] {
+            assert!(parse_chain_arg(bad).is_err(), "{bad}");
+        }
+    }
 
     #[derive(Parser)]
     struct Cli {
@@ -163,8 +193,9 @@ mod tests {
         assert_eq!(base.inputs, "cohort=c1,tracking=t1");
         for a in [
             WorkerArgs { subject: Some(3), ..base.clone() },
-            WorkerArgs { chain: Some(chain_arg("S001-M00", &Material::control())), ..base.clone() },
+            WorkerArgs { chain: Some(chain_arg(&ChainId::first("S001-M00", &Material::control()))), ..base.clone() },
             WorkerArgs { chain: Some("S001-M00/soft".into()), item: Some(2), ..base.clone() },
+            WorkerArgs { chain: Some("S001-M00/soft/s3".into()), item: Some(1), ..base.clone() },
         ] {
             let argv = std::iter::once("midsole".to_string()).chain(a.to_args());
             let Top::Worker { cmd: Sub::Solve(back) } = Cli::try_parse_from(argv).unwrap().cmd;
