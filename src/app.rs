@@ -335,15 +335,13 @@ pub fn plan(study_file: &Path, json: bool, shards: Option<usize>) -> Result<Stri
     let mut s = format!("{:<12} {:<9} {:>6} {:>8} {:>6}  key\n", "runner", "material", "items", "pending", "shard");
     for c in &chains {
         let shard = c.shard.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
-        s += &format!(
-            "{:<12} {:<9} {:>6} {:>8} {:>6}  {}\n",
-            c.runner,
-            c.material.as_str(),
-            c.items,
-            c.pending,
-            shard,
-            c.key
-        );
+        // A start s ≥ 2 of a multi-start study as `soft/s2`.
+        let material = if c.start == 1 {
+            c.material.as_str().to_string()
+        } else {
+            format!("{}/s{}", c.material.as_str(), c.start)
+        };
+        s += &format!("{:<12} {:<9} {:>6} {:>8} {:>6}  {}\n", c.runner, material, c.items, c.pending, shard, c.key);
     }
     let pending: usize = chains.iter().map(|c| c.pending).sum();
     s += &format!(
