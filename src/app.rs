@@ -125,8 +125,9 @@ pub fn profile(study_file: &Path, json: bool) -> Result<String> {
     for s in inp.tracking.keys() {
         add(ProblemKind::Generic, &inp.guess_item(*s)?.key)?;
     }
-    for (r, m) in inp.chains() {
-        for (k, it) in inp.chain_items(&r, &m)?.iter().enumerate() {
+    // Every start of every chain (multi-start studies solve each chain K times).
+    for c in inp.chains() {
+        for (k, it) in inp.chain_items(&c)?.iter().enumerate() {
             add(if k == 0 { ProblemKind::ChainStart } else { ProblemKind::Warm }, &it.key)?;
         }
     }
@@ -390,15 +391,13 @@ pub fn plan(study_file: &Path, json: bool, shards: Option<usize>) -> Result<Stri
     let mut s = format!("{:<12} {:<9} {:>6} {:>8} {:>6}  key\n", "runner", "material", "items", "pending", "shard");
     for c in &chains {
         let shard = c.shard.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
-        s += &format!(
-            "{:<12} {:<9} {:>6} {:>8} {:>6}  {}\n",
-            c.runner,
-            c.material.as_str(),
-            c.items,
-            c.pending,
-            shard,
-            c.key
-        );
+        // A start s ≥ 2 of a multi-start study as `soft/s2`.
+        let material = if c.start == 1 {
+            c.material.as_str().to_string()
+        } else {
+            format!("{}/s{}", c.material.as_str(), c.start)
+        };
+        s += &format!("{:<12} {:<9} {:>6} {:>8} {:>6}  {}\n", c.runner, material, c.items, c.pending, shard, c.key);
     }
     let pending: usize = chains.iter().map(|c| c.pending).sum();
     s += &format!(

@@ -55,23 +55,25 @@ impl SolverProfile {
     }
 
     /// The profile as a text table: per kind, problems, solves, iterations and wall
-    /// time with its share of all solver time, then the split of all solver time by
+    /// time with its share of all solver time (and CPU time: on a loaded machine wall
+    /// time includes waiting for a core), then the split of all solver time by
     /// component.
     pub fn render(&self) -> String {
         let all = self.total();
         let share = |s: f64| if all.wall_s > 0.0 { 100.0 * s / all.wall_s } else { 0.0 };
         let mut out = format!(
-            "{:<24} {:>8} {:>7} {:>10} {:>9} {:>6} {:>9}\n",
-            "problems", "count", "solves", "iterations", "wall s", "share", "ms/iter"
+            "{:<24} {:>8} {:>7} {:>10} {:>9} {:>6} {:>9} {:>9}\n",
+            "problems", "count", "solves", "iterations", "wall s", "share", "ms/iter", "cpu s"
         );
         let mut line = |label: &str, count: usize, p: &PhaseTime| {
             let per = if p.iterations > 0 { 1e3 * p.wall_s / p.iterations as f64 } else { 0.0 };
             out += &format!(
-                "{label:<24} {count:>8} {:>7} {:>10} {:>9.1} {:>5.1}% {per:>9.1}\n",
+                "{label:<24} {count:>8} {:>7} {:>10} {:>9.1} {:>5.1}% {per:>9.1} {:>9.1}\n",
                 p.solves,
                 p.iterations,
                 p.wall_s,
-                share(p.wall_s)
+                share(p.wall_s),
+                p.cpu_s
             );
         };
         for (k, t) in &self.kinds {
