@@ -8,6 +8,7 @@ pub mod hessian;
 pub mod layout;
 pub mod multibody;
 pub mod muscle;
+pub mod parametric;
 pub mod params;
 pub mod symmetry;
 
@@ -87,4 +88,41 @@ pub trait ImplicitDynamics: Send + Sync {
     fn output_hessian(&self, _x: &[f64], _nu: &[f64], _vals: &mut [f64]) {
         panic!("this dynamics has no exact Hessian")
     }
+}
+
+/// Partial derivatives with respect to one parameter p_k at a state x, dense:
+/// ∂f/∂p_k (nx), ∂²f/∂p_k∂x (nx × nx, row-major), ∂y/∂p_k (n_outputs) and
+/// ∂²y/∂p_k∂x (n_outputs × nx, row-major).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParameterPartials {
+    pub f: Vec<f64>,
+    pub f_x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub y_x: Vec<f64>,
+}
+
+impl ParameterPartials {
+    pub fn new(nx: usize, n_outputs: usize) -> Self {
+        Self { f: vec![0.0; nx], f_x: vec![0.0; nx * nx], y: vec![0.0; n_outputs], y_x: vec![0.0; n_outputs * nx] }
+    }
+    /// Set every entry to zero.
+    pub fn clear(&mut self) {
+        for v in [&mut self.f, &mut self.f_x, &mut self.y, &mut self.y_x] {
+            v.fill(0.0);
+        }
+    }
+}
+
+/// An implicit dynamics whose residual and outputs depend on parameters p that
+/// enter through state terms only: f(x, ẋ, u; p) and y(x; p) with ∂²f/∂p∂ẋ =
+/// ∂²f/∂p∂u = 0 (for the gait model: the midsole parameters of P Eq. 1, which enter
+/// the contact forces, a function of q and q̇). Used by the parametric
+/// sensitivities of `ocp::sensitivity`.
+pub trait ParametricDynamics: ImplicitDynamics {
+    /// Number of parameters.
+    fn n_params(&self) -> usize;
+    /// Their values.
+    fn param_values(&self) -> Vec<f64>;
+    /// The partials with respect to p_k at x into `out` (overwritten).
+    fn parameter_partials(&self, x: &[f64], k: usize, out: &mut ParameterPartials);
 }
