@@ -303,6 +303,30 @@ impl<'a, D: ImplicitDynamics> Collocation<'a, D> {
     pub fn set_effort_weight(&mut self, w: f64) {
         self.spec.effort_weight = w;
     }
+    /// The dynamics the problem was built with.
+    pub fn dynamics(&self) -> &'a D {
+        self.dynamics
+    }
+
+    /// ∂E_trk/∂y_k and ∂²E_trk/∂y_k² (overwritten, length n_outputs) at node i < N
+    /// for the outputs y = y(x_i): E_trk = 1/(n_s N) Σ (y_k − m_{k,i})²/σ²_{k,i} over
+    /// the output signals (MODEL.md 8.3); zero for outputs that are not tracked.
+    pub fn tracking_output_weights(&self, i: usize, y: &[f64], first: &mut [f64], second: &mut [f64]) {
+        first.fill(0.0);
+        second.fill(0.0);
+        let ns = self.tracking.n_signals();
+        if ns == 0 {
+            return;
+        }
+        let ct = 1.0 / (ns as f64 * self.layout.n_intervals as f64);
+        for s in &self.tracking.signals {
+            if let SignalKind::Output(k) = s.kind {
+                first[k] += ct * 2.0 * (y[k] - s.mean[i]) / s.var[i];
+                second[k] += ct * 2.0 / s.var[i];
+            }
+        }
+    }
+
     /// Set the initial point reported by [`Nlp::initial_point`].
     pub fn set_initial(&mut self, z: &[f64]) {
         self.initial.copy_from_slice(z);

@@ -20,6 +20,7 @@ pub mod guess;
 pub mod hessian;
 pub mod layout;
 pub mod numenv;
+pub mod sensitivity;
 pub mod solver;
 pub mod tracking;
 

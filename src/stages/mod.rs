@@ -7,6 +7,7 @@ pub mod fit_contact;
 pub mod ingest_instron;
 pub mod metabolics;
 pub mod report;
+pub mod sensitivity;
 pub mod solve;
 pub mod statistics;
 pub mod tracking;
@@ -108,6 +109,8 @@ pub struct StudyConfig {
     #[serde(default)]
     pub metabolics: metabolics::MetabolicsSection,
     #[serde(default)]
+    pub sensitivity: sensitivity::SensitivitySection,
+    #[serde(default)]
     pub statistics: statistics::StatisticsSection,
     #[serde(default)]
     pub report: report::ReportSection,
@@ -146,13 +149,14 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
     // Every section's values against their documented ranges, before anything runs
     // or is written (README "Studies": the table of keys and ranges).
     let c = &config;
-    let checks: [(&str, Result<(), Invalid>); 8] = [
+    let checks: [(&str, Result<(), Invalid>); 9] = [
         ("study", c.study.validate()),
         ("fit_contact", c.fit_contact.validate()),
         ("tracking", c.tracking.validate()),
         ("cohort", c.cohort.validate()),
         ("solve", c.solve.validate()),
         ("metabolics", c.metabolics.validate()),
+        ("sensitivity", c.sensitivity.validate()),
         ("statistics", c.statistics.validate()),
         ("report", c.report.validate()),
     ];
@@ -218,6 +222,7 @@ pub fn registry() -> Registry<StudyConfig> {
         Box::new(cohort::Cohort),
         Box::new(solve::Solve),
         Box::new(metabolics::Metabolics),
+        Box::new(sensitivity::SensitivityStage),
         Box::new(statistics::Statistics),
         Box::new(report::Report),
     ];

@@ -1,0 +1,377 @@
+//! Stage `sensitivity` (issue 14): per solve item, the derivatives of J, E_met,
+//! E_mech, E_mus and the midsole energy loss with respect to the eight midsole
+//! parameters of P Eq. 1, from the converged KKT system
+//! (`ocp::sensitivity::parametric_sensitivity`), and the elasticities of E_met.
+//! This file holds the glue from a solution to the measures it differentiates.
+
+use super::StudyConfig;
+use super::solve::inputs::SolveInputs;
+use super::solve::item::read_solution;
+use super::solve::record::{SolveRecord, SolveRow, read_multipliers};
+use crate::ingest::recording::Material;
+use crate::metabolics::measures::{HalfCycle, MeasureOptions, SolveConditions, measure_solution};
+use crate::model::Model;
+use crate::model::ParametricDynamics;
+use crate::model::parametric::CONTACT_PARAM_NAMES;
+use crate::model::params::{NMUS_LEG, NU, NX};
+use crate::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
+use crate::ocp::layout::{Layout, Trajectory};
+use crate::ocp::sensitivity::parametric_sensitivity;
+use crate::ocp::sensitivity::{Sensitivity, path_derivative};
+use crate::pipeline::stage::cached_item;
+use crate::pipeline::{Artifact, RunCtx, Stage, Table};
+use crate::stages::solve::item::{ItemOutputs, Solution};
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The measures whose derivatives the stage reports, in this order.
+pub const DIFFERENTIATED: [&str; 4] = ["e_met", "e_mech", "e_mus", "energy_loss_j"];
+
+/// Relative step of the path derivatives of the measures (`path_derivative`):
+/// small enough for O(step²) to vanish against the 2 % check, large enough that
+/// rounding (1e-16/step relative) does not matter.
+pub const MEASURE_STEP: f64 = 1e-5;
+
+/// The solution of a decision vector in stored form.
+pub fn solution_of(layout: &Layout, z: &[f64]) -> Solution {
+    let tr = Trajectory::unpack(layout, z);
+    let arr_x = |v: &Vec<f64>| -> [f64; NX] { std::array::from_fn(|k| v[k]) };
+    let arr_u = |v: &Vec<f64>| -> [f64; NU] { std::array::from_fn(|k| v[k]) };
+    Solution { duration: tr.duration, x: tr.x.iter().map(arr_x).collect(), u: tr.u.iter().map(arr_u).collect() }
+}
+
+/// What the measures of a runner's solution need besides the model and the solution.
+#[derive(Debug, Clone, Copy)]
+pub struct MeasureSetting {
+    pub body_mass: f64,
+    pub speed: f64,
+    pub options: MeasureOptions,
+}
+
+/// The [`DIFFERENTIATED`] measures of `sol` for `model` (whose contact law gives the
+/// damping of the energy loss), as the metabolics stage computes them.
+pub fn differentiated_measures(model: &Model, sol: &Solution, s: &MeasureSetting) -> Result<Vec<f64>> {
+    let outputs = ItemOutputs::compute(model, sol, s.speed);
+    let c = &model.params().contact;
+    let cond = SolveConditions { body_mass: s.body_mass, speed: s.speed, beta_heel: c.rf.beta, beta_ball: c.ff.beta };
+    let cycle = HalfCycle { duration: sol.duration, x: &sol.x, u: &sol.u };
+    // the model holds the right-leg muscles and their left copies
+    let right_leg = &model.muscles()[..NMUS_LEG];
+    let (m, _) = measure_solution(&cycle, &outputs.measure_series(), right_leg, &cond, &s.options)?;
+    Ok(vec![m.e_met, m.e_mech, m.e_mus, m.energy_loss_j])
+}
+
+/// d/dp_k of the [`DIFFERENTIATED`] measures along the solution path, per
+/// parameter k: `[k][measure]`.
+pub fn measure_derivatives(
+    model: &Model,
+    layout: &Layout,
+    z: &[f64],
+    sens: &Sensitivity,
+    s: &MeasureSetting,
+) -> Result<Vec<Vec<f64>>> {
+    let p = model.param_values();
+    let q =
+        |zz: &[f64], pp: &[f64]| differentiated_measures(&model.with_contact_vector(pp), &solution_of(layout, zz), s);
+    (0..p.len()).map(|k| path_derivative(q, z, &p, &sens.dz_dp[k], k, MEASURE_STEP)).collect()
+}
+
+/// `[sensitivity]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensitivitySection {
+    /// Relative step of the path derivatives of the measures ([`MEASURE_STEP`]).
+    pub measure_step: f64,
+}
+
+impl Default for SensitivitySection {
+    fn default() -> Self {
+        SensitivitySection { measure_step: MEASURE_STEP }
+    }
+}
+
+impl SensitivitySection {
+    /// Range: `measure_step` in (0, 1).
+    pub fn validate(&self) -> Result<(), super::Invalid> {
+        super::open_unit("measure_step", self.measure_step)
+    }
+}
+
+/// One row of an item's `derivatives.parquet` and of the stage's `sensitivities`
+/// table: the derivatives of one solve's results with respect to one midsole
+/// parameter (units of the result per unit of the parameter, P Tab. 2 units).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DerivativeRow {
+    pub runner: String,
+    pub subject: i64,
+    pub model_index: i64,
+    pub material: Material,
+    pub w: f64,
+    /// [`CONTACT_PARAM_NAMES`] entry.
+    pub parameter: String,
+    pub value: f64,
+    /// dJ*/dp (envelope theorem, ∂L/∂p).
+    pub d_objective: f64,
+    /// ∇J·dz*/dp + ∂J/∂p (the same along the path; a check).
+    pub d_objective_path: f64,
+    pub d_e_met: f64,
+    pub d_e_mech: f64,
+    pub d_e_mus: f64,
+    pub d_energy_loss: f64,
+    /// (p / E_met) dE_met/dp [% per %].
+    pub elasticity_e_met: f64,
+    pub item_key: String,
+}
+
+/// Per material, W and parameter: the cohort's E_met elasticities.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ElasticityRow {
+    pub material: Material,
+    pub w: f64,
+    pub parameter: String,
+    pub runners: i64,
+    pub mean: f64,
+    pub sd: f64,
+    /// Share of runners whose E_met falls when the parameter is lowered (dE_met/dp > 0).
+    pub share_lower_lowers_e_met: f64,
+}
+
+/// KKT facts of one item (record of `kkt.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KktRecord {
+    pub kkt_size: usize,
+    pub free: usize,
+    pub fixed: usize,
+    pub at_lower: usize,
+    pub at_upper: usize,
+    pub redundant_rows: usize,
+    pub kkt_residual: f64,
+    pub stationarity: f64,
+    pub seconds: f64,
+}
+
+/// The sensitivities of one stored solve item.
+fn item_rows(
+    inp: &SolveInputs,
+    solve_item: &Artifact,
+    setting_of: impl Fn(&SolveRecord) -> MeasureSetting,
+    step: f64,
+) -> Result<(Vec<DerivativeRow>, KktRecord)> {
+    let t0 = std::time::Instant::now();
+    let rec: SolveRecord = solve_item.json("record")?;
+    let sol = read_solution(&solve_item.table("solution")?)?;
+    let mult = read_multipliers(&solve_item.table("multipliers_g")?, &solve_item.table("multipliers_x")?)?;
+    let runner = inp.runner(&rec.runner)?;
+    let model = inp.model_with_contact(runner, (rec.contact_rf, rec.contact_ff))?;
+    let tracking = &inp.tracking(rec.subject)?.data;
+    let spec =
+        ProblemSpec { n_intervals: rec.n_intervals, speed: rec.speed, effort_weight: rec.w, w_reg: inp.cfg.w_reg };
+    let mut nlp = Collocation::new(&model, tracking, spec, gait_bounds(), Symmetry::gait())?;
+    let layout = nlp.layout();
+    let tr = Trajectory {
+        x: sol.x.iter().map(|x| x.to_vec()).collect(),
+        u: sol.u.iter().map(|u| u.to_vec()).collect(),
+        duration: sol.duration,
+    };
+    let z = tr.pack(&layout);
+    let sens = parametric_sensitivity(&mut nlp, &z, &mult)?;
+    let setting = setting_of(&rec);
+    let p = model.param_values();
+    let q = |zz: &[f64], pp: &[f64]| {
+        differentiated_measures(&model.with_contact_vector(pp), &solution_of(&layout, zz), &setting)
+    };
+    let e_met = differentiated_measures(&model, &sol, &setting)?[0];
+    let mut rows = Vec::new();
+    for (k, name) in CONTACT_PARAM_NAMES.iter().enumerate() {
+        let d = path_derivative(q, &z, &p, &sens.dz_dp[k], k, step)?;
+        rows.push(DerivativeRow {
+            runner: rec.runner.clone(),
+            subject: rec.subject,
+            model_index: rec.model_index,
+            material: rec.material.clone(),
+            w: rec.w,
+            parameter: name.to_string(),
+            value: p[k],
+            d_objective: sens.dj_dp[k],
+            d_objective_path: sens.dj_dp_path[k],
+            d_e_met: d[0],
+            d_e_mech: d[1],
+            d_e_mus: d[2],
+            d_energy_loss: d[3],
+            elasticity_e_met: p[k] / e_met * d[0],
+            item_key: solve_item.manifest.key.clone(),
+        });
+    }
+    let a = sens.active;
+    let kkt = KktRecord {
+        kkt_size: sens.kkt_size,
+        free: a.free,
+        fixed: a.fixed,
+        at_lower: a.lower,
+        at_upper: a.upper,
+        redundant_rows: a.redundant_rows,
+        kkt_residual: sens.kkt_residual,
+        stationarity: sens.stationarity,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    Ok((rows, kkt))
+}
+
+/// Mean, SD and the share with a positive derivative per material, W and parameter.
+pub fn elasticity_summary(rows: &[DerivativeRow]) -> Vec<ElasticityRow> {
+    let mut groups: BTreeMap<(Material, String, usize), Vec<&DerivativeRow>> = BTreeMap::new();
+    for r in rows {
+        let k = CONTACT_PARAM_NAMES.iter().position(|n| *n == r.parameter).unwrap_or(usize::MAX);
+        groups.entry((r.material.clone(), format!("{:020.6}", r.w), k)).or_default().push(r);
+    }
+    groups
+        .into_values()
+        .map(|g| {
+            let e: Vec<f64> = g.iter().map(|r| r.elasticity_e_met).collect();
+            let s = crate::stats::summary(&e);
+            ElasticityRow {
+                material: g[0].material.clone(),
+                w: g[0].w,
+                parameter: g[0].parameter.clone(),
+                runners: g.len() as i64,
+                mean: s.mean,
+                sd: s.sd,
+                share_lower_lowers_e_met: g.iter().filter(|r| r.d_e_met > 0.0).count() as f64 / g.len() as f64,
+            }
+        })
+        .collect()
+}
+
+/// Stage `sensitivity`.
+pub struct SensitivityStage;
+
+/// Item version: bump when the derivatives of an unchanged solve item change.
+const ITEM_VERSION: &str = "1";
+
+impl Stage<StudyConfig> for SensitivityStage {
+    fn name(&self) -> &'static str {
+        "sensitivity"
+    }
+    fn version(&self) -> &'static str {
+        "1"
+    }
+    fn inputs(&self) -> &'static [&'static str] {
+        &["fit_contact", "tracking", "cohort", "solve"]
+    }
+    fn key_extra(&self, config: &StudyConfig) -> Result<serde_json::Value> {
+        // E_met includes the basal rate of [metabolics].
+        Ok(serde_json::json!({ "basal_w_per_kg": config.metabolics.basal_w_per_kg }))
+    }
+    fn run(&self, ctx: &mut RunCtx<'_>, config: &StudyConfig) -> Result<()> {
+        let inp = super::solve::inputs_from(ctx, config)?;
+        let solve = ctx.input("solve")?.clone();
+        let solves: Vec<SolveRow> = solve.table("solves")?.rows()?;
+        let basal = config.metabolics.basal_w_per_kg;
+        let step = config.sensitivity.measure_step;
+        let setting_of = |rec: &SolveRecord| MeasureSetting {
+            body_mass: rec.body_mass,
+            speed: rec.speed,
+            options: MeasureOptions { basal_w_per_kg: basal },
+        };
+        let store = ctx.store;
+        let one = |s: &SolveRow| -> Result<(String, Artifact, bool)> {
+            let item = store
+                .lookup("solve", true, &s.item_key)?
+                .with_context(|| format!("solve item {} is missing or failed hash verification", s.item))?;
+            let description =
+                serde_json::json!({ "solve_item": s.item_key, "basal_w_per_kg": basal, "measure_step": step });
+            let inputs = BTreeMap::from([("solve".to_string(), s.item_key.clone())]);
+            let (a, built) = cached_item(store, "sensitivity", ITEM_VERSION, &s.item, &description, inputs, |b| {
+                let (rows, kkt) =
+                    item_rows(&inp, &item, setting_of, step).with_context(|| format!("item {}", s.item))?;
+                b.write_table("derivatives", &Table::from_rows(&rows)?)?;
+                b.write_json("kkt", &kkt)?;
+                Ok(BTreeMap::from([("seconds".to_string(), serde_json::json!(kkt.seconds))]))
+            })?;
+            Ok((s.item.clone(), a, built))
+        };
+        let done: Vec<(String, Artifact, bool)> = {
+            use rayon::prelude::*;
+            solves.par_iter().filter(|s| s.success).map(one).collect::<Result<_>>()?
+        };
+        let mut rows: Vec<DerivativeRow> = Vec::new();
+        let (mut seconds, mut worst_residual) = (0.0, 0.0f64);
+        for (id, a, built) in &done {
+            ctx.record_item(id, &a.manifest.key);
+            if *built {
+                ctx.items_ran += 1;
+            } else {
+                ctx.items_reused += 1;
+            }
+            rows.extend(a.table("derivatives")?.rows::<DerivativeRow>()?);
+            let kkt: KktRecord = a.json("kkt")?;
+            seconds += kkt.seconds;
+            worst_residual = worst_residual.max(kkt.kkt_residual);
+        }
+        ctx.out.write_table("sensitivities", &Table::from_rows(&rows)?)?;
+        ctx.out.write_table("elasticities", &Table::from_rows(&elasticity_summary(&rows))?)?;
+        let solve_seconds: f64 = solve.table("timings")?.f64("wall_s")?.iter().sum();
+        ctx.note("items", done.len());
+        ctx.note("skipped_failed_solves", solves.iter().filter(|s| !s.success).count());
+        ctx.note("seconds", seconds);
+        ctx.note("solve_seconds", solve_seconds);
+        ctx.note("share_of_solve_time", if solve_seconds > 0.0 { seconds / solve_seconds } else { 0.0 });
+        ctx.note("worst_kkt_residual", worst_residual);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::table::assert_round_trip;
+
+    fn row(material: Material, parameter: &str, d_e_met: f64) -> DerivativeRow {
+        DerivativeRow {
+            runner: "S001_M000".into(),
+            subject: 1,
+            model_index: 0,
+            material,
+            w: 100.0,
+            parameter: parameter.into(),
+            value: 27.5,
+            d_objective: 0.01,
+            d_objective_path: 0.01,
+            d_e_met,
+            d_e_mech: 0.1,
+            d_e_mus: 0.001,
+            d_energy_loss: -0.02,
+            elasticity_e_met: 27.5 / 3.6 * d_e_met,
+            item_key: "abc".into(),
+        }
+    }
+
+    #[test]
+    fn tables_round_trip() {
+        assert_round_trip(&[row(Material::soft(), "rf_alpha1", 1e-3)]);
+        // two runners, so that the SD is a number (NaN would not equal itself)
+        let two = [row(Material::soft(), "rf_alpha1", 1e-3), row(Material::soft(), "rf_alpha1", 2e-3)];
+        assert_round_trip(&elasticity_summary(&two));
+    }
+
+    #[test]
+    fn summary_groups_by_material_and_parameter() {
+        let rows = [
+            row(Material::soft(), "rf_alpha1", 1e-3),
+            row(Material::soft(), "rf_alpha1", -1e-3),
+            row(Material::soft(), "rf_alpha1", 3e-3),
+            row(Material::control(), "rf_alpha1", -2e-3),
+            row(Material::soft(), "ff_beta", 2e-3),
+        ];
+        let s = elasticity_summary(&rows);
+        assert_eq!(s.len(), 3);
+        let soft_a1 = s.iter().find(|r| r.material == Material::soft() && r.parameter == "rf_alpha1").unwrap();
+        assert_eq!(soft_a1.runners, 3);
+        assert!((soft_a1.share_lower_lowers_e_met - 2.0 / 3.0).abs() < 1e-12);
+        let mean = (27.5 / 3.6) * (1e-3 - 1e-3 + 3e-3) / 3.0;
+        assert!((soft_a1.mean - mean).abs() < 1e-12);
+        let control = s.iter().find(|r| r.material == Material::control()).unwrap();
+        assert_eq!(control.share_lower_lowers_e_met, 0.0);
+    }
+}
