@@ -287,7 +287,13 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
         let rel = if scale > 0.0 { res / scale } else { res };
         kkt_residual = kkt_residual.max(if rel.is_finite() { rel } else { f64::INFINITY });
     }
-    if kkt_residual > 1e-6 {
+    // A numerically singular K gives no error from the LU but non-finite values
+    // (which `max` above would skip).
+    let finite = (0..np).all(|k| (0..dim).all(|i| sol[(i, k)].is_finite()));
+    if !finite {
+        kkt_residual = f64::INFINITY;
+    }
+    if !(kkt_residual <= 1e-6) {
         bail!("the KKT solve is inaccurate (relative residual {kkt_residual:.2e}): K is singular or ill-conditioned");
     }
 

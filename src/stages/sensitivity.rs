@@ -81,13 +81,17 @@ pub fn measure_derivatives(
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SensitivitySection {
+    /// Compute the sensitivities. Off by default: a KKT factorisation per item
+    /// costs a multiple of a polish today (README, *Design sensitivities*), which
+    /// the CI-sized studies need not pay; `pipeline/study.toml` switches it on.
+    pub enabled: bool,
     /// Relative step of the path derivatives of the measures ([`MEASURE_STEP`]).
     pub measure_step: f64,
 }
 
 impl Default for SensitivitySection {
     fn default() -> Self {
-        SensitivitySection { measure_step: MEASURE_STEP }
+        SensitivitySection { enabled: false, measure_step: MEASURE_STEP }
     }
 }
 
@@ -246,8 +250,11 @@ pub fn elasticity_summary(rows: &[DerivativeRow]) -> Vec<ElasticityRow> {
 /// Stage `sensitivity`.
 pub struct SensitivityStage;
 
+/// An item of the stage: its id, artifact and whether it was built in this run.
+type DoneItem = (String, Artifact, bool);
+
 /// Item version: bump when the derivatives of an unchanged solve item change.
-const ITEM_VERSION: &str = "1";
+const ITEM_VERSION: &str = "2";
 
 impl Stage<StudyConfig> for SensitivityStage {
     fn name(&self) -> &'static str {
@@ -275,7 +282,9 @@ impl Stage<StudyConfig> for SensitivityStage {
             options: MeasureOptions { basal_w_per_kg: basal },
         };
         let store = ctx.store;
-        let one = |s: &SolveRow| -> Result<(String, Artifact, bool)> {
+        // An item without sensitivities (K singular at its solution) is reported
+        // in the notes and left out; the others are kept.
+        let one = |s: &SolveRow| -> Result<DoneItem> {
             let item = store
                 .lookup("solve", true, &s.item_key)?
                 .with_context(|| format!("solve item {} is missing or failed hash verification", s.item))?;
@@ -291,10 +300,24 @@ impl Stage<StudyConfig> for SensitivityStage {
             })?;
             Ok((s.item.clone(), a, built))
         };
-        let done: Vec<(String, Artifact, bool)> = {
+        let outcomes: Vec<(String, Result<DoneItem>)> = if config.sensitivity.enabled {
             use rayon::prelude::*;
-            solves.par_iter().filter(|s| s.success).map(one).collect::<Result<_>>()?
+            solves.par_iter().filter(|s| s.success).map(|s| (s.item.clone(), one(s))).collect()
+        } else {
+            Vec::new()
         };
+        let mut done = Vec::new();
+        let mut failed = Vec::new();
+        for (id, o) in outcomes {
+            match o {
+                Ok(d) => done.push(d),
+                Err(e) => failed.push(format!("{id}: {e:#}")),
+            }
+        }
+        for f in &failed {
+            eprintln!("sensitivity: no sensitivities for {f}");
+        }
+        ctx.note("enabled", config.sensitivity.enabled);
         let mut rows: Vec<DerivativeRow> = Vec::new();
         let (mut seconds, mut worst_residual) = (0.0, 0.0f64);
         for (id, a, built) in &done {
@@ -313,6 +336,7 @@ impl Stage<StudyConfig> for SensitivityStage {
         ctx.out.write_table("elasticities", &Table::from_rows(&elasticity_summary(&rows))?)?;
         let solve_seconds: f64 = solve.table("timings")?.f64("wall_s")?.iter().sum();
         ctx.note("items", done.len());
+        ctx.note("failed_items", &failed);
         ctx.note("skipped_failed_solves", solves.iter().filter(|s| !s.success).count());
         ctx.note("seconds", seconds);
         ctx.note("solve_seconds", solve_seconds);
