@@ -294,7 +294,10 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
         kkt_residual = f64::INFINITY;
     }
     if !(kkt_residual <= 1e-6) {
-        bail!("the KKT solve is inaccurate (relative residual {kkt_residual:.2e}): K is singular or ill-conditioned");
+        bail!(
+            "the KKT solve is inaccurate (relative residual {kkt_residual:.2e}): K ({dim} rows, {active:?}) is singular \
+             or ill-conditioned"
+        );
     }
 
     let mut out = Sensitivity {
