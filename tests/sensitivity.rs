@@ -37,7 +37,7 @@ fn solved(m: &Model, trk: &TrackingData, n: usize) -> (ProblemSpec, RunningSolut
     (spec, polished)
 }
 
-/// Relative errors of (J, E_met) per parameter, None where the FD derivative is negligible.
+/// Worst relative errors of dJ/dp and dE_met/dp over the parameters whose FD elasticity is not negligible.
 struct Comparison {
     worst_j: f64,
     worst_e_met: f64,

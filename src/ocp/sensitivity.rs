@@ -21,9 +21,11 @@
 //! derivative along the path, ∇J·dz/dp + ∂J/∂p, is returned as a check.
 //!
 //! Active bounds: a variable with equal bounds is fixed; a variable is at its
-//! lower (upper) bound when its bound multiplier exceeds its distance to that bound,
-//! z_L,j > z_j − z_L,j. At an interior-point optimum z_L,j (z_j − z_L,j) ≈ μ is tiny,
-//! so one factor is far above the other: this compares them without a scale.
+//! lower bound l_j (upper u_j) when its bound multiplier exceeds its distance to
+//! that bound, z_L,j > z_j − l_j (z_U,j > u_j − z_j). At an interior-point optimum
+//! z_L,j (z_j − l_j) ≈ μ is tiny, so one factor is far above the other: this
+//! compares them without a scale. Constraint rows left without a free variable
+//! are implied by the active bounds and dropped.
 
 use anyhow::{Context, Result, anyhow, bail, ensure};
 use faer::Mat;
