@@ -24,6 +24,7 @@ pub mod layout;
 pub mod multistart;
 pub mod numenv;
 pub mod profile;
+pub mod sensitivity;
 pub mod solver;
 pub mod tracking;
 
