@@ -16,7 +16,9 @@ use midsole::ocp::sensitivity::parametric_sensitivity;
 use midsole::ocp::solver::SolverOptions;
 use midsole::ocp::tracking::TrackingData;
 use midsole::ocp::{InitialGuess, RunningSolution, check_solution, polish_options, solve_running, warm_start_options};
-use midsole::stages::sensitivity::{MeasureSetting, differentiated_measures, measure_derivatives, solution_of};
+use midsole::stages::sensitivity::{
+    MEASURE_STEP, MeasureSetting, differentiated_measures, measure_derivatives, solution_of,
+};
 
 const BODY_MASS: f64 = 62.0;
 
@@ -56,7 +58,7 @@ fn compare(material: &str, n: usize, steps: &[f64]) -> Vec<Comparison> {
     eprintln!("KKT assembly {:.2} s, factorisation and solve {:.2} s", sens.assembly_seconds, sens.solve_seconds);
     let setting =
         MeasureSetting { body_mass: BODY_MASS, speed: spec.speed, options: MeasureOptions { basal_w_per_kg: 1.0 } };
-    let dq = measure_derivatives(&m, &layout, z, &sens, &setting).unwrap();
+    let dq = measure_derivatives(&m, &layout, z, &sens, &setting, MEASURE_STEP).unwrap();
     let seconds = t0.elapsed().as_secs_f64();
     eprintln!(
         "{material} N={n}: KKT {} ({:?}), residual {:.1e}, stationarity {:.1e}, {seconds:.2} s (solve {:.1} s)",

@@ -13,7 +13,7 @@ use crate::metabolics::measures::{HalfCycle, MeasureOptions, SolveConditions, me
 use crate::model::Model;
 use crate::model::ParametricDynamics;
 use crate::model::parametric::CONTACT_PARAM_NAMES;
-use crate::model::params::{NMUS_LEG, NU, NX};
+use crate::model::params::NMUS_LEG;
 use crate::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
 use crate::ocp::layout::{Layout, Trajectory};
 use crate::ocp::sensitivity::parametric_sensitivity;
@@ -35,10 +35,7 @@ pub const MEASURE_STEP: f64 = 1e-5;
 
 /// The solution of a decision vector in stored form.
 pub fn solution_of(layout: &Layout, z: &[f64]) -> Solution {
-    let tr = Trajectory::unpack(layout, z);
-    let arr_x = |v: &Vec<f64>| -> [f64; NX] { std::array::from_fn(|k| v[k]) };
-    let arr_u = |v: &Vec<f64>| -> [f64; NU] { std::array::from_fn(|k| v[k]) };
-    Solution { duration: tr.duration, x: tr.x.iter().map(arr_x).collect(), u: tr.u.iter().map(arr_u).collect() }
+    Solution::from_trajectory(&Trajectory::unpack(layout, z))
 }
 
 /// What the measures of a runner's solution need besides the model and the solution.
@@ -63,18 +60,19 @@ pub fn differentiated_measures(model: &Model, sol: &Solution, s: &MeasureSetting
 }
 
 /// d/dp_k of the [`DIFFERENTIATED`] measures along the solution path, per
-/// parameter k: `[k][measure]`.
+/// parameter k: `[k][measure]`, with relative step `step` ([`MEASURE_STEP`] by default).
 pub fn measure_derivatives(
     model: &Model,
     layout: &Layout,
     z: &[f64],
     sens: &Sensitivity,
     s: &MeasureSetting,
+    step: f64,
 ) -> Result<Vec<Vec<f64>>> {
     let p = model.param_values();
     let q =
         |zz: &[f64], pp: &[f64]| differentiated_measures(&model.with_contact_vector(pp), &solution_of(layout, zz), s);
-    (0..p.len()).map(|k| path_derivative(q, z, &p, &sens.dz_dp[k], k, MEASURE_STEP)).collect()
+    (0..p.len()).map(|k| path_derivative(q, z, &p, &sens.dz_dp[k], k, step)).collect()
 }
 
 /// `[sensitivity]`.
@@ -173,22 +171,15 @@ fn item_rows(
         ProblemSpec { n_intervals: rec.n_intervals, speed: rec.speed, effort_weight: rec.w, w_reg: inp.cfg.w_reg };
     let mut nlp = Collocation::new(&model, tracking, spec, gait_bounds(), Symmetry::gait())?;
     let layout = nlp.layout();
-    let tr = Trajectory {
-        x: sol.x.iter().map(|x| x.to_vec()).collect(),
-        u: sol.u.iter().map(|u| u.to_vec()).collect(),
-        duration: sol.duration,
-    };
-    let z = tr.pack(&layout);
+    let z = sol.to_trajectory().pack(&layout);
     let sens = parametric_sensitivity(&mut nlp, &z, &mult)?;
     let setting = setting_of(&rec);
     let p = model.param_values();
-    let q = |zz: &[f64], pp: &[f64]| {
-        differentiated_measures(&model.with_contact_vector(pp), &solution_of(&layout, zz), &setting)
-    };
+    // The same path derivatives that tests/sensitivity.rs checks against re-solves.
+    let derivatives = measure_derivatives(&model, &layout, &z, &sens, &setting, step)?;
     let e_met = differentiated_measures(&model, &sol, &setting)?[0];
     let mut rows = Vec::new();
-    for (k, name) in CONTACT_PARAM_NAMES.iter().enumerate() {
-        let d = path_derivative(q, &z, &p, &sens.dz_dp[k], k, step)?;
+    for ((k, name), d) in CONTACT_PARAM_NAMES.iter().enumerate().zip(&derivatives) {
         rows.push(DerivativeRow {
             runner: rec.runner.clone(),
             subject: rec.subject,
@@ -203,7 +194,7 @@ fn item_rows(
             d_e_mech: d[1],
             d_e_mus: d[2],
             d_energy_loss: d[3],
-            elasticity_e_met: p[k] / e_met * d[0],
+            elasticity_e_met: crate::stats::elasticity(p[k], e_met, d[0]),
             item_key: solve_item.manifest.key.clone(),
         });
     }
@@ -224,10 +215,11 @@ fn item_rows(
 
 /// Mean, SD and the share with a positive derivative per material, W and parameter.
 pub fn elasticity_summary(rows: &[DerivativeRow]) -> Vec<ElasticityRow> {
-    let mut groups: BTreeMap<(Material, String, usize), Vec<&DerivativeRow>> = BTreeMap::new();
+    let mut groups: BTreeMap<(Material, u64, usize), Vec<&DerivativeRow>> = BTreeMap::new();
     for r in rows {
         let k = CONTACT_PARAM_NAMES.iter().position(|n| *n == r.parameter).unwrap_or(usize::MAX);
-        groups.entry((r.material.clone(), format!("{:020.6}", r.w), k)).or_default().push(r);
+        // W as its bit pattern: the rows carry the study's exact values, and W > 0 orders by bits.
+        groups.entry((r.material.clone(), r.w.to_bits(), k)).or_default().push(r);
     }
     groups
         .into_values()

@@ -62,9 +62,25 @@ pub fn paired_t_test(a: &[f64], b: &[f64]) -> Option<PairedTTest> {
     Some(PairedTTest { n: s.n, mean_diff: s.mean, sd_diff: s.sd, t, df, p_less, p_greater: dist.sf(t) })
 }
 
+/// Elasticity of f with respect to p at (p, f) with derivative df/dp: the relative
+/// change of f per relative change of p, (p / f)·df/dp (issue 14: "% change of E_met
+/// per % change of the parameter").
+pub fn elasticity(p: f64, f: f64, df_dp: f64) -> f64 {
+    p / f * df_dp
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn elasticity_is_the_relative_change_per_relative_change() {
+        // f = c p^a has elasticity a everywhere.
+        let (c, a, p): (f64, f64, f64) = (3.0, -1.7, 2.5);
+        let f = c * p.powf(a);
+        let df = c * a * p.powf(a - 1.0);
+        assert!((elasticity(p, f, df) - a).abs() < 1e-12);
+    }
 
     /// Cushny & Peebles' sleep data as used by Student (1908): paired extra hours of
     /// sleep for two drugs in 10 patients. The textbook result (e.g. R's

@@ -15,7 +15,6 @@ use crate::ocp::continuation::{
     ChainCache, ChainProblem, ChainStart, ContactContinuation, ItemOutcome, generic_solution, run_chain,
 };
 use crate::ocp::guess::RunningGuessOptions;
-use crate::ocp::layout::Trajectory;
 use crate::ocp::multistart::perturb;
 use crate::ocp::numenv::NumericalEnvironment;
 use crate::pipeline::stage::cached_item;
@@ -27,22 +26,9 @@ use std::collections::BTreeMap;
 /// Manifest note of a solve item holding its [`NumericalEnvironment`].
 pub const ENVIRONMENT_NOTE: &str = "numerical_environment";
 
-fn trajectory_table(tr: &Trajectory) -> Solution {
-    Solution {
-        duration: tr.duration,
-        x: tr.x.iter().map(|x| std::array::from_fn(|k| x[k])).collect(),
-        u: tr.u.iter().map(|u| std::array::from_fn(|k| u[k])).collect(),
-    }
-}
-
 /// Read the warm start (trajectory and multipliers) stored in an item.
 fn read_guess(a: &Artifact) -> Result<InitialGuess> {
-    let sol = read_solution(&a.table("solution")?)?;
-    let trajectory = Trajectory {
-        x: sol.x.iter().map(|x| x.to_vec()).collect(),
-        u: sol.u.iter().map(|u| u.to_vec()).collect(),
-        duration: sol.duration,
-    };
+    let trajectory = read_solution(&a.table("solution")?)?.to_trajectory();
     let multipliers = read_multipliers(&a.table("multipliers_g")?, &a.table("multipliers_x")?)?;
     Ok(InitialGuess { trajectory, multipliers: Some(multipliers) })
 }
@@ -55,7 +41,7 @@ fn write_solution_item(
     rec: &SolveRecord,
 ) -> Result<BTreeMap<String, serde_json::Value>> {
     let sol = &o.solution;
-    let s = trajectory_table(&sol.trajectory);
+    let s = Solution::from_trajectory(&sol.trajectory);
     b.write_table("solution", &solution_table(&s))?;
     b.write_table("outputs", &outputs_table(model, &s, sol.spec.speed))?;
     let (g, x) = multiplier_tables(&sol.report.multipliers)?;

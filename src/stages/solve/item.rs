@@ -15,6 +15,7 @@ use crate::model::Model;
 use crate::model::dynamics::Outputs;
 use crate::model::params::{CONTACT_NAMES, JOINT_NAMES, MUSCLE_NAMES, NCONTACT, NJOINT, NU, NX, state_names};
 use crate::model::symmetry::{STATE_MIRROR, TRANSLATED_STATE};
+use crate::ocp::layout::Trajectory;
 use crate::pipeline::Table;
 use anyhow::{Result, ensure};
 
@@ -27,6 +28,22 @@ pub struct Solution {
 }
 
 impl Solution {
+    /// The stored form of a trajectory (nodes 0…N, NX states and NU controls each).
+    pub fn from_trajectory(tr: &Trajectory) -> Self {
+        Solution {
+            duration: tr.duration,
+            x: tr.x.iter().map(|x| std::array::from_fn(|k| x[k])).collect(),
+            u: tr.u.iter().map(|u| std::array::from_fn(|k| u[k])).collect(),
+        }
+    }
+    /// The trajectory of the stored form (for a warm start or the NLP's decision vector).
+    pub fn to_trajectory(&self) -> Trajectory {
+        Trajectory {
+            x: self.x.iter().map(|x| x.to_vec()).collect(),
+            u: self.u.iter().map(|u| u.to_vec()).collect(),
+            duration: self.duration,
+        }
+    }
     pub fn n_intervals(&self) -> usize {
         self.x.len() - 1
     }
