@@ -72,13 +72,13 @@ fn quick_study_end_to_end() {
     );
     let w = notes["workers"].as_f64().unwrap();
     assert!((busy + idle - w * wall).abs() < 1e-6 * wall.max(1.0), "{notes}");
-    let jobs = Table::read_parquet(&only_key(&store, "solve").join("jobs.parquet")).unwrap();
-    assert_eq!(jobs.n_rows(), 5);
+    let jobs: Vec<midsole::stages::solve::JobRow> =
+        Table::read_parquet(&only_key(&store, "solve").join("jobs.parquet")).unwrap().rows().unwrap();
+    assert_eq!(jobs.len(), 5);
     // Chains wait for their subject's guess: none starts before it ends.
-    let (labels, start, end) = (jobs.str("label").unwrap(), jobs.f64("start_s").unwrap(), jobs.f64("end_s").unwrap());
-    let g = labels.iter().position(|l| l.starts_with("guess")).unwrap();
-    for i in (0..jobs.n_rows()).filter(|&i| i != g) {
-        assert!(start[i] >= end[g], "chain {} started before the guess ended", labels[i]);
+    let g = jobs.iter().find(|j| j.label.starts_with("guess")).unwrap();
+    for j in jobs.iter().filter(|j| !j.label.starts_with("guess")) {
+        assert!(j.ok && j.start_s >= g.end_s, "chain {} started before the guess ended: {jobs:?}", j.label);
     }
     let (ok, text, _) = midsole(&store, &["profile", "--study", "pipeline/quick.toml"]);
     assert!(ok && text.contains("chain starts (first W)") && text.contains("Workers of the run"), "{text}");
