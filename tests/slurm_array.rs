@@ -6,6 +6,7 @@
 //! to skip it on a machine where that is impossible.
 
 use midsole::pipeline::hash::sha256_file;
+use midsole::stages::solve::MEASURED_TABLES;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -29,6 +30,11 @@ fn midsole(store: &Path, args: &[&str], env: &[(&str, &str)]) -> String {
     so
 }
 
+/// The tables of measured wall/CPU seconds, the ones that differ run to run.
+fn measured(file: &str) -> bool {
+    MEASURED_TABLES.iter().any(|t| file == format!("{t}.parquet"))
+}
+
 /// Every Parquet file of a store (relative path → SHA-256), temporary and trash folders excluded.
 fn parquet_hashes(root: &Path) -> BTreeMap<String, String> {
     let mut out = BTreeMap::new();
@@ -41,8 +47,7 @@ fn parquet_hashes(root: &Path) -> BTreeMap<String, String> {
                 if !name.starts_with('.') && name != "slurm" {
                     stack.push(p);
                 }
-            } else if name.ends_with(".parquet") && name != "timings.parquet" {
-                // timings.parquet holds measured wall/CPU seconds, the one table that differs run to run
+            } else if name.ends_with(".parquet") && !measured(&name) {
                 out.insert(p.strip_prefix(root).unwrap().display().to_string(), sha256_file(&p).unwrap());
             }
         }

@@ -268,6 +268,11 @@ pub struct SolveRun {
     pub utilisation: Utilisation,
 }
 
+/// The solve stage's tables of measured times (`timings.parquet`, `jobs.parquet`):
+/// the only ones that differ between two runs of the same inputs, so reproducibility
+/// checks compare every other table byte for byte.
+pub const MEASURED_TABLES: [&str; 2] = ["timings", "jobs"];
+
 /// One row of the solve stage's `jobs.parquet`: a worker job of the run that built
 /// the artifact (empty when every item was reused). Times vary from run to run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
