@@ -29,6 +29,18 @@ pub const N_CONTACT_PARAMS: usize = 8;
 pub const CONTACT_PARAM_NAMES: [&str; N_CONTACT_PARAMS] =
     ["rf_alpha1", "rf_alpha2", "rf_alpha3", "rf_beta", "ff_alpha1", "ff_alpha2", "ff_alpha3", "ff_beta"];
 
+/// The parameters of [`CONTACT_PARAM_NAMES`] as P Eq. 1 writes them, for reports.
+pub const CONTACT_PARAM_LABELS: [&str; N_CONTACT_PARAMS] = [
+    "rearfoot α1",
+    "rearfoot α2",
+    "rearfoot α3",
+    "rearfoot β",
+    "forefoot α1",
+    "forefoot α2",
+    "forefoot α3",
+    "forefoot β",
+];
+
 /// The (RF, FF) parameters as one vector in [`CONTACT_PARAM_NAMES`] order.
 pub fn contact_vector(rf: &Eq1Params, ff: &Eq1Params) -> [f64; N_CONTACT_PARAMS] {
     let (a, b) = (rf.as_array(), ff.as_array());

@@ -20,12 +20,25 @@
 //! LU (faer) for all parameters. dJ*/dp = ∂L/∂p by the envelope theorem; the
 //! derivative along the path, ∇J·dz/dp + ∂J/∂p, is returned as a check.
 //!
-//! Active bounds: a variable with equal bounds is fixed; a variable is at its
-//! lower bound l_j (upper u_j) when its bound multiplier exceeds its distance to
-//! that bound, z_L,j > z_j − l_j (z_U,j > u_j − z_j). At an interior-point optimum
-//! z_L,j (z_j − l_j) ≈ μ is tiny, so one factor is far above the other: this
-//! compares them without a scale. Constraint rows left without a free variable
-//! are implied by the active bounds and dropped.
+//! Bounds: a variable with equal bounds is fixed and left out. Every other
+//! variable stays in K with the curvature its bound multipliers add in IPOPT's
+//! primal-dual system, Σ_j = z_L,j/(z_j − l_j) + z_U,j/(u_j − z_j), on the
+//! diagonal (the sensitivity system of sIPOPT, Pirnay, López-Negrete & Biegler
+//! 2012, at the final barrier parameter). For an active bound Σ_j ≈ z_L,j²/μ is
+//! many decades above the Hessian, so dz_j/dp ≈ 0: the bound acts as an
+//! equality. Removing active variables outright instead made K singular at
+//! N = 100: a muscle that stays off over part of the cycle has its excitations
+//! and activations at their bounds, and the backward Euler rows of its
+//! activation then keep only the duration T as a free variable, several rows
+//! with one column (LICQ fails; the bound multipliers there are degenerate).
+//! With Σ those activations can still move by O(μ) and every row keeps its
+//! columns. [`variable_status`] still classifies the variables (z_L,j > z_j − l_j:
+//! at the lower bound) for the record. Constraint rows without any non-fixed
+//! variable are dropped.
+//!
+//! K is solved by a supernodal LBLᵀ of K with a small shift of its multiplier
+//! block, refined against K ([`KktFactorization`]); the residual on K itself
+//! decides whether the result is accepted.
 
 use anyhow::{Context, Result, anyhow, bail, ensure};
 use faer::Mat;
@@ -88,14 +101,159 @@ pub struct Sensitivity {
     pub active: ActiveSet,
     /// Dimension of K (free variables + kept constraints).
     pub kkt_size: usize,
-    /// max over k of ‖K d_k − r_k‖∞ / ‖r_k‖∞.
+    /// max over k of ‖K d_k − r_k‖∞ / ‖r_k‖∞, on the unshifted K.
     pub kkt_residual: f64,
+    /// Iterative refinement steps against K.
+    pub refinements: usize,
+    pub factorization: KktFactorization,
     /// ‖∇J + ∇gᵀλ − z_L + z_U‖∞ over the free variables (checks λ's convention).
     pub stationarity: f64,
     /// Wall time of the assembly (K and the right-hand sides) and of the factorisation
     /// and solve [s].
     pub assembly_seconds: f64,
     pub solve_seconds: f64,
+}
+
+/// How K was solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum KktFactorization {
+    /// Supernodal LBLᵀ (AMD ordering, Bunch–Kaufman pivoting within supernodes) of
+    /// K with its multiplier block shifted by −[`DUAL_SHIFT`], refined against K.
+    ShiftedLblt,
+    /// Sparse LU with partial pivoting (COLAMD ordering): robust, but its fill on
+    /// these saddle-point matrices makes it about 1000× slower at N = 100.
+    Lu,
+}
+
+/// Refinement stops below this relative residual.
+const REFINED_RESIDUAL: f64 = 1e-12;
+
+/// The shift of K's multiplier block for the LBLᵀ: with a zero block, pivots
+/// within a supernode can be exactly 0 (the factor is NaN); 1e-8 keeps them off 0
+/// while the refinement still contracts fast (about 6× per step at N = 100; at
+/// 1e-10 the refinement diverged, at 1e-6 it stalled).
+const DUAL_SHIFT: f64 = 1e-8;
+
+/// The LBLᵀ path is accepted at this relative residual (else the LU is used).
+const LBLT_ACCEPTED: f64 = 1e-8;
+const MAX_REFINEMENTS: usize = 30;
+
+/// Solve K d = r by the shifted LBLᵀ (K's first `nf` rows are the variables) with
+/// iterative refinement; `None` if the factor is not finite.
+fn solve_lblt(
+    entries: &[Triplet<usize, usize, f64>],
+    dim: usize,
+    nf: usize,
+    rhs: &Mat<f64>,
+) -> Option<(Mat<f64>, f64, usize)> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::sparse::linalg::cholesky::{SymmetricOrdering, factorize_symbolic_cholesky};
+    let mut shifted = entries.to_vec();
+    shifted.extend((nf..dim).map(|i| Triplet::new(i, i, -DUAL_SHIFT)));
+    let k = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &shifted).ok()?;
+    let side = faer::Side::Lower;
+    let symbolic = factorize_symbolic_cholesky(k.symbolic(), side, SymmetricOrdering::Amd, Default::default()).ok()?;
+    let par = faer::Par::Seq;
+    let mut values = vec![0.0; symbolic.len_val()];
+    let mut subdiag = vec![0.0; dim];
+    let (mut fwd, mut inv) = (vec![0usize; dim], vec![0usize; dim]);
+    let mut buf =
+        MemBuffer::try_new(symbolic.factorize_numeric_intranode_lblt_scratch::<f64>(par, Default::default())).ok()?;
+    let factor = symbolic.factorize_numeric_intranode_lblt(
+        &mut values,
+        &mut subdiag,
+        &mut fwd,
+        &mut inv,
+        k.as_ref(),
+        side,
+        par,
+        MemStack::new(&mut buf),
+        Default::default(),
+    );
+    let mut solve_buf = MemBuffer::try_new(symbolic.solve_in_place_scratch::<f64>(rhs.ncols(), par)).ok()?;
+    let mut solve = |m: &mut Mat<f64>| {
+        factor.solve_in_place_with_conj(faer::Conj::No, m.as_mut(), par, MemStack::new(&mut solve_buf))
+    };
+    let mut sol = rhs.clone();
+    solve(&mut sol);
+    let (mut res, mut rel) = residual(entries, &sol, rhs);
+    let mut steps = 0;
+    while rel.is_finite() && rel > REFINED_RESIDUAL && steps < MAX_REFINEMENTS {
+        solve(&mut res);
+        let next = &sol + &res;
+        let (next_res, next_rel) = residual(entries, &next, rhs);
+        if !(next_rel < rel) {
+            break;
+        }
+        (sol, res, rel) = (next, next_res, next_rel);
+        steps += 1;
+    }
+    rel.is_finite().then_some((sol, rel, steps))
+}
+
+/// Solve K d = r by sparse LU with one step of refinement.
+fn solve_lu(entries: &[Triplet<usize, usize, f64>], dim: usize, rhs: &Mat<f64>) -> Result<(Mat<f64>, f64, usize)> {
+    let kmat = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, entries)
+        .map_err(|e| anyhow!("KKT matrix: {e:?}"))?;
+    let lu = kmat.sp_lu().map_err(|e| anyhow!("KKT matrix is singular ({e:?}): no sensitivities at this point"))?;
+    let sol = lu.solve(rhs);
+    let (res, rel) = residual(entries, &sol, rhs);
+    if rel > REFINED_RESIDUAL {
+        let next = &sol + &lu.solve(&res);
+        let (_, next_rel) = residual(entries, &next, rhs);
+        if next_rel < rel {
+            return Ok((next, next_rel, 1));
+        }
+    }
+    Ok((sol, rel, 0))
+}
+
+/// IPOPT's `bound_relax_factor` (default, which the solver keeps): its iterates
+/// keep this relative distance from the bounds; the returned z is projected back
+/// onto them (`honor_original_bounds`), so the distance is restored here.
+const BOUND_RELAX_FACTOR: f64 = 1e-8;
+
+/// IPOPT treats |bound| ≥ 1e19 as no bound (`nlp_lower_bound_inf`).
+const NO_BOUND: f64 = 1e19;
+
+/// Σ_j = z_L,j / (z_j − l_j) + z_U,j / (u_j − z_j), the curvature the bound
+/// multipliers add to ∇²L in IPOPT's primal-dual system, with the distances of
+/// the relaxed bounds ([`BOUND_RELAX_FACTOR`]).
+pub fn barrier_curvature(z: f64, l: f64, u: f64, z_l: f64, z_u: f64) -> f64 {
+    let side = |bound: f64, dist: f64, mult: f64| {
+        if bound.abs() >= NO_BOUND || mult == 0.0 {
+            0.0
+        } else {
+            mult / (dist.max(0.0) + BOUND_RELAX_FACTOR * bound.abs().max(1.0))
+        }
+    };
+    side(l, z - l, z_l) + side(u, u - z, z_u)
+}
+
+/// r − K d from K's triplets (independent of the factorisation) and
+/// max over columns k of ‖K d_k − r_k‖∞ / ‖r_k‖∞ (∞ when d is not finite).
+fn residual(entries: &[Triplet<usize, usize, f64>], d: &Mat<f64>, r: &Mat<f64>) -> (Mat<f64>, f64) {
+    let (dim, np) = (r.nrows(), r.ncols());
+    let mut res = r.clone();
+    for e in entries {
+        for k in 0..np {
+            res[(e.row, k)] -= e.val * d[(e.col, k)];
+        }
+    }
+    let mut worst: f64 = 0.0;
+    for k in 0..np {
+        let (mut big, mut scale) = (0.0f64, 0.0f64);
+        for i in 0..dim {
+            big = big.max(res[(i, k)].abs());
+            scale = scale.max(r[(i, k)].abs());
+        }
+        let rel = if scale > 0.0 { big / scale } else { big };
+        worst = worst.max(if rel.is_finite() { rel } else { f64::INFINITY });
+    }
+    if !(0..np).all(|k| (0..dim).all(|i| d[(i, k)].is_finite())) {
+        worst = f64::INFINITY;
+    }
+    (res, worst)
 }
 
 /// The parameter derivatives of the problem's functions at z: ∂g/∂p_k (length m),
@@ -165,15 +323,34 @@ fn parameter_terms<D: ParametricDynamics>(nlp: &Collocation<'_, D>, z: &[f64], l
     t
 }
 
-/// The sensitivities of the solution `z` (multipliers `m`) of `nlp` with respect to
-/// the parameters of its dynamics (module documentation). Errors if K is singular
-/// or its solve is inaccurate.
-pub fn parametric_sensitivity<D: ParametricDynamics>(
+/// The sensitivity system of a solution (module documentation): K on the free
+/// variables and kept constraints as triplets (both triangles), the right-hand
+/// sides, and the maps from the problem's variables and constraints to K's rows.
+pub struct KktSystem {
+    pub dim: usize,
+    pub entries: Vec<Triplet<usize, usize, f64>>,
+    /// −∂(∇_z L)/∂p_k and −∂g/∂p_k in K's rows, one column per parameter.
+    pub rhs: Mat<f64>,
+    /// K's row of each variable (`usize::MAX` when fixed or at a bound).
+    pub col: Vec<usize>,
+    /// K's row of each constraint (`usize::MAX` when implied by the active bounds).
+    pub row: Vec<usize>,
+    pub active: ActiveSet,
+    /// ∇J at z.
+    pub grad: Vec<f64>,
+    /// ‖∇J + ∇gᵀλ − z_L + z_U‖∞ over the free variables.
+    pub stationarity: f64,
+    /// ∂J/∂p_k and ∂L/∂p_k.
+    pub j_p: Vec<f64>,
+    pub l_p: Vec<f64>,
+}
+
+/// Assemble the [`KktSystem`] of the solution `z` (multipliers `m`) of `nlp`.
+pub fn kkt_system<D: ParametricDynamics>(
     nlp: &mut Collocation<'_, D>,
     z: &[f64],
     m: &Multipliers,
-) -> Result<Sensitivity> {
-    let t0 = std::time::Instant::now();
+) -> Result<KktSystem> {
     let (n, nc) = (nlp.num_variables(), nlp.num_constraints());
     ensure!(
         z.len() == n && m.lambda.len() == nc && m.z_l.len() == n,
@@ -184,18 +361,19 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
     let status = variable_status(z, &xl, &xu, m);
     let mut active = ActiveSet::default();
     let mut col = vec![usize::MAX; n];
+    let mut nf = 0;
     for (j, s) in status.iter().enumerate() {
+        if *s != VariableStatus::Fixed {
+            col[j] = nf;
+            nf += 1;
+        }
         match s {
-            VariableStatus::Free => {
-                col[j] = active.free;
-                active.free += 1;
-            }
+            VariableStatus::Free => active.free += 1,
             VariableStatus::Fixed => active.fixed += 1,
             VariableStatus::AtLower => active.lower += 1,
             VariableStatus::AtUpper => active.upper += 1,
         }
     }
-    let nf = active.free;
     // A constraint row whose variables are all fixed or at a bound (a periodicity
     // row u_N = Π u_0 with both excitations at 0) is implied by the active bounds:
     // keeping it would make K singular. It is dropped; its λ does not move.
@@ -237,6 +415,15 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
             entries.push(Triplet::new(col[c], row[r], v));
         }
     }
+    // The bounds through IPOPT's primal-dual barrier term (module documentation).
+    for j in 0..n {
+        if col[j] != usize::MAX {
+            let sigma = barrier_curvature(z[j], xl[j], xu[j], m.z_l[j], m.z_u[j]);
+            if sigma != 0.0 {
+                entries.push(Triplet::new(col[j], col[j], sigma));
+            }
+        }
+    }
 
     // Stationarity of the Lagrangian at z: checks the sign convention of λ.
     let mut grad = vec![0.0; n];
@@ -265,36 +452,30 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
             }
         }
     }
-    let assembly_seconds = t0.elapsed().as_secs_f64();
-    let kmat = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &entries)
-        .map_err(|e| anyhow!("KKT matrix: {e:?}"))?;
-    let lu = kmat.sp_lu().map_err(|e| anyhow!("KKT matrix is singular ({e:?}): no sensitivities at this point"))?;
-    let sol = lu.solve(&rhs);
-    let solve_seconds = t0.elapsed().as_secs_f64() - assembly_seconds;
+    Ok(KktSystem { dim, entries, rhs, col, row, active, grad, stationarity, j_p: terms.j_p, l_p: terms.l_p })
+}
 
-    // ‖K d − r‖ from the triplets themselves (independent of the factorisation).
-    let mut kd = Mat::<f64>::zeros(dim, np);
-    for e in &entries {
-        for k in 0..np {
-            kd[(e.row, k)] += e.val * sol[(e.col, k)];
+/// The sensitivities of the solution `z` (multipliers `m`) of `nlp` with respect to
+/// the parameters of its dynamics (module documentation). Errors if K is singular
+/// or its solve is inaccurate.
+pub fn parametric_sensitivity<D: ParametricDynamics>(
+    nlp: &mut Collocation<'_, D>,
+    z: &[f64],
+    m: &Multipliers,
+) -> Result<Sensitivity> {
+    let t0 = std::time::Instant::now();
+    let KktSystem { dim, entries, rhs, col, row, active, grad, stationarity, j_p, l_p } = kkt_system(nlp, z, m)?;
+    let (n, nc, np) = (col.len(), row.len(), j_p.len());
+    let assembly_seconds = t0.elapsed().as_secs_f64();
+    let nf = dim - (nc - active.redundant_rows);
+    let (sol, kkt_residual, refinements, factorization) = match solve_lblt(&entries, dim, nf, &rhs) {
+        Some((sol, rel, steps)) if rel <= LBLT_ACCEPTED => (sol, rel, steps, KktFactorization::ShiftedLblt),
+        _ => {
+            let (sol, rel, steps) = solve_lu(&entries, dim, &rhs)?;
+            (sol, rel, steps, KktFactorization::Lu)
         }
-    }
-    let mut kkt_residual: f64 = 0.0;
-    for k in 0..np {
-        let (mut res, mut scale) = (0.0f64, 0.0f64);
-        for i in 0..dim {
-            res = res.max((kd[(i, k)] - rhs[(i, k)]).abs());
-            scale = scale.max(rhs[(i, k)].abs());
-        }
-        let rel = if scale > 0.0 { res / scale } else { res };
-        kkt_residual = kkt_residual.max(if rel.is_finite() { rel } else { f64::INFINITY });
-    }
-    // A numerically singular K gives no error from the LU but non-finite values
-    // (which `max` above would skip).
-    let finite = (0..np).all(|k| (0..dim).all(|i| sol[(i, k)].is_finite()));
-    if !finite {
-        kkt_residual = f64::INFINITY;
-    }
+    };
+    let solve_seconds = t0.elapsed().as_secs_f64() - assembly_seconds;
     if !(kkt_residual <= 1e-6) {
         bail!(
             "the KKT solve is inaccurate (relative residual {kkt_residual:.2e}): K ({dim} rows, {active:?}) is singular \
@@ -305,18 +486,20 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
     let mut out = Sensitivity {
         dz_dp: Vec::with_capacity(np),
         dlambda_dp: Vec::with_capacity(np),
-        dj_dp: terms.l_p.clone(),
+        dj_dp: l_p,
         dj_dp_path: Vec::with_capacity(np),
         active,
         kkt_size: dim,
         kkt_residual,
+        refinements,
+        factorization,
         stationarity,
         assembly_seconds,
         solve_seconds,
     };
     for k in 0..np {
         let dz: Vec<f64> = (0..n).map(|j| if col[j] == usize::MAX { 0.0 } else { sol[(col[j], k)] }).collect();
-        out.dj_dp_path.push(grad.iter().zip(&dz).map(|(g, d)| g * d).sum::<f64>() + terms.j_p[k]);
+        out.dj_dp_path.push(grad.iter().zip(&dz).map(|(g, d)| g * d).sum::<f64>() + j_p[k]);
         out.dz_dp.push(dz);
         out.dlambda_dp.push((0..nc).map(|r| if row[r] == usize::MAX { 0.0 } else { sol[(row[r], k)] }).collect());
     }

@@ -10,8 +10,10 @@ use super::figures::{
 use crate::contact::Eq1Params;
 use crate::ingest::recording::{Material, Region};
 use crate::metabolics::curves::{CurveRow, curve_labels};
+use crate::model::parametric::{CONTACT_PARAM_LABELS, CONTACT_PARAM_NAMES};
 use crate::model::params::MUSCLE_NAMES;
 use crate::pipeline::Artifact;
+use crate::stages::sensitivity::ElasticityRow;
 use crate::stats::multistart::{MultistartRow, SpreadRow};
 use crate::stats::results::{DeltaRow, GroupRow, Measure, MuscleTableRow, TestRow};
 use crate::stats::summary;
@@ -843,6 +845,68 @@ pub fn local_minima_section(
     }
     d.p(&source(statistics, "start_spread.parquet"));
     Ok(Section { blocks: d.blocks, files })
+}
+
+/// "Midsole sensitivities" (issue 14): per material and W, the cohort's elasticity
+/// of E_met to each midsole parameter of P Eq. 1 and the share of runners whose
+/// E_met falls when the parameter is lowered, from the `sensitivity` stage. Empty
+/// when the stage is off.
+pub fn sensitivity_section(rows: &[ElasticityRow], sensitivity: &Artifact) -> Section {
+    if rows.is_empty() {
+        return Section::default();
+    }
+    let notes = &sensitivity.manifest.notes;
+    let number = |k: &str| notes.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+    let failed: Vec<String> = notes
+        .get("failed_items")
+        .and_then(|v| v.as_array())
+        .map(|a| a.iter().filter_map(|x| x.as_str().map(str::to_string)).collect())
+        .unwrap_or_default();
+    let mut d = Document::default();
+    d.h(2, "Midsole sensitivities");
+    d.p(&format!(
+        "For every solved problem, the derivatives of the optimum with respect to the eight midsole parameters of \
+         Eq. 1, from its converged KKT system by the implicit function theorem (active bounds held fixed; no \
+         re-solve). The elasticity is the % change of E_met per % change of the parameter; a positive one means \
+         that lowering the parameter (softer for α, less damping for β) lowers E_met. {} items, {} without \
+         sensitivities; their KKT solves took {} s, {} % of the solve time.",
+        number("items"),
+        failed.len(),
+        f(number("seconds"), 0),
+        f(100.0 * number("share_of_solve_time"), 1),
+    ));
+    let label = |name: &str| {
+        CONTACT_PARAM_NAMES.iter().position(|n| *n == name).map_or(name.to_string(), |k| CONTACT_PARAM_LABELS[k].into())
+    };
+    let table = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.material.label(),
+                r.w.to_string(),
+                label(&r.parameter),
+                r.runners.to_string(),
+                format!("{} ± {}", f(r.mean, 4), f(r.sd, 4)),
+                format!("{} %", f(100.0 * r.share_lower_lowers_e_met, 0)),
+            ]
+        })
+        .collect();
+    d.table(
+        header([
+            "material",
+            "W",
+            "parameter",
+            "runners",
+            "elasticity of E_met [% per %], mean ± SD",
+            "runners whose E_met falls when it is lowered",
+        ]),
+        table,
+    );
+    for item in &failed {
+        d.p(&format!("No sensitivities: {item}"));
+    }
+    d.p(&source(sensitivity, "elasticities.parquet"));
+    Section::new(d)
 }
 
 /// Provenance: the keys of the artifacts behind the report.

@@ -7,6 +7,7 @@
 use super::StudyConfig;
 use super::fit_contact::fitted_parameters;
 use super::fit_contact::parameter_rows;
+use super::sensitivity::ElasticityRow;
 use super::solve::ContactSource;
 use super::solve::SolveRecord;
 use super::solve::inputs::{LawOrigin, contact_parameters, law_origin};
@@ -26,7 +27,7 @@ use crate::report::doc::Document;
 use crate::report::sections::{
     Fig8Inputs, FitSummary, MaterialLaw, MaterialsInputs, MidsoleInputs, Section, SolveSummary, TrackedPoint,
     comparisons_section, convergence_section, fig7_section, fig8_section, headline, headline_section,
-    local_minima_section, materials_section, midsole_section, provenance_section, table3_section,
+    local_minima_section, materials_section, midsole_section, provenance_section, sensitivity_section, table3_section,
 };
 use crate::stats::multistart::{MultistartRow, SpreadRow};
 use crate::stats::results::{GroupRow, MuscleTableRow, TestRow, read_deltas};
@@ -161,10 +162,10 @@ impl Stage<StudyConfig> for Report {
         "report"
     }
     fn version(&self) -> &'static str {
-        "6"
+        "7"
     }
     fn inputs(&self) -> &'static [&'static str] {
-        &["fit_contact", "tracking", "solve", "metabolics", "statistics"]
+        &["fit_contact", "tracking", "solve", "sensitivity", "metabolics", "statistics"]
     }
     fn run(&self, ctx: &mut RunCtx<'_>, config: &StudyConfig) -> Result<()> {
         let fit = ctx.input("fit_contact")?.clone();
@@ -172,6 +173,8 @@ impl Stage<StudyConfig> for Report {
         let solve = ctx.input("solve")?.clone();
         let met = ctx.input("metabolics")?.clone();
         let st = ctx.input("statistics")?.clone();
+        let sens = ctx.input("sensitivity")?.clone();
+        let elasticities: Vec<ElasticityRow> = sens.table("elasticities")?.rows()?;
         let tests: Vec<TestRow> = st.table("tests")?.rows()?;
         let mut ws: Vec<f64> = tests.iter().map(|t| t.w).collect();
         ws.sort_by(|a, b| a.total_cmp(b));
@@ -284,8 +287,9 @@ impl Stage<StudyConfig> for Report {
                 fit: &fit,
             })?,
             local_minima_section(&spreads, &multistart, config.solve.tol, &st)?,
+            sensitivity_section(&elasticities, &sens),
             convergence_section(&summaries, &solve),
-            provenance_section(&[&fit, &tracking, &solve, &met, &st]),
+            provenance_section(&[&fit, &tracking, &solve, &sens, &met, &st]),
         ];
         let mut d = Document::new(&format!("midsole study report: {}", ctx.study.name));
         for s in sections {
