@@ -11,6 +11,7 @@
 pub mod app;
 pub mod cohort;
 pub mod contact;
+pub mod design;
 pub mod export;
 pub mod ingest;
 pub mod materials;

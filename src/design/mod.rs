@@ -1,0 +1,410 @@
+//! Design optimisation of the midsole (issue 14, step 3): the bounded outer loop
+//! that looks for the P Eq. 1 parameters minimising a cohort's mean metabolic
+//! cost. Nothing here solves an optimal control problem: the objective and its
+//! gradient come from a [`DesignProblem`] (the `design` stage re-solves the
+//! runners and differentiates them by `ocp::sensitivity`).
+//!
+//! Variables are scaled, x_k = p_k / p_ref,k, so that every parameter moves on the
+//! same scale whatever its unit; the box is lower ≤ x ≤ upper (e.g. 0.5 … 2, the
+//! study's factors) and a design must also pass a manufacturability limit, the
+//! static deformation of [`static_deformation`].
+
+use crate::contact::Eq1Params;
+use crate::model::parametric::{CONTACT_PARAM_NAMES, N_CONTACT_PARAMS, contact_pair};
+use anyhow::{Result, bail};
+use serde::{Deserialize, Serialize};
+
+/// One of the eight midsole parameters of P Eq. 1 (MODEL.md 6.4), rearfoot (heel
+/// point) then forefoot (ball point), in the order of the model's parameter vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DesignParameter {
+    RfAlpha1,
+    RfAlpha2,
+    RfAlpha3,
+    RfBeta,
+    FfAlpha1,
+    FfAlpha2,
+    FfAlpha3,
+    FfBeta,
+}
+
+impl DesignParameter {
+    /// All eight, in vector order.
+    pub const ALL: [DesignParameter; N_CONTACT_PARAMS] = [
+        DesignParameter::RfAlpha1,
+        DesignParameter::RfAlpha2,
+        DesignParameter::RfAlpha3,
+        DesignParameter::RfBeta,
+        DesignParameter::FfAlpha1,
+        DesignParameter::FfAlpha2,
+        DesignParameter::FfAlpha3,
+        DesignParameter::FfBeta,
+    ];
+
+    /// Position in the model's parameter vector (`model::parametric`).
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The name used in tables ([`CONTACT_PARAM_NAMES`], the serde name too).
+    pub fn name(self) -> &'static str {
+        CONTACT_PARAM_NAMES[self.index()]
+    }
+}
+
+/// Static load of the manufacturability limit: 2.5 body weights on one contact
+/// point, about the impact peak of heel-toe running (MODEL.md 11: peak vertical
+/// GRF 2.5–3 BW) carried by the heel alone, or the push-off by the ball alone.
+pub const STATIC_LOAD_BW: f64 = 2.5;
+
+/// Deformation δ [mm] at which the elastic part of P Eq. 1 (δ̇ = 0, MODEL.md 6.4)
+/// carries `force_n`: the root of α1 δ + α2 δ² + α3 δ³ = F. The force must rise
+/// with δ (a physical law, `Eq1Params::check_physical`), so the root is unique;
+/// it is bracketed by doubling and found by bisection to 1e-9 mm. `None` when the
+/// force does not reach F below 1 m (no physical midsole).
+pub fn static_deformation(law: &Eq1Params, force_n: f64) -> Option<f64> {
+    let f = |d: f64| law.elastic_force(d) - force_n;
+    if force_n <= 0.0 {
+        return Some(0.0);
+    }
+    let mut hi = 1.0;
+    while f(hi) < 0.0 {
+        hi *= 2.0;
+        if hi > 1000.0 {
+            return None;
+        }
+    }
+    let mut lo = 0.0;
+    while hi - lo > 1e-9 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) < 0.0 { lo = mid } else { hi = mid }
+    }
+    Some(0.5 * (lo + hi))
+}
+
+/// The design space: which parameters move, their reference values, bounds on the
+/// scaled variables and the static-deformation limit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DesignSpace {
+    pub parameters: Vec<DesignParameter>,
+    /// All eight reference values (the fixed ones keep theirs).
+    pub reference: [f64; N_CONTACT_PARAMS],
+    /// Bounds of x = p / p_ref per design parameter.
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    /// Largest static deformation [mm] of either region under [`STATIC_LOAD_BW`]
+    /// of the heaviest runner.
+    pub max_static_deformation_mm: f64,
+    /// That load [N].
+    pub static_load_n: f64,
+}
+
+impl DesignSpace {
+    /// The full parameter vector of scaled design variables `x`.
+    pub fn parameters_of(&self, x: &[f64]) -> [f64; N_CONTACT_PARAMS] {
+        let mut p = self.reference;
+        for (d, xi) in self.parameters.iter().zip(x) {
+            p[d.index()] = xi * self.reference[d.index()];
+        }
+        p
+    }
+
+    /// The largest static deformation of the two regions of design `x` [mm]
+    /// (infinite when a region cannot carry the load).
+    pub fn static_deformation_mm(&self, x: &[f64]) -> f64 {
+        let (rf, ff) = contact_pair(&self.parameters_of(x));
+        [rf, ff]
+            .iter()
+            .map(|law| static_deformation(law, self.static_load_n).unwrap_or(f64::INFINITY))
+            .fold(0.0, f64::max)
+    }
+
+    /// Whether design `x` is allowed: inside the box, a physical law over the
+    /// deformation limit (`Eq1Params::check_physical`) and within the limit.
+    pub fn admissible(&self, x: &[f64]) -> bool {
+        let in_box = x.iter().zip(self.lower.iter().zip(&self.upper)).all(|(v, (l, u))| *v >= *l && *v <= *u);
+        let (rf, ff) = contact_pair(&self.parameters_of(x));
+        let physical = [rf, ff].iter().all(|law| law.check_physical(self.max_static_deformation_mm).is_ok());
+        in_box && physical && self.static_deformation_mm(x) <= self.max_static_deformation_mm
+    }
+
+    /// Projection onto the box (the deformation limit is handled by backtracking,
+    /// [`projected_gradient`]).
+    pub fn project(&self, x: &[f64]) -> Vec<f64> {
+        x.iter().zip(self.lower.iter().zip(&self.upper)).map(|(v, (l, u))| v.clamp(*l, *u)).collect()
+    }
+}
+
+/// What the outer loop optimises: the objective at a design and its gradient in
+/// the scaled variables. `gradient` is asked only at a design whose `value` was
+/// asked last and accepted; `value` may return +∞ for a design that cannot be
+/// evaluated (a failed solve), which the line search rejects.
+pub trait DesignProblem {
+    fn value(&mut self, x: &[f64]) -> Result<f64>;
+    fn gradient(&mut self, x: &[f64]) -> Result<Vec<f64>>;
+    /// The loop accepted `x` (the start point included): later evaluations start
+    /// from its solutions.
+    fn accept(&mut self, _x: &[f64]) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Options of [`projected_gradient`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimizerOptions {
+    pub max_iterations: usize,
+    /// Stop when the relative projected-gradient norm is at most this.
+    pub gradient_tolerance: f64,
+    /// Stop when no iteration improved the objective by more than this (relative)
+    /// for [`OptimizerOptions::stall_iterations`] iterations in a row.
+    pub improvement_tolerance: f64,
+    pub stall_iterations: usize,
+    /// Largest change of a scaled variable in the first trial step.
+    pub initial_step: f64,
+    /// Armijo constant c1 (sufficient decrease).
+    pub armijo: f64,
+    /// Halvings of the step before the line search gives up.
+    pub max_backtracks: usize,
+}
+
+impl Default for OptimizerOptions {
+    fn default() -> Self {
+        OptimizerOptions {
+            max_iterations: 20,
+            gradient_tolerance: 1e-3,
+            improvement_tolerance: 1e-4,
+            stall_iterations: 3,
+            initial_step: 0.1,
+            armijo: 1e-4,
+            max_backtracks: 6,
+        }
+    }
+}
+
+/// One evaluated design (a row of the history): the start point, each trial of
+/// the line searches, accepted or not.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trial {
+    /// Outer iteration (0 = start point).
+    pub iteration: usize,
+    pub x: Vec<f64>,
+    /// Objective (+∞ when it could not be evaluated, NaN when not evaluated
+    /// because the design is not admissible).
+    pub value: f64,
+    /// Relative projected-gradient norm at an accepted design (NaN otherwise).
+    pub projected_gradient: f64,
+    pub accepted: bool,
+    pub seconds: f64,
+}
+
+/// Why the loop stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stop {
+    /// Relative projected-gradient norm ≤ tolerance.
+    Gradient,
+    /// No relative improvement above the tolerance for the given iterations.
+    Stalled,
+    MaxIterations,
+    /// No admissible step with sufficient decrease within the backtracks.
+    LineSearch,
+}
+
+/// Result of [`projected_gradient`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Optimum {
+    pub x: Vec<f64>,
+    pub value: f64,
+    pub gradient: Vec<f64>,
+    pub projected_gradient: f64,
+    pub iterations: usize,
+    pub stop: Stop,
+    pub history: Vec<Trial>,
+}
+
+/// The relative projected-gradient norm ‖P(x − ∇f / |f|) − x‖∞: the largest move
+/// of a scaled variable that a unit step along the gradient of the relative
+/// objective f / |f(x)| makes inside the box. It is zero exactly at a KKT point of
+/// the box problem and, as x is relative to the reference, compares with a
+/// relative tolerance.
+pub fn relative_projected_gradient(space: &DesignSpace, x: &[f64], f: f64, g: &[f64]) -> f64 {
+    let scale = if f != 0.0 { f.abs() } else { 1.0 };
+    let trial: Vec<f64> = x.iter().zip(g).map(|(xi, gi)| xi - gi / scale).collect();
+    space.project(&trial).iter().zip(x).map(|(p, xi)| (p - xi).abs()).fold(0.0, f64::max)
+}
+
+/// Projected gradient with Armijo backtracking on the box (Bertsekas 1976): from
+/// x, the trial x(t) = P(x − t ∇f) is accepted when it is admissible
+/// ([`DesignSpace::admissible`]) and f(x(t)) ≤ f(x) + c1 ∇f·(x(t) − x); otherwise t
+/// is halved. A trial beyond the static-deformation limit is rejected without
+/// evaluating it, so the loop never leaves the admissible set (the start must be
+/// admissible). The first t moves the largest variable by `initial_step`; after an
+/// accepted step the next starts at twice the accepted t.
+pub fn projected_gradient(
+    problem: &mut dyn DesignProblem,
+    space: &DesignSpace,
+    x0: &[f64],
+    options: &OptimizerOptions,
+) -> Result<Optimum> {
+    if !space.admissible(x0) {
+        bail!("the start design {x0:?} is not admissible (box or static-deformation limit)");
+    }
+    let t0 = std::time::Instant::now();
+    let mut x = x0.to_vec();
+    let mut f = problem.value(&x)?;
+    if !f.is_finite() {
+        bail!("the objective cannot be evaluated at the start design");
+    }
+    problem.accept(&x)?;
+    let mut g = problem.gradient(&x)?;
+    let mut pg = relative_projected_gradient(space, &x, f, &g);
+    let mut history = vec![Trial {
+        iteration: 0,
+        x: x.clone(),
+        value: f,
+        projected_gradient: pg,
+        accepted: true,
+        seconds: t0.elapsed().as_secs_f64(),
+    }];
+    let gmax = g.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+    let mut t = if gmax > 0.0 { options.initial_step / gmax } else { 0.0 };
+    let (mut stalled, mut iteration) = (0, 0);
+    let stop = loop {
+        if pg <= options.gradient_tolerance {
+            break Stop::Gradient;
+        }
+        if stalled >= options.stall_iterations {
+            break Stop::Stalled;
+        }
+        if iteration >= options.max_iterations {
+            break Stop::MaxIterations;
+        }
+        iteration += 1;
+        let mut accepted = None;
+        for _ in 0..=options.max_backtracks {
+            let started = std::time::Instant::now();
+            let trial = space.project(&x.iter().zip(&g).map(|(xi, gi)| xi - t * gi).collect::<Vec<_>>());
+            let decrease: f64 = g.iter().zip(trial.iter().zip(&x)).map(|(gi, (a, b))| gi * (a - b)).sum();
+            let value = if space.admissible(&trial) { problem.value(&trial)? } else { f64::NAN };
+            let ok = value.is_finite() && value <= f + options.armijo * decrease && decrease < 0.0;
+            history.push(Trial {
+                iteration,
+                x: trial.clone(),
+                value,
+                projected_gradient: f64::NAN,
+                accepted: ok,
+                seconds: started.elapsed().as_secs_f64(),
+            });
+            if ok {
+                accepted = Some((trial, value));
+                break;
+            }
+            t /= 2.0;
+        }
+        let Some((xn, fnew)) = accepted else { break Stop::LineSearch };
+        let started = std::time::Instant::now();
+        problem.accept(&xn)?;
+        g = problem.gradient(&xn)?;
+        let improvement = (f - fnew) / f.abs().max(f64::MIN_POSITIVE);
+        stalled = if improvement <= options.improvement_tolerance { stalled + 1 } else { 0 };
+        (x, f) = (xn, fnew);
+        pg = relative_projected_gradient(space, &x, f, &g);
+        let last = history.last_mut().expect("the accepted trial");
+        last.projected_gradient = pg;
+        last.seconds += started.elapsed().as_secs_f64();
+        t *= 2.0;
+    };
+    Ok(Optimum { x, value: f, gradient: g, projected_gradient: pg, iterations: iteration, stop, history })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::contact::law::paper_tab2;
+    use crate::model::parametric::contact_vector;
+
+    fn space(parameters: Vec<DesignParameter>, limit: f64) -> DesignSpace {
+        let (rf, ff) = paper_tab2("soft").unwrap();
+        let n = parameters.len();
+        DesignSpace {
+            parameters,
+            reference: contact_vector(&rf, &ff),
+            lower: vec![0.5; n],
+            upper: vec![2.0; n],
+            max_static_deformation_mm: limit,
+            static_load_n: STATIC_LOAD_BW * 70.0 * 9.81,
+        }
+    }
+
+    /// f = 3 + Σ w_k (x_k − c_k)² with c outside the box in the first variable: the
+    /// optimum is c projected onto the box, with that bound active.
+    struct Quadratic {
+        c: Vec<f64>,
+        w: Vec<f64>,
+        values: usize,
+    }
+
+    impl DesignProblem for Quadratic {
+        fn value(&mut self, x: &[f64]) -> Result<f64> {
+            self.values += 1;
+            Ok(3.0 + x.iter().zip(&self.c).zip(&self.w).map(|((x, c), w)| w * (x - c).powi(2)).sum::<f64>())
+        }
+        fn gradient(&mut self, x: &[f64]) -> Result<Vec<f64>> {
+            Ok(x.iter().zip(&self.c).zip(&self.w).map(|((x, c), w)| 2.0 * w * (x - c)).collect())
+        }
+    }
+
+    #[test]
+    fn a_quadratic_with_an_active_bound_converges_to_the_projection() {
+        let s = space(vec![DesignParameter::RfAlpha1, DesignParameter::RfBeta], 1000.0);
+        let mut q = Quadratic { c: vec![0.2, 1.4], w: vec![1.0, 4.0], values: 0 };
+        let o = OptimizerOptions { max_iterations: 100, ..OptimizerOptions::default() };
+        let opt = projected_gradient(&mut q, &s, &[1.0, 1.0], &o).unwrap();
+        assert_eq!(opt.stop, Stop::Gradient, "{opt:?}");
+        assert_eq!(opt.x[0], 0.5, "the lower bound is active");
+        assert!((opt.x[1] - 1.4).abs() < 1e-3, "{:?}", opt.x);
+        // accepted values decrease monotonically
+        let accepted: Vec<f64> = opt.history.iter().filter(|t| t.accepted).map(|t| t.value).collect();
+        assert!(accepted.windows(2).all(|w| w[1] < w[0]), "{accepted:?}");
+        assert_eq!(q.values, opt.history.iter().filter(|t| !t.value.is_nan()).count());
+    }
+
+    #[test]
+    fn the_deformation_limit_is_never_crossed() {
+        // Softening the rearfoot lowers f, but the limit stops it before the box.
+        let (rf, _) = paper_tab2("soft").unwrap();
+        let load = STATIC_LOAD_BW * 70.0 * 9.81;
+        let at_ref = static_deformation(&rf, load).unwrap();
+        let mut s = space(vec![DesignParameter::RfAlpha1, DesignParameter::RfAlpha2, DesignParameter::RfAlpha3], 0.0);
+        s.max_static_deformation_mm = at_ref * 1.05;
+        let mut q = Quadratic { c: vec![0.0; 3], w: vec![1.0; 3], values: 0 };
+        let opt = projected_gradient(&mut q, &s, &[1.0; 3], &OptimizerOptions::default()).unwrap();
+        assert!(opt.value < 6.0, "some progress: {opt:?}");
+        for t in opt.history.iter().filter(|t| t.accepted) {
+            assert!(s.static_deformation_mm(&t.x) <= s.max_static_deformation_mm);
+        }
+        assert!(opt.history.iter().any(|t| t.value.is_nan()), "some trial went beyond the limit");
+    }
+
+    #[test]
+    fn static_deformation_solves_eq1() {
+        let (rf, ff) = paper_tab2("soft").unwrap();
+        for law in [rf, ff] {
+            let d = static_deformation(&law, 1500.0).unwrap();
+            assert!((law.elastic_force(d) - 1500.0).abs() < 1e-5, "{d}");
+        }
+        // a stiffer law deforms less
+        let stiff = Eq1Params { alpha1: 2.0 * rf.alpha1, ..rf };
+        assert!(static_deformation(&stiff, 1500.0).unwrap() < static_deformation(&rf, 1500.0).unwrap());
+    }
+
+    #[test]
+    fn parameter_names_and_indices_follow_the_model_vector() {
+        for (k, p) in DesignParameter::ALL.iter().enumerate() {
+            assert_eq!(p.index(), k);
+            let json = serde_json::to_string(p).unwrap();
+            assert_eq!(json, format!("\"{}\"", p.name()));
+        }
+    }
+}
