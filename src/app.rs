@@ -66,6 +66,30 @@ pub fn worker_solve(args: &crate::stages::solve::WorkerArgs) -> Result<String> {
     crate::stages::solve::worker(args).map(|_| String::new())
 }
 
+/// `midsole worker design`: one iterate or verification chain of the design stage.
+pub fn worker_design(args: &crate::stages::design::DesignWorkerArgs) -> Result<String> {
+    crate::stages::design::worker(args).map(|_| String::new())
+}
+
+/// `midsole design export`: the optimum of the study's (built, current) design
+/// stage as catalogue entry `name`, in `catalogue` or the study's catalogue folder.
+pub fn design_export(
+    study_file: &Path,
+    name: &crate::ingest::recording::Material,
+    catalogue: Option<&Path>,
+) -> Result<String> {
+    let (study, config) = stages::load_study(study_file)?;
+    let plan = stages::registry().plan(&study, &config)?;
+    let key = &plan.iter().find(|p| p.stage == "design").expect("design is planned").key;
+    let store = Store::open(&study.store_dir)?;
+    let a = store.lookup("design", false, key)?.with_context(|| {
+        format!("the design stage of {} has not run (midsole run --study … --stage design)", study_file.display())
+    })?;
+    let dir = catalogue.map(Path::to_path_buf).unwrap_or_else(|| study.resolve(&config.study.catalogue));
+    let file = stages::design::export(&a, &dir, name)?;
+    Ok(format!("wrote {}", file.display()))
+}
+
 /// `midsole status`. A solve stage that is not fresh but whose inputs are built also
 /// says how many of its problems are solved (`k of n problems done`).
 pub fn status(study_file: &Path, json: bool) -> Result<String> {

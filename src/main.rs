@@ -104,6 +104,11 @@ enum Cmd {
         #[command(subcommand)]
         cmd: ModelCmd,
     },
+    /// The design stage's optimum (issue 14).
+    Design {
+        #[command(subcommand)]
+        cmd: DesignCmd,
+    },
     /// Internal: one unit of work in a worker process (used by the solve stage).
     #[command(hide = true)]
     Worker {
@@ -191,6 +196,23 @@ enum SlurmCmd {
 enum WorkerCmd {
     /// Solve one subject's generic guess (--subject) or one chain (--chain RUNNER/MATERIAL).
     Solve(midsole::stages::solve::WorkerArgs),
+    /// Solve one runner at one design (iterate or verification chain).
+    Design(midsole::stages::design::DesignWorkerArgs),
+}
+
+#[derive(Subcommand)]
+enum DesignCmd {
+    /// Write the optimum of the study's design stage as a material of the catalogue.
+    Export {
+        #[arg(long, default_value = "pipeline/design.toml")]
+        study: PathBuf,
+        /// Name of the new material (its file NAME.toml).
+        #[arg(long)]
+        name: midsole::ingest::recording::Material,
+        /// Catalogue folder (default: the study's `[study] catalogue`).
+        #[arg(long)]
+        catalogue: Option<PathBuf>,
+    },
 }
 
 fn main() {
@@ -228,6 +250,10 @@ fn main() {
             midsole::app::export_opensim(&study, &sel, &out)
         }
         Cmd::Worker { cmd: WorkerCmd::Solve(args) } => midsole::app::worker_solve(&args),
+        Cmd::Worker { cmd: WorkerCmd::Design(args) } => midsole::app::worker_design(&args),
+        Cmd::Design { cmd: DesignCmd::Export { study, name, catalogue } } => {
+            midsole::app::design_export(&study, &name, catalogue.as_deref())
+        }
         Cmd::Clean { unreferenced: _, studies, store, dry_run } => {
             midsole::app::clean_unreferenced(&studies, store.as_deref(), dry_run)
         }

@@ -191,18 +191,18 @@ fn adding_a_material_solves_only_its_problems() {
         "",
     );
     let (ok, out, err) = midsole(&store, &["run", "--study", three.to_str().unwrap()]);
-    assert!(ok && out.contains("ran 0, reused 9"), "{out}\n{err}");
+    assert!(ok && out.contains("ran 0, reused 10"), "{out}\n{err}");
 
     // A new description changes no key: nothing runs.
     let p = cat.join("demo-foam.toml");
     let text = std::fs::read_to_string(&p).unwrap();
     std::fs::write(&p, text.replace("DEMO (synthetic)", "Demo, described anew")).unwrap();
     let (ok, out, err) = midsole(&store, &["run", "--study", three.to_str().unwrap()]);
-    assert!(ok && out.contains("ran 0, reused 9"), "{out}\n{err}");
+    assert!(ok && out.contains("ran 0, reused 10"), "{out}\n{err}");
 
     // Removing a material reruns nothing: the two-material study's artifacts are all there.
     let (ok, out, err) = midsole(&store, &["run", "--study", two.to_str().unwrap()]);
-    assert!(ok && out.contains("ran 0, reused 9"), "{out}\n{err}");
+    assert!(ok && out.contains("ran 0, reused 10"), "{out}\n{err}");
 
     // New explicit parameters for a material re-solve that material only (CONTROL: the
     // generic guesses are solved with `guess_material`, SOFT, whose change would re-solve all).

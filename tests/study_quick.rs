@@ -37,7 +37,7 @@ fn quick_study_end_to_end() {
     let store = tmp.path().join("artifacts");
     let (ok, out, err) = midsole(&store, &["run", "--study", "pipeline/quick.toml"]);
     assert!(ok, "first run failed:\n{out}\n{err}");
-    assert!(out.contains("ran 9, reused 0"), "{out}");
+    assert!(out.contains("ran 10, reused 0"), "{out}");
     assert!(out.contains("report: ") && out.contains("W = 100: ΔE_met"), "{out}");
     // Progress (issue 16): stderr is not a terminal here, so plain lines, one per problem
     // (the generic guess and 2 runners × 2 materials × 2 W).
@@ -85,7 +85,7 @@ fn quick_study_end_to_end() {
 
     // Second run: nothing to do.
     let (ok, out, _) = midsole(&store, &["run", "--study", "pipeline/quick.toml"]);
-    assert!(ok && out.contains("ran 0, reused 9"), "{out}");
+    assert!(ok && out.contains("ran 0, reused 10"), "{out}");
     let (ok, out, _) = midsole(&store, &["status", "--study", "pipeline/quick.toml", "--json"]);
     assert!(ok);
     let st: serde_json::Value = serde_json::from_str(&out).unwrap();

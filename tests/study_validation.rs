@@ -34,6 +34,7 @@ fn study_text(overrides: &[(&str, &str, &str)]) -> String {
         ("solve", vec![("weights".into(), "[1.0, 100.0]".into()), ("speed".into(), "3.5".into())]),
         ("metabolics", vec![]),
         ("sensitivity", vec![]),
+        ("design", vec![]),
         ("statistics", vec![]),
         ("report", vec![]),
     ];
@@ -114,6 +115,10 @@ fn every_out_of_range_key_is_refused_with_file_line_and_key_and_nothing_is_writt
         ("metabolics", "basal_w_per_kg", "-1.0"),
         ("sensitivity", "measure_step", "0.0"),
         ("sensitivity", "measure_step", "1.5"),
+        ("design", "weight", "0.0"),
+        ("design", "lower", "1.5"),
+        ("design", "parameters", "[]"),
+        ("design", "max_iterations", "0"),
         ("fit_contact", "onset_fraction", "1.5"),
         ("fit_contact", "sg_half_window_s", "0.0"),
         ("fit_contact", "min_r2", "2.0"),

@@ -9,6 +9,8 @@
 //! study's factors) and a design must also pass a manufacturability limit, the
 //! static deformation of [`static_deformation`].
 
+pub mod results;
+
 use crate::contact::Eq1Params;
 use crate::model::parametric::{CONTACT_PARAM_NAMES, N_CONTACT_PARAMS, contact_pair};
 use anyhow::{Result, bail};
@@ -194,6 +196,8 @@ pub struct Trial {
     pub value: f64,
     /// Relative projected-gradient norm at an accepted design (NaN otherwise).
     pub projected_gradient: f64,
+    /// ∇f in the scaled variables at an accepted design (empty otherwise).
+    pub gradient: Vec<f64>,
     pub accepted: bool,
     pub seconds: f64,
 }
@@ -264,6 +268,7 @@ pub fn projected_gradient(
         x: x.clone(),
         value: f,
         projected_gradient: pg,
+        gradient: g.clone(),
         accepted: true,
         seconds: t0.elapsed().as_secs_f64(),
     }];
@@ -293,6 +298,7 @@ pub fn projected_gradient(
                 x: trial.clone(),
                 value,
                 projected_gradient: f64::NAN,
+                gradient: Vec::new(),
                 accepted: ok,
                 seconds: started.elapsed().as_secs_f64(),
             });
@@ -312,6 +318,7 @@ pub fn projected_gradient(
         pg = relative_projected_gradient(space, &x, f, &g);
         let last = history.last_mut().expect("the accepted trial");
         last.projected_gradient = pg;
+        last.gradient = g.clone();
         last.seconds += started.elapsed().as_secs_f64();
         t *= 2.0;
     };

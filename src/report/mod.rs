@@ -2,6 +2,7 @@
 //! from artifacts, with the artifact keys behind every number.
 
 pub mod animation;
+pub mod design;
 pub mod doc;
 pub mod figures;
 pub mod fit_plot;

@@ -3,6 +3,7 @@
 //! the files here only move data between artifacts and those modules.
 
 pub mod cohort;
+pub mod design;
 pub mod fit_contact;
 pub mod ingest_instron;
 pub mod metabolics;
@@ -111,6 +112,8 @@ pub struct StudyConfig {
     #[serde(default)]
     pub sensitivity: sensitivity::SensitivitySection,
     #[serde(default)]
+    pub design: design::DesignSection,
+    #[serde(default)]
     pub statistics: statistics::StatisticsSection,
     #[serde(default)]
     pub report: report::ReportSection,
@@ -149,7 +152,7 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
     // Every section's values against their documented ranges, before anything runs
     // or is written (README "Studies": the table of keys and ranges).
     let c = &config;
-    let checks: [(&str, Result<(), Invalid>); 9] = [
+    let checks: [(&str, Result<(), Invalid>); 10] = [
         ("study", c.study.validate()),
         ("fit_contact", c.fit_contact.validate()),
         ("tracking", c.tracking.validate()),
@@ -157,6 +160,7 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
         ("solve", c.solve.validate()),
         ("metabolics", c.metabolics.validate()),
         ("sensitivity", c.sensitivity.validate()),
+        ("design", c.design.validate()),
         ("statistics", c.statistics.validate()),
         ("report", c.report.validate()),
     ];
@@ -186,6 +190,14 @@ pub fn load_study(path: &Path) -> Result<(Study, StudyConfig)> {
                 config.solve.reference.as_str(),
                 config.solve.materials.iter().map(|m| m.as_str()).collect::<Vec<_>>().join(", ")
             ),
+        ));
+    }
+    if config.design.enabled && !config.solve.materials.contains(&config.design.reference) {
+        return Err(study.key_error_at(
+            &text,
+            "design",
+            "reference",
+            format!("`{}` is not one of [solve] materials", config.design.reference.as_str()),
         ));
     }
     // The contact laws the solves will use must be physical before anything runs.
@@ -223,6 +235,7 @@ pub fn registry() -> Registry<StudyConfig> {
         Box::new(solve::Solve),
         Box::new(metabolics::Metabolics),
         Box::new(sensitivity::SensitivityStage),
+        Box::new(design::DesignStage),
         Box::new(statistics::Statistics),
         Box::new(report::Report),
     ];

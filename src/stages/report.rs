@@ -164,7 +164,7 @@ impl Stage<StudyConfig> for Report {
         "6"
     }
     fn inputs(&self) -> &'static [&'static str] {
-        &["fit_contact", "tracking", "solve", "metabolics", "statistics"]
+        &["fit_contact", "tracking", "solve", "metabolics", "design", "statistics"]
     }
     fn run(&self, ctx: &mut RunCtx<'_>, config: &StudyConfig) -> Result<()> {
         let fit = ctx.input("fit_contact")?.clone();
@@ -285,6 +285,7 @@ impl Stage<StudyConfig> for Report {
             })?,
             local_minima_section(&spreads, &multistart, config.solve.tol, &st)?,
             convergence_section(&summaries, &solve),
+            crate::report::design::design_section(ctx.input("design")?)?,
             provenance_section(&[&fit, &tracking, &solve, &met, &st]),
         ];
         let mut d = Document::new(&format!("midsole study report: {}", ctx.study.name));

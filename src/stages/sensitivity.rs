@@ -154,7 +154,7 @@ pub struct KktRecord {
 }
 
 /// The sensitivities of one stored solve item.
-fn item_rows(
+pub(crate) fn item_rows(
     inp: &SolveInputs,
     solve_item: &Artifact,
     setting_of: impl Fn(&SolveRecord) -> MeasureSetting,

@@ -27,14 +27,14 @@ use std::collections::BTreeMap;
 pub const ENVIRONMENT_NOTE: &str = "numerical_environment";
 
 /// Read the warm start (trajectory and multipliers) stored in an item.
-fn read_guess(a: &Artifact) -> Result<InitialGuess> {
+pub(crate) fn read_guess(a: &Artifact) -> Result<InitialGuess> {
     let trajectory = read_solution(&a.table("solution")?)?.to_trajectory();
     let multipliers = read_multipliers(&a.table("multipliers_g")?, &a.table("multipliers_x")?)?;
     Ok(InitialGuess { trajectory, multipliers: Some(multipliers) })
 }
 
 /// Write an item's tables and record; returns the manifest notes.
-fn write_solution_item(
+pub(crate) fn write_solution_item(
     b: &mut Builder,
     model: &Model,
     o: &ItemOutcome,

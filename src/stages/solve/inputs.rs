@@ -66,12 +66,14 @@ impl ChainId {
 }
 
 /// A subject's tracking data in the OCP's form, and its content hash.
+#[derive(Clone)]
 pub struct SubjectTracking {
     pub data: TrackingData,
     pub hash: String,
 }
 
 /// Everything a worker needs, loaded from the input artifacts.
+#[derive(Clone)]
 pub struct SolveInputs {
     pub cfg: SolveSection,
     pub runners: Vec<RunnerRow>,

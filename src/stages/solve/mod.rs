@@ -311,9 +311,11 @@ pub fn solve_pending(
         None => inp.cfg.workers,
     };
     let base = WorkerArgs {
-        study: study_file.to_path_buf(),
-        store: store.root().to_path_buf(),
-        inputs: worker::inputs_arg(&inp.input_keys),
+        base: worker::WorkerBase {
+            study: study_file.to_path_buf(),
+            store: store.root().to_path_buf(),
+            inputs: worker::inputs_arg(&inp.input_keys),
+        },
         subject: None,
         chain: None,
         item: None,

@@ -11,9 +11,9 @@ use anyhow::{Result, anyhow, bail};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-/// Arguments of `midsole worker solve`.
+/// What every worker command takes: the study, the store and the input artifacts.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
-pub struct WorkerArgs {
+pub struct WorkerBase {
     #[arg(long)]
     pub study: PathBuf,
     #[arg(long)]
@@ -21,6 +21,29 @@ pub struct WorkerArgs {
     /// Input artifact keys, `stage=key,…`.
     #[arg(long)]
     pub inputs: String,
+}
+
+impl WorkerBase {
+    /// `worker KIND --study … --store … --inputs …`, the start of a worker's command line.
+    pub fn to_args(&self, kind: &str) -> Vec<String> {
+        vec![
+            "worker".into(),
+            kind.into(),
+            "--study".into(),
+            self.study.display().to_string(),
+            "--store".into(),
+            self.store.display().to_string(),
+            "--inputs".into(),
+            self.inputs.clone(),
+        ]
+    }
+}
+
+/// Arguments of `midsole worker solve`.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct WorkerArgs {
+    #[command(flatten)]
+    pub base: WorkerBase,
     /// Solve this subject's generic guess.
     #[arg(long)]
     pub subject: Option<i64>,
@@ -63,16 +86,7 @@ pub fn parse_chain_arg(arg: &str) -> Result<ChainId> {
 impl WorkerArgs {
     /// The command line (after the executable) that runs this worker.
     pub fn to_args(&self) -> Vec<String> {
-        let mut v: Vec<String> = vec![
-            "worker".into(),
-            "solve".into(),
-            "--study".into(),
-            self.study.display().to_string(),
-            "--store".into(),
-            self.store.display().to_string(),
-            "--inputs".into(),
-            self.inputs.clone(),
-        ];
+        let mut v = self.base.to_args("solve");
         if let Some(s) = self.subject {
             v.extend(["--subject".into(), s.to_string()]);
         }
@@ -86,12 +100,13 @@ impl WorkerArgs {
     }
 }
 
-/// Entry point of `midsole worker solve`.
-pub fn worker(args: &WorkerArgs) -> Result<()> {
-    let (_, config) = crate::stages::load_study(&args.study)?;
-    let store = Store::open(&args.store)?;
+/// What every worker process loads: the study, the store and the solve inputs
+/// from the input artifact keys of `--inputs` ([`inputs_arg`]).
+pub fn load_worker_inputs(base: &WorkerBase) -> Result<(crate::stages::StudyConfig, Store, SolveInputs)> {
+    let (_, config) = crate::stages::load_study(&base.study)?;
+    let store = Store::open(&base.store)?;
     let mut keys = BTreeMap::new();
-    for kv in args.inputs.split(',').filter(|s| !s.is_empty()) {
+    for kv in base.inputs.split(',').filter(|s| !s.is_empty()) {
         let (k, v) = kv.split_once('=').ok_or_else(|| anyhow!("bad --inputs entry `{kv}`"))?;
         keys.insert(k.to_string(), v.to_string());
     }
@@ -109,6 +124,12 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
         &get("tracking")?.ok_or_else(|| anyhow!("--inputs lacks tracking"))?,
         get("fit_contact")?.as_ref(),
     )?;
+    Ok((config, store, inp))
+}
+
+/// Entry point of `midsole worker solve`.
+pub fn worker(args: &WorkerArgs) -> Result<()> {
+    let (_, store, inp) = load_worker_inputs(&args.base)?;
     match (args.subject, &args.chain) {
         (Some(s), None) => ensure_guess(&store, &inp, s).map(|_| ()),
         (None, Some(c)) => {
@@ -183,14 +204,16 @@ mod tests {
     #[test]
     fn the_built_command_line_parses_back_to_the_same_arguments() {
         let base = WorkerArgs {
-            study: "pipeline/quick.toml".into(),
-            store: "/tmp/a store".into(),
-            inputs: inputs_arg(&BTreeMap::from([("cohort".into(), "c1".into()), ("tracking".into(), "t1".into())])),
+            base: WorkerBase {
+                study: "pipeline/quick.toml".into(),
+                store: "/tmp/a store".into(),
+                inputs: inputs_arg(&BTreeMap::from([("cohort".into(), "c1".into()), ("tracking".into(), "t1".into())])),
+            },
             subject: None,
             chain: None,
             item: None,
         };
-        assert_eq!(base.inputs, "cohort=c1,tracking=t1");
+        assert_eq!(base.base.inputs, "cohort=c1,tracking=t1");
         for a in [
             WorkerArgs { subject: Some(3), ..base.clone() },
             WorkerArgs { chain: Some(chain_arg(&ChainId::first("S001-M00", &Material::control()))), ..base.clone() },
