@@ -80,7 +80,9 @@ fn design_quick_converges_matches_differences_and_verifies() {
     for w in accepted.windows(2) {
         assert!(w[1].mean_e_met < w[0].mean_e_met, "E_met rose: {} → {}", w[0].mean_e_met, w[1].mean_e_met);
     }
-    assert_eq!(summary.optimum_e_met, accepted.last().unwrap().mean_e_met);
+    let last = accepted.last().unwrap().mean_e_met;
+    // design.json (JSON decimals) against the Parquet table: equal to rounding.
+    assert!((summary.optimum_e_met - last).abs() <= 1e-12 * last, "{} vs {last}", summary.optimum_e_met);
 
     // The gradient at the start against central differences of re-solves.
     let (_, config) = midsole::stages::load_study(&study_file).unwrap();

@@ -599,7 +599,7 @@ impl Stage<StudyConfig> for DesignStage {
         let (history, gradients) = history_rows(&space, &opt.history, &problem.evaluations);
         let p_opt = space.parameters_of(&opt.x);
         let final_items: Vec<String> = problem.accepted.clone();
-        let (solves, fd_gradients) = (problem.solves, problem.fd_gradients);
+        let (solved_now, fd_gradients) = (problem.solves, problem.fd_gradients);
 
         // Verification: the optimum as a material, one chain per runner in a worker.
         let mut jobs = Vec::new();
@@ -621,10 +621,14 @@ impl Stage<StudyConfig> for DesignStage {
         let basal = config.metabolics.basal_w_per_kg;
         let mut verification = Vec::new();
         for (r, key) in runners.iter().zip(&final_items) {
+            // The artifact lists its own items (the optimum's iterates); the verification's
+            // are solve items, named in the verification table.
+            if key != &start_key_of(&solves, r, section) {
+                ctx.record_item(&format!("{r}/iterate"), key);
+            }
             let predicted = item_e_met(&inp, basal, &find_item(ctx.store, key)?)?;
             let it = &verify_inp.chain_items(&ChainId::first(r, &section.name))?[k];
             let a = ctx.store.lookup("solve", true, &it.key)?.ok_or_else(|| anyhow!("{} missing", it.id))?;
-            ctx.record_item(&it.id, &it.key);
             let rec: SolveRecord = a.json("record")?;
             let verified = item_e_met(&inp, basal, &a)?;
             verification.push(VerificationRow {
@@ -668,7 +672,7 @@ impl Stage<StudyConfig> for DesignStage {
             start_e_met: opt.history[0].value,
             optimum_e_met: opt.value,
             verified_e_met: vm,
-            solves,
+            solves: solved_now,
             fd_gradients,
             static_load_n: space.static_load_n,
             seconds: t0.elapsed().as_secs_f64(),
@@ -685,11 +689,20 @@ impl Stage<StudyConfig> for DesignStage {
         ctx.out.write_json("design", &summary)?;
         ctx.note("stop", opt.stop);
         ctx.note("iterations", opt.iterations);
-        ctx.note("solves", solves);
+        ctx.note("solves", solved_now);
         ctx.note("seconds", summary.seconds);
-        ctx.items_ran += solves;
+        ctx.items_ran += solved_now;
         Ok(())
     }
+}
+
+/// The key of a runner's start solution (the reference's solve item at W).
+fn start_key_of(solves: &[SolveRow], runner: &str, section: &DesignSection) -> String {
+    solves
+        .iter()
+        .find(|s| s.runner == runner && s.material == section.reference && s.w == section.weight)
+        .map(|s| s.item_key.clone())
+        .unwrap_or_default()
 }
 
 /// Whether each runner's verification item at W is still to be solved.
