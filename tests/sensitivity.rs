@@ -73,9 +73,11 @@ fn compare(material: &str, n: usize, steps: &[f64]) -> Vec<Comparison> {
     for &h in steps {
         let mut cmp = Comparison { worst_j: 0.0, worst_e_met: 0.0 };
         for k in 0..p.len() {
-            // envelope theorem against the path derivative: the same number two ways
+            // envelope theorem against the path derivative: the same number two ways, up
+            // to Σ_j z_L,j dz_j/dp over the bound-active variables, which the barrier
+            // curvature lets move by O(μ) (ocp::sensitivity): 1e-5 relative
             let (dj, dj_path) = (sens.dj_dp[k], sens.dj_dp_path[k]);
-            assert!((dj - dj_path).abs() <= 1e-6 * dj.abs().max(1e-3 * j0 / p[k].abs()), "k {k}: {dj} vs {dj_path}");
+            assert!((dj - dj_path).abs() <= 1e-5 * dj.abs().max(1e-3 * j0 / p[k].abs()), "k {k}: {dj} vs {dj_path}");
             let resolve = |s: f64| {
                 let mut pp = p.clone();
                 pp[k] *= 1.0 + s * h;

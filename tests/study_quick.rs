@@ -13,6 +13,7 @@ mod browser;
 
 use midsole::ingest::recording::Material;
 use midsole::pipeline::{Store, Table};
+use midsole::stages::sensitivity::ElasticityRow;
 use midsole::stages::solve::SolveRecord;
 use midsole::stages::solve::item::read_solution;
 use std::path::{Path, PathBuf};
@@ -37,7 +38,7 @@ fn quick_study_end_to_end() {
     let store = tmp.path().join("artifacts");
     let (ok, out, err) = midsole(&store, &["run", "--study", "pipeline/quick.toml"]);
     assert!(ok, "first run failed:\n{out}\n{err}");
-    assert!(out.contains("ran 9, reused 0"), "{out}");
+    assert!(out.contains("ran 10, reused 0"), "{out}");
     assert!(out.contains("report: ") && out.contains("W = 100: ΔE_met"), "{out}");
     // Progress (issue 16): stderr is not a terminal here, so plain lines, one per problem
     // (the generic guess and 2 runners × 2 materials × 2 W).
@@ -85,7 +86,7 @@ fn quick_study_end_to_end() {
 
     // Second run: nothing to do.
     let (ok, out, _) = midsole(&store, &["run", "--study", "pipeline/quick.toml"]);
-    assert!(ok && out.contains("ran 0, reused 9"), "{out}");
+    assert!(ok && out.contains("ran 0, reused 10"), "{out}");
     let (ok, out, _) = midsole(&store, &["status", "--study", "pipeline/quick.toml", "--json"]);
     assert!(ok);
     let st: serde_json::Value = serde_json::from_str(&out).unwrap();
@@ -169,6 +170,20 @@ fn quick_study_end_to_end() {
     // Report: every figure file present and non-empty; the HTML names the keys.
     let report = only_key(&store, "report");
     let html = std::fs::read_to_string(report.join("report.html")).unwrap();
+    // The sensitivity stage (issue 14): every item differentiated, K solved to its
+    // residual bound, one elasticity row per material, W and parameter, and the
+    // report's section.
+    let sens = only_key(&store, "sensitivity");
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(sens.join("manifest.json")).unwrap()).unwrap();
+    let notes = &manifest["notes"];
+    assert_eq!(notes["items"], 8, "{notes}");
+    assert_eq!(notes["failed_items"], serde_json::json!([]), "{notes}");
+    assert!(notes["worst_kkt_residual"].as_f64().unwrap() <= 1e-6, "{notes}");
+    let el: Vec<ElasticityRow> = Table::read_parquet(&sens.join("elasticities.parquet")).unwrap().rows().unwrap();
+    assert_eq!(el.len(), 2 * 2 * 8, "2 materials x 2 W x 8 parameters");
+    assert!(el.iter().all(|r| r.runners == 2 && r.mean.is_finite() && r.sd.is_finite()), "{el:?}");
+    assert!(html.contains("Midsole sensitivities") && html.contains("rearfoot α1"), "sensitivity section");
     for f in [
         "fig5.svg",
         "fig5.png",

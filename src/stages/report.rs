@@ -165,7 +165,7 @@ impl Stage<StudyConfig> for Report {
         "7"
     }
     fn inputs(&self) -> &'static [&'static str] {
-        &["fit_contact", "tracking", "solve", "sensitivity", "metabolics", "statistics"]
+        &["fit_contact", "tracking", "solve", "sensitivity", "metabolics", "design", "statistics"]
     }
     fn run(&self, ctx: &mut RunCtx<'_>, config: &StudyConfig) -> Result<()> {
         let fit = ctx.input("fit_contact")?.clone();
@@ -289,6 +289,7 @@ impl Stage<StudyConfig> for Report {
             local_minima_section(&spreads, &multistart, config.solve.tol, &st)?,
             sensitivity_section(&elasticities, &sens),
             convergence_section(&summaries, &solve),
+            crate::report::design::design_section(ctx.input("design")?)?,
             provenance_section(&[&fit, &tracking, &solve, &sens, &met, &st]),
         ];
         let mut d = Document::new(&format!("midsole study report: {}", ctx.study.name));

@@ -17,7 +17,7 @@ use crate::model::params::NMUS_LEG;
 use crate::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
 use crate::ocp::layout::{Layout, Trajectory};
 use crate::ocp::sensitivity::parametric_sensitivity;
-use crate::ocp::sensitivity::{Sensitivity, path_derivative};
+use crate::ocp::sensitivity::{KktFactorization, Sensitivity, path_derivative};
 use crate::pipeline::stage::cached_item;
 use crate::pipeline::{Artifact, RunCtx, Stage, Table};
 use crate::stages::solve::item::{ItemOutputs, Solution};
@@ -79,9 +79,8 @@ pub fn measure_derivatives(
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SensitivitySection {
-    /// Compute the sensitivities. Off by default: a KKT factorisation per item
-    /// costs a multiple of a polish today (README, *Design sensitivities*), which
-    /// the CI-sized studies need not pay; `pipeline/study.toml` switches it on.
+    /// Compute the sensitivities. Off by default; `pipeline/quick.toml` switches it
+    /// on (README, *Design sensitivities*).
     pub enabled: bool,
     /// Relative step of the path derivatives of the measures ([`MEASURE_STEP`]).
     pub measure_step: f64,
@@ -149,12 +148,14 @@ pub struct KktRecord {
     pub at_upper: usize,
     pub redundant_rows: usize,
     pub kkt_residual: f64,
+    pub refinements: usize,
+    pub factorization: KktFactorization,
     pub stationarity: f64,
     pub seconds: f64,
 }
 
 /// The sensitivities of one stored solve item.
-fn item_rows(
+pub(crate) fn item_rows(
     inp: &SolveInputs,
     solve_item: &Artifact,
     setting_of: impl Fn(&SolveRecord) -> MeasureSetting,
@@ -207,6 +208,8 @@ fn item_rows(
         at_upper: a.upper,
         redundant_rows: a.redundant_rows,
         kkt_residual: sens.kkt_residual,
+        refinements: sens.refinements,
+        factorization: sens.factorization,
         stationarity: sens.stationarity,
         seconds: t0.elapsed().as_secs_f64(),
     };
@@ -246,7 +249,7 @@ pub struct SensitivityStage;
 type DoneItem = (String, Artifact, bool);
 
 /// Item version: bump when the derivatives of an unchanged solve item change.
-const ITEM_VERSION: &str = "2";
+const ITEM_VERSION: &str = "3";
 
 impl Stage<StudyConfig> for SensitivityStage {
     fn name(&self) -> &'static str {
