@@ -69,11 +69,12 @@ fn walk(
     let manifest = store.verify(dir).map_err(|e| anyhow!("{}: {e:#}", dir.display()))?;
     out.push(LineageNode { depth, dir: dir.display().to_string(), manifest: manifest.clone() });
     for (stage, key) in &manifest.inputs {
-        let d = store.dir(stage, false, key);
-        if d.exists() {
-            walk(store, &d, depth + 1, seen, out)?;
-        } else {
-            bail!("input {stage}/{key} of {} is missing from the store", dir.display());
+        // An input is a stage's artifact or one of its items (a sensitivity item
+        // reads one solve item).
+        let d = [store.dir(stage, false, key), store.dir(stage, true, key)].into_iter().find(|d| d.exists());
+        match d {
+            Some(d) => walk(store, &d, depth + 1, seen, out)?,
+            None => bail!("input {stage}/{key} of {} is missing from the store", dir.display()),
         }
     }
     for key in manifest.items.values() {
