@@ -866,10 +866,12 @@ pub fn sensitivity_section(rows: &[ElasticityRow], sensitivity: &Artifact) -> Se
     d.h(2, "Midsole sensitivities");
     d.p(&format!(
         "For every solved problem, the derivatives of the optimum with respect to the eight midsole parameters of \
-         Eq. 1, from its converged KKT system by the implicit function theorem (active bounds held fixed; no \
-         re-solve). The elasticity is the % change of E_met per % change of the parameter; a positive one means \
-         that lowering the parameter (softer for α, less damping for β) lowers E_met. {} items, {} without \
-         sensitivities; their KKT solves took {} s, {} % of the solve time.",
+         Eq. 1, from its converged KKT system by the implicit function theorem (no re-solve; active bounds act \
+         as equalities). The elasticity is the % change of E_met per % change of the parameter. The last column \
+         counts the runners with dE_met/dp > 0, for whom lowering the parameter (a softer foam for an α, less \
+         damping for β) lowers E_met; for forefoot α2, whose value is negative (P Tab. 2), those runners have a \
+         negative elasticity. {} items, {} without sensitivities; their KKT solves took {} s, {} % of the solve \
+         time.",
         number("items"),
         failed.len(),
         f(number("seconds"), 0),
@@ -886,7 +888,8 @@ pub fn sensitivity_section(rows: &[ElasticityRow], sensitivity: &Artifact) -> Se
                 r.w.to_string(),
                 label(&r.parameter),
                 r.runners.to_string(),
-                format!("{} ± {}", f(r.mean, 4), f(r.sd, 4)),
+                // elasticities span decades (1e-5 … 1e-1): significant digits, not decimals
+                format!("{:+.2e} ± {:.1e}", r.mean, r.sd),
                 format!("{} %", f(100.0 * r.share_lower_lowers_e_met, 0)),
             ]
         })
