@@ -66,7 +66,7 @@ pub struct ActiveSet {
     pub fixed: usize,
     pub lower: usize,
     pub upper: usize,
-    /// Constraint rows implied by the active bounds (dropped from K).
+    /// Constraint rows without a non-fixed variable (dropped from K).
     pub redundant_rows: usize,
 }
 
@@ -90,7 +90,7 @@ pub fn variable_status(z: &[f64], xl: &[f64], xu: &[f64], m: &Multipliers) -> Ve
 /// Sensitivities of one solution with respect to every parameter of its dynamics.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sensitivity {
-    /// dz*/dp_k per parameter k (zero for fixed and active variables).
+    /// dz*/dp_k per parameter k (zero for fixed variables, O(μ) for bound-active ones).
     pub dz_dp: Vec<Vec<f64>>,
     /// dλ/dp_k per parameter.
     pub dlambda_dp: Vec<Vec<f64>>,
@@ -99,14 +99,14 @@ pub struct Sensitivity {
     /// ∇J·dz*/dp_k + ∂J/∂p_k, the same derivative along the path (a check).
     pub dj_dp_path: Vec<f64>,
     pub active: ActiveSet,
-    /// Dimension of K (free variables + kept constraints).
+    /// Dimension of K (non-fixed variables + kept constraints).
     pub kkt_size: usize,
     /// max over k of ‖K d_k − r_k‖∞ / ‖r_k‖∞, on the unshifted K.
     pub kkt_residual: f64,
     /// Iterative refinement steps against K.
     pub refinements: usize,
     pub factorization: KktFactorization,
-    /// ‖∇J + ∇gᵀλ − z_L + z_U‖∞ over the free variables (checks λ's convention).
+    /// ‖∇J + ∇gᵀλ − z_L + z_U‖∞ over the non-fixed variables (checks λ's convention).
     pub stationarity: f64,
     /// Wall time of the assembly (K and the right-hand sides) and of the factorisation
     /// and solve [s].
@@ -328,6 +328,8 @@ fn parameter_terms<D: ParametricDynamics>(nlp: &Collocation<'_, D>, z: &[f64], l
 /// sides, and the maps from the problem's variables and constraints to K's rows.
 pub struct KktSystem {
     pub dim: usize,
+    /// K's first rows are the non-fixed variables, the rest the kept constraints.
+    pub n_variables: usize,
     pub entries: Vec<Triplet<usize, usize, f64>>,
     /// −∂(∇_z L)/∂p_k and −∂g/∂p_k in K's rows, one column per parameter.
     pub rhs: Mat<f64>,
@@ -338,7 +340,7 @@ pub struct KktSystem {
     pub active: ActiveSet,
     /// ∇J at z.
     pub grad: Vec<f64>,
-    /// ‖∇J + ∇gᵀλ − z_L + z_U‖∞ over the free variables.
+    /// ‖∇J + ∇gᵀλ − z_L + z_U‖∞ over the non-fixed variables.
     pub stationarity: f64,
     /// ∂J/∂p_k and ∂L/∂p_k.
     pub j_p: Vec<f64>,
@@ -452,7 +454,19 @@ pub fn kkt_system<D: ParametricDynamics>(
             }
         }
     }
-    Ok(KktSystem { dim, entries, rhs, col, row, active, grad, stationarity, j_p: terms.j_p, l_p: terms.l_p })
+    Ok(KktSystem {
+        dim,
+        n_variables: nf,
+        entries,
+        rhs,
+        col,
+        row,
+        active,
+        grad,
+        stationarity,
+        j_p: terms.j_p,
+        l_p: terms.l_p,
+    })
 }
 
 /// The sensitivities of the solution `z` (multipliers `m`) of `nlp` with respect to
@@ -464,11 +478,11 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
     m: &Multipliers,
 ) -> Result<Sensitivity> {
     let t0 = std::time::Instant::now();
-    let KktSystem { dim, entries, rhs, col, row, active, grad, stationarity, j_p, l_p } = kkt_system(nlp, z, m)?;
+    let KktSystem { dim, n_variables, entries, rhs, col, row, active, grad, stationarity, j_p, l_p } =
+        kkt_system(nlp, z, m)?;
     let (n, nc, np) = (col.len(), row.len(), j_p.len());
     let assembly_seconds = t0.elapsed().as_secs_f64();
-    let nf = dim - (nc - active.redundant_rows);
-    let (sol, kkt_residual, refinements, factorization) = match solve_lblt(&entries, dim, nf, &rhs) {
+    let (sol, kkt_residual, refinements, factorization) = match solve_lblt(&entries, dim, n_variables, &rhs) {
         Some((sol, rel, steps)) if rel <= LBLT_ACCEPTED => (sol, rel, steps, KktFactorization::ShiftedLblt),
         _ => {
             let (sol, rel, steps) = solve_lu(&entries, dim, &rhs)?;

@@ -235,6 +235,17 @@ pub fn default_workers() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
 
+/// The number of worker processes of a run: `MIDSOLE_WORKERS` (e.g. set from
+/// SLURM_CPUS_PER_TASK by the sbatch script) over the study's `configured` value,
+/// 0 meaning one per core.
+pub fn worker_count(configured: usize) -> Result<usize> {
+    Ok(match workers_from_env()? {
+        Some(w) => w,
+        None if configured == 0 => default_workers(),
+        None => configured,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

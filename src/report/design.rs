@@ -4,16 +4,12 @@
 
 use super::doc::Document;
 use super::figures::{BandSeries, CONTROL, SOFT, line_band_svg};
-use super::sections::Section;
+use super::sections::{Section, f};
 use crate::contact::Eq1Params;
 use crate::design::results::{DesignSummary, HistoryRow, OptimumRow, VerificationRow};
-use crate::model::parametric::contact_pair;
+use crate::model::parametric::{N_CONTACT_PARAMS, contact_pair};
 use crate::pipeline::Artifact;
 use anyhow::Result;
-
-fn f(x: f64, d: usize) -> String {
-    if x.is_finite() { format!("{x:.d$}") } else { "–".into() }
-}
 
 /// The section; empty when the stage is disabled (`[design] enabled = false`).
 pub fn design_section(design: &Artifact) -> Result<Section> {
@@ -92,7 +88,7 @@ pub fn design_section(design: &Artifact) -> Result<Section> {
     let reference: Vec<f64> = optimum.iter().map(|o| o.reference).collect();
     let best: Vec<f64> = optimum.iter().map(|o| o.optimum).collect();
     let mut files = Vec::new();
-    if reference.len() == 8 {
+    if reference.len() == N_CONTACT_PARAMS {
         // Solid: rearfoot (heel point), dashed: forefoot (ball point).
         let curves = |p: &[f64], name: &str, color| -> Vec<BandSeries> {
             let (rf, ff) = contact_pair(p);

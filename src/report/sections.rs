@@ -33,7 +33,8 @@ impl Section {
     }
 }
 
-fn f(x: f64, d: usize) -> String {
+/// `x` with `d` decimals, "–" when not finite (the report's number format).
+pub(super) fn f(x: f64, d: usize) -> String {
     if x.is_finite() { format!("{x:.d$}") } else { "–".into() }
 }
 

@@ -20,7 +20,7 @@ use super::solve::chain::{read_guess, write_solution_item};
 use super::solve::inputs::{ChainId, SolveInputs};
 use super::solve::item::read_solution;
 use super::solve::record::{RecordContext, SolveRecord, SolveRow};
-use super::solve::worker::{WorkerBase, inputs_arg};
+use super::solve::worker::WorkerBase;
 use super::solve::{ChainMode, solve_chain};
 pub use crate::design::results::{DesignSummary, GradientRow, HistoryRow, OptimumRow, VerificationRow};
 use crate::design::{
@@ -33,7 +33,7 @@ use crate::model::parametric::{N_CONTACT_PARAMS, contact_pair, contact_vector};
 use crate::ocp::collocation::ProblemSpec;
 use crate::ocp::continuation::{ChainProblem, ChainStart, solve_item};
 use crate::pipeline::stage::{cached_item, item_key};
-use crate::pipeline::workers::{Job, default_workers, run_jobs, workers_from_env};
+use crate::pipeline::workers::{Job, run_jobs, worker_count};
 use crate::pipeline::{Artifact, RunCtx, Stage, Store, Table};
 use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
@@ -354,11 +354,7 @@ impl Evaluation {
 
 impl CohortObjective<'_> {
     fn worker_base(&self) -> WorkerBase {
-        WorkerBase {
-            study: self.study_file.to_path_buf(),
-            store: self.store.root().to_path_buf(),
-            inputs: inputs_arg(&self.inp.input_keys),
-        }
+        WorkerBase::new(self.study_file, self.store, &self.inp.input_keys)
     }
 
     /// The iterates of every (runner, p, from) in `wanted`, solving the missing ones in workers.
@@ -574,11 +570,7 @@ impl Stage<StudyConfig> for DesignStage {
             start_keys.push(row.item_key.clone());
         }
         let space = design_space(&inp, section)?;
-        let workers = match workers_from_env()? {
-            Some(w) => w,
-            None if inp.cfg.workers == 0 => default_workers(),
-            None => inp.cfg.workers,
-        };
+        let workers = worker_count(inp.cfg.workers)?;
         let mut problem = CohortObjective {
             store: ctx.store,
             study_file: &ctx.study.file,
@@ -586,7 +578,7 @@ impl Stage<StudyConfig> for DesignStage {
             config,
             space: &space,
             runners: runners.clone(),
-            accepted: start_keys,
+            accepted: start_keys.clone(),
             last: None,
             workers,
             solves: 0,
@@ -620,10 +612,10 @@ impl Stage<StudyConfig> for DesignStage {
         run_design_jobs(&jobs, workers)?;
         let basal = config.metabolics.basal_w_per_kg;
         let mut verification = Vec::new();
-        for (r, key) in runners.iter().zip(&final_items) {
+        for ((r, key), start) in runners.iter().zip(&final_items).zip(&start_keys) {
             // The artifact lists its own items (the optimum's iterates); the verification's
             // are solve items, named in the verification table.
-            if key != &start_key_of(&solves, r, section) {
+            if key != start {
                 ctx.record_item(&format!("{r}/iterate"), key);
             }
             let predicted = item_e_met(&inp, basal, &find_item(ctx.store, key)?)?;
@@ -694,15 +686,6 @@ impl Stage<StudyConfig> for DesignStage {
         ctx.items_ran += solved_now;
         Ok(())
     }
-}
-
-/// The key of a runner's start solution (the reference's solve item at W).
-fn start_key_of(solves: &[SolveRow], runner: &str, section: &DesignSection) -> String {
-    solves
-        .iter()
-        .find(|s| s.runner == runner && s.material == section.reference && s.w == section.weight)
-        .map(|s| s.item_key.clone())
-        .unwrap_or_default()
 }
 
 /// Whether each runner's verification item at W is still to be solved.

@@ -43,7 +43,7 @@ use crate::ocp::continuation::ContinuationOptions;
 use crate::ocp::numenv::NumericalEnvironment;
 use crate::ocp::solver::{HessianMode, SolverOptions};
 use crate::pipeline::progress::{Mode, Progress};
-use crate::pipeline::workers::{Job, Utilisation, default_workers, run_jobs, workers_from_env};
+use crate::pipeline::workers::{Job, Utilisation, run_jobs, worker_count};
 use crate::pipeline::{Health, RunCtx, Stage, Store, Table};
 use anyhow::{Result, anyhow, bail};
 use record::{SolveRow, StartRow, TimingRow, timings_table};
@@ -304,18 +304,9 @@ pub fn solve_pending(
             pending_guess.insert(s);
         }
     }
-    // MIDSOLE_WORKERS (e.g. set from SLURM_CPUS_PER_TASK by the sbatch script) overrides the study.
-    let workers = match workers_from_env()? {
-        Some(w) => w,
-        None if inp.cfg.workers == 0 => default_workers(),
-        None => inp.cfg.workers,
-    };
+    let workers = worker_count(inp.cfg.workers)?;
     let base = WorkerArgs {
-        base: worker::WorkerBase {
-            study: study_file.to_path_buf(),
-            store: store.root().to_path_buf(),
-            inputs: worker::inputs_arg(&inp.input_keys),
-        },
+        base: worker::WorkerBase::new(study_file, store, &inp.input_keys),
         subject: None,
         chain: None,
         item: None,

@@ -24,6 +24,11 @@ pub struct WorkerBase {
 }
 
 impl WorkerBase {
+    /// The base of a run's workers: its study file, store and input artifact keys.
+    pub fn new(study: &std::path::Path, store: &Store, input_keys: &BTreeMap<String, String>) -> Self {
+        WorkerBase { study: study.to_path_buf(), store: store.root().to_path_buf(), inputs: inputs_arg(input_keys) }
+    }
+
     /// `worker KIND --study … --store … --inputs …`, the start of a worker's command line.
     pub fn to_args(&self, kind: &str) -> Vec<String> {
         vec![
