@@ -238,6 +238,15 @@ pub fn relative_projected_gradient(space: &DesignSpace, x: &[f64], f: f64, g: &[
     space.project(&trial).iter().zip(x).map(|(p, xi)| (p - xi).abs()).fold(0.0, f64::max)
 }
 
+/// A gradient with a NaN or infinite entry would make every trial inadmissible and
+/// end the loop at its start as if the line search had failed: an error instead.
+fn finite_gradient(g: Vec<f64>) -> Result<Vec<f64>> {
+    if g.iter().any(|v| !v.is_finite()) {
+        bail!("the design gradient is not finite: {g:?}");
+    }
+    Ok(g)
+}
+
 /// Projected gradient with Armijo backtracking on the box (Bertsekas 1976): from
 /// x, the trial x(t) = P(x − t ∇f) is accepted when it is admissible
 /// ([`DesignSpace::admissible`]) and f(x(t)) ≤ f(x) + c1 ∇f·(x(t) − x); otherwise t
@@ -261,7 +270,7 @@ pub fn projected_gradient(
         bail!("the objective cannot be evaluated at the start design");
     }
     problem.accept(&x)?;
-    let mut g = problem.gradient(&x)?;
+    let mut g = finite_gradient(problem.gradient(&x)?)?;
     let mut pg = relative_projected_gradient(space, &x, f, &g);
     let mut history = vec![Trial {
         iteration: 0,
@@ -311,7 +320,7 @@ pub fn projected_gradient(
         let Some((xn, fnew)) = accepted else { break Stop::LineSearch };
         let started = std::time::Instant::now();
         problem.accept(&xn)?;
-        g = problem.gradient(&xn)?;
+        g = finite_gradient(problem.gradient(&xn)?)?;
         let improvement = (f - fnew) / f.abs().max(f64::MIN_POSITIVE);
         stalled = if improvement <= options.improvement_tolerance { stalled + 1 } else { 0 };
         (x, f) = (xn, fnew);
@@ -375,6 +384,24 @@ mod tests {
         let accepted: Vec<f64> = opt.history.iter().filter(|t| t.accepted).map(|t| t.value).collect();
         assert!(accepted.windows(2).all(|w| w[1] < w[0]), "{accepted:?}");
         assert_eq!(q.values, opt.history.iter().filter(|t| !t.value.is_nan()).count());
+    }
+
+    struct NanGradient;
+
+    impl DesignProblem for NanGradient {
+        fn value(&mut self, _x: &[f64]) -> Result<f64> {
+            Ok(3.7)
+        }
+        fn gradient(&mut self, x: &[f64]) -> Result<Vec<f64>> {
+            Ok(x.iter().map(|_| f64::NAN).collect())
+        }
+    }
+
+    #[test]
+    fn a_non_finite_gradient_is_an_error_not_a_stop() {
+        let s = space(vec![DesignParameter::RfAlpha1, DesignParameter::RfBeta], 1000.0);
+        let err = projected_gradient(&mut NanGradient, &s, &[1.0, 1.0], &OptimizerOptions::default()).unwrap_err();
+        assert!(err.to_string().contains("not finite"), "{err:#}");
     }
 
     #[test]

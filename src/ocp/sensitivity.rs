@@ -112,6 +112,9 @@ pub struct Sensitivity {
     /// and solve [s].
     pub assembly_seconds: f64,
     pub solve_seconds: f64,
+    /// The problem's variable bounds (lower, upper): the solution path stays inside
+    /// them, so [`path_derivative`] projects its steps onto them.
+    pub bounds: (Vec<f64>, Vec<f64>),
 }
 
 /// How K was solved.
@@ -120,6 +123,10 @@ pub enum KktFactorization {
     /// Supernodal LBLᵀ (AMD ordering, Bunch–Kaufman pivoting within supernodes) of
     /// K with its multiplier block shifted by −[`DUAL_SHIFT`], refined against K.
     ShiftedLblt,
+    /// The same factor as the preconditioner of BiCGSTAB on K, where plain
+    /// refinement stalls (at W = 1 the shifted factor is too far from K for it to
+    /// contract); `refinements` then counts the refinement and BiCGSTAB steps.
+    PreconditionedBicgstab,
     /// Sparse LU with partial pivoting (COLAMD ordering): robust, but its fill on
     /// these saddle-point matrices makes it about 1000× slower at N = 100.
     Lu,
@@ -137,15 +144,58 @@ const DUAL_SHIFT: f64 = 1e-8;
 /// The LBLᵀ path is accepted at this relative residual (else the LU is used).
 const LBLT_ACCEPTED: f64 = 1e-8;
 const MAX_REFINEMENTS: usize = 30;
+/// BiCGSTAB steps after a stalled refinement (each costs two solves with the
+/// factor and two products with K for all right-hand sides at once).
+const MAX_KRYLOV_STEPS: usize = 100;
+
+/// The shifted LBLᵀ factor as a preconditioner in faer's operator interface:
+/// applying it solves with the factor.
+#[derive(Debug)]
+struct LbltPreconditioner<'a>(faer::sparse::linalg::cholesky::IntranodeLbltRef<'a, usize, f64>);
+
+impl faer::matrix_free::LinOp<f64> for LbltPreconditioner<'_> {
+    fn apply_scratch(&self, rhs_ncols: usize, par: faer::Par) -> faer::dyn_stack::StackReq {
+        self.0.symbolic().solve_in_place_scratch::<f64>(rhs_ncols, par)
+    }
+    fn nrows(&self) -> usize {
+        self.0.symbolic().nrows()
+    }
+    fn ncols(&self) -> usize {
+        self.0.symbolic().ncols()
+    }
+    fn apply(
+        &self,
+        mut out: faer::MatMut<'_, f64>,
+        rhs: faer::MatRef<'_, f64>,
+        par: faer::Par,
+        stack: &mut faer::dyn_stack::MemStack,
+    ) {
+        out.copy_from(rhs);
+        self.0.solve_in_place_with_conj(faer::Conj::No, out, par, stack);
+    }
+    fn conj_apply(
+        &self,
+        out: faer::MatMut<'_, f64>,
+        rhs: faer::MatRef<'_, f64>,
+        par: faer::Par,
+        stack: &mut faer::dyn_stack::MemStack,
+    ) {
+        // real: the conjugate is the operator itself
+        self.apply(out, rhs, par, stack);
+    }
+}
+
+impl faer::matrix_free::Precond<f64> for LbltPreconditioner<'_> {}
 
 /// Solve K d = r by the shifted LBLᵀ (K's first `nf` rows are the variables) with
-/// iterative refinement; `None` if the factor is not finite.
+/// iterative refinement, then, if that stalls above [`LBLT_ACCEPTED`], BiCGSTAB
+/// preconditioned by the factor; `None` if the factor is not finite.
 fn solve_lblt(
     entries: &[Triplet<usize, usize, f64>],
     dim: usize,
     nf: usize,
     rhs: &Mat<f64>,
-) -> Option<(Mat<f64>, f64, usize)> {
+) -> Option<(Mat<f64>, f64, usize, KktFactorization)> {
     use faer::dyn_stack::{MemBuffer, MemStack};
     use faer::sparse::linalg::cholesky::{SymmetricOrdering, factorize_symbolic_cholesky};
     let mut shifted = entries.to_vec();
@@ -188,7 +238,55 @@ fn solve_lblt(
         (sol, res, rel) = (next, next_res, next_rel);
         steps += 1;
     }
-    rel.is_finite().then_some((sol, rel, steps))
+    if !rel.is_finite() {
+        return None;
+    }
+    if rel <= LBLT_ACCEPTED {
+        return Some((sol, rel, steps, KktFactorization::ShiftedLblt));
+    }
+    // Refinement stalled: a Krylov method with the same factor as preconditioner
+    // converges where the fixed-point iteration does not, still without a new
+    // factorisation. Started from the refined solution.
+    let unshifted = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, entries).ok()?;
+    let precond = LbltPreconditioner(factor);
+    let identity = faer::matrix_free::IdentityPrecond { dim };
+    let params = faer::matrix_free::bicgstab::BicgParams {
+        initial_guess: faer::matrix_free::InitialGuessStatus::MaybeNonZero,
+        rel_tolerance: REFINED_RESIDUAL,
+        max_iters: MAX_KRYLOV_STEPS,
+        ..Default::default()
+    };
+    let mut krylov_buf = MemBuffer::try_new(faer::matrix_free::bicgstab::bicgstab_scratch(
+        &identity,
+        &precond,
+        unshifted.as_ref(),
+        rhs.ncols(),
+        par,
+    ))
+    .ok()?;
+    let mut x = sol.clone();
+    let mut iterations = 0;
+    // NoConvergence leaves the last iterate in x; our own residual decides.
+    if let Ok(info) = faer::matrix_free::bicgstab::bicgstab(
+        x.as_mut(),
+        &identity,
+        &precond,
+        unshifted.as_ref(),
+        rhs.as_ref(),
+        params,
+        |_| {},
+        par,
+        MemStack::new(&mut krylov_buf),
+    ) {
+        iterations = info.iter_count;
+    }
+    let (_, krylov_rel) = residual(entries, &x, rhs);
+    if krylov_rel < rel {
+        let counted = if iterations > 0 { iterations } else { MAX_KRYLOV_STEPS };
+        Some((x, krylov_rel, steps + counted, KktFactorization::PreconditionedBicgstab))
+    } else {
+        Some((sol, rel, steps, KktFactorization::ShiftedLblt))
+    }
 }
 
 /// Solve K d = r by sparse LU with one step of refinement.
@@ -345,6 +443,8 @@ pub struct KktSystem {
     /// ∂J/∂p_k and ∂L/∂p_k.
     pub j_p: Vec<f64>,
     pub l_p: Vec<f64>,
+    /// The variable bounds (lower, upper).
+    pub bounds: (Vec<f64>, Vec<f64>),
 }
 
 /// Assemble the [`KktSystem`] of the solution `z` (multipliers `m`) of `nlp`.
@@ -466,6 +566,7 @@ pub fn kkt_system<D: ParametricDynamics>(
         stationarity,
         j_p: terms.j_p,
         l_p: terms.l_p,
+        bounds: (xl, xu),
     })
 }
 
@@ -478,12 +579,12 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
     m: &Multipliers,
 ) -> Result<Sensitivity> {
     let t0 = std::time::Instant::now();
-    let KktSystem { dim, n_variables, entries, rhs, col, row, active, grad, stationarity, j_p, l_p } =
+    let KktSystem { dim, n_variables, entries, rhs, col, row, active, grad, stationarity, j_p, l_p, bounds } =
         kkt_system(nlp, z, m)?;
     let (n, nc, np) = (col.len(), row.len(), j_p.len());
     let assembly_seconds = t0.elapsed().as_secs_f64();
     let (sol, kkt_residual, refinements, factorization) = match solve_lblt(&entries, dim, n_variables, &rhs) {
-        Some((sol, rel, steps)) if rel <= LBLT_ACCEPTED => (sol, rel, steps, KktFactorization::ShiftedLblt),
+        Some((sol, rel, steps, how)) if rel <= LBLT_ACCEPTED => (sol, rel, steps, how),
         _ => {
             let (sol, rel, steps) = solve_lu(&entries, dim, &rhs)?;
             (sol, rel, steps, KktFactorization::Lu)
@@ -510,6 +611,7 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
         stationarity,
         assembly_seconds,
         solve_seconds,
+        bounds,
     };
     for k in 0..np {
         let dz: Vec<f64> = (0..n).map(|j| if col[j] == usize::MAX { 0.0 } else { sol[(col[j], k)] }).collect();
@@ -525,6 +627,12 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
 /// difference along the tangent (dz*/dp_k, e_k) with step `rel_step`·|p_k| (or
 /// `rel_step` for p_k = 0). For q smooth in (z, p) it is exact to O(step²); no
 /// solve is involved. `q` returns several values at once.
+///
+/// The two points are projected onto the variable bounds `(lower, upper)`: a
+/// variable at its bound has a tangent of O(μ) (the barrier's, not zero), and a
+/// step past the bound can leave q's domain (an excitation of −1e-20 makes the
+/// Umberger rate's A^0.6 NaN). On the path such a variable stays at its bound.
+/// A non-finite derivative is an error, never a value.
 pub fn path_derivative(
     mut q: impl FnMut(&[f64], &[f64]) -> Result<Vec<f64>>,
     z: &[f64],
@@ -532,10 +640,13 @@ pub fn path_derivative(
     dz: &[f64],
     k: usize,
     rel_step: f64,
+    (lower, upper): (&[f64], &[f64]),
 ) -> Result<Vec<f64>> {
+    ensure!(lower.len() == z.len() && upper.len() == z.len(), "bounds do not fit the solution");
     let h = if p[k] == 0.0 { rel_step } else { rel_step * p[k].abs() };
     let at = |s: f64| -> (Vec<f64>, Vec<f64>) {
-        let zs = z.iter().zip(dz).map(|(a, b)| a + s * b).collect();
+        let zs =
+            z.iter().zip(dz).zip(lower.iter().zip(upper)).map(|((a, b), (l, u))| (a + s * b).max(*l).min(*u)).collect();
         let mut ps = p.to_vec();
         ps[k] += s;
         (zs, ps)
@@ -543,5 +654,42 @@ pub fn path_derivative(
     let (zp, pp) = at(h);
     let (zm, pm) = at(-h);
     let (a, b) = (q(&zp, &pp)?, q(&zm, &pm)?);
-    Ok(a.iter().zip(&b).map(|(a, b)| (a - b) / (2.0 * h)).collect())
+    let d: Vec<f64> = a.iter().zip(&b).map(|(a, b)| (a - b) / (2.0 * h)).collect();
+    ensure!(d.iter().all(|v| v.is_finite()), "the path derivative for parameter {k} is not finite: {d:?}");
+    Ok(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// q(z, p) = p·z₀^0.6 + z₁ is undefined for z₀ < 0, like the Umberger rate's
+    /// stimulation term at an excitation below its bound of 0.
+    fn q(z: &[f64], p: &[f64]) -> Result<Vec<f64>> {
+        Ok(vec![p[0] * z[0].powf(0.6) + z[1]])
+    }
+
+    #[test]
+    fn a_path_derivative_stays_within_the_bounds() {
+        // z₀ sits at its lower bound with a barrier-size tangent pointing out of it.
+        let (z, p, dz) = ([0.0, 2.0], [3.0], [-1e-12, 0.5]);
+        let bounds = ([0.0, -10.0], [5.0, 10.0]);
+        let d = path_derivative(q, &z, &p, &dz, 0, 1e-5, (&bounds.0, &bounds.1)).unwrap();
+        // Along the path z₀ stays at 0, so dq/dp = ∂q/∂z₁·dz₁ = 0.5. The − side
+        // still sees z₀ = 3e-17 (its 0.6-th power is 1.2e-10), hence the tolerance.
+        assert!((d[0] - 0.5).abs() < 1e-4, "{d:?}");
+        // Without the projection the + side is evaluated at z₀ = −3e-17.
+        let wide = ([-1.0, -10.0], [5.0, 10.0]);
+        let err = path_derivative(q, &z, &p, &dz, 0, 1e-5, (&wide.0, &wide.1)).unwrap_err();
+        assert!(err.to_string().contains("not finite"), "{err:#}");
+    }
+
+    #[test]
+    fn an_interior_path_derivative_is_the_chain_rule() {
+        let (z, p, dz) = ([0.25, 2.0], [3.0], [0.1, 0.5]);
+        let bounds = ([0.0, -10.0], [5.0, 10.0]);
+        let d = path_derivative(q, &z, &p, &dz, 0, 1e-5, (&bounds.0, &bounds.1)).unwrap();
+        let exact = 0.25f64.powf(0.6) + 3.0 * 0.6 * 0.25f64.powf(-0.4) * 0.1 + 0.5;
+        assert!((d[0] - exact).abs() < 1e-8, "{} vs {exact}", d[0]);
+    }
 }

@@ -41,7 +41,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Item version: bump when an unchanged iterate or gradient item would change.
-const ITEM_VERSION: &str = "1";
+/// 2: gradients from the bound-projected path derivatives (`ocp::sensitivity::path_derivative`)
+/// and the preconditioned KKT solve.
+const ITEM_VERSION: &str = "2";
 
 /// Relative step of the central differences that replace the IFT gradient of a
 /// runner whose KKT matrix is singular at its solution (README, *Design
@@ -534,10 +536,12 @@ impl Stage<StudyConfig> for DesignStage {
         &["fit_contact", "tracking", "cohort", "solve"]
     }
     fn key_extra(&self, config: &StudyConfig) -> Result<serde_json::Value> {
-        // E_met includes the basal rate; the gradient uses the measure step.
+        // E_met includes the basal rate; the gradient uses the measure step; the item
+        // version keeps the stage from reusing iterates of an older code.
         Ok(serde_json::json!({
             "basal_w_per_kg": config.metabolics.basal_w_per_kg,
             "measure_step": config.sensitivity.measure_step,
+            "item_version": ITEM_VERSION,
         }))
     }
     fn run(&self, ctx: &mut RunCtx<'_>, config: &StudyConfig) -> Result<()> {

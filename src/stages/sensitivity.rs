@@ -72,7 +72,8 @@ pub fn measure_derivatives(
     let p = model.param_values();
     let q =
         |zz: &[f64], pp: &[f64]| differentiated_measures(&model.with_contact_vector(pp), &solution_of(layout, zz), s);
-    (0..p.len()).map(|k| path_derivative(q, z, &p, &sens.dz_dp[k], k, step)).collect()
+    let bounds = (sens.bounds.0.as_slice(), sens.bounds.1.as_slice());
+    (0..p.len()).map(|k| path_derivative(q, z, &p, &sens.dz_dp[k], k, step, bounds)).collect()
 }
 
 /// `[sensitivity]`.
@@ -249,7 +250,9 @@ pub struct SensitivityStage;
 type DoneItem = (String, Artifact, bool);
 
 /// Item version: bump when the derivatives of an unchanged solve item change.
-const ITEM_VERSION: &str = "3";
+// 4: path derivatives projected onto the variable bounds (NaN E_met derivatives at N = 100).
+// 5: BiCGSTAB preconditioned by the shifted LBLᵀ where refinement stalls (W = 1).
+const ITEM_VERSION: &str = "5";
 
 impl Stage<StudyConfig> for SensitivityStage {
     fn name(&self) -> &'static str {
@@ -262,8 +265,9 @@ impl Stage<StudyConfig> for SensitivityStage {
         &["fit_contact", "tracking", "cohort", "solve"]
     }
     fn key_extra(&self, config: &StudyConfig) -> Result<serde_json::Value> {
-        // E_met includes the basal rate of [metabolics].
-        Ok(serde_json::json!({ "basal_w_per_kg": config.metabolics.basal_w_per_kg }))
+        // E_met includes the basal rate of [metabolics]; the item version keeps a
+        // stage artifact from listing items of an older derivative code.
+        Ok(serde_json::json!({ "basal_w_per_kg": config.metabolics.basal_w_per_kg, "item_version": ITEM_VERSION }))
     }
     fn run(&self, ctx: &mut RunCtx<'_>, config: &StudyConfig) -> Result<()> {
         let inp = super::solve::inputs_from(ctx, config)?;
