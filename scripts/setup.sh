@@ -6,7 +6,7 @@ set -euo pipefail
 
 # Debian packages: IPOPT 3.11.9 with MUMPS (and the tools to build ipopt-sys);
 # chromium for the test that opens the report in a real browser (tests/report_browser.rs).
-PKGS=(coinor-libipopt-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran chromium)
+PKGS=(coinor-libipopt-dev libmumps-seq-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran chromium)
 
 # Debian's threaded OpenBLAS, unpacked (not installed: installing it would make it the
 # system's BLAS through the alternatives) for tests/hardening.rs, which checks that a

@@ -9,7 +9,10 @@
 //! study's factors) and a design must also pass a manufacturability limit, the
 //! static deformation of [`static_deformation`].
 
+pub mod bfgs;
 pub mod results;
+
+use bfgs::Bfgs;
 
 use crate::contact::Eq1Params;
 use crate::model::parametric::{CONTACT_PARAM_NAMES, N_CONTACT_PARAMS, contact_pair};
@@ -132,7 +135,7 @@ impl DesignSpace {
     }
 
     /// Projection onto the box (the deformation limit is handled by backtracking,
-    /// [`projected_gradient`]).
+    /// [`minimize`]).
     pub fn project(&self, x: &[f64]) -> Vec<f64> {
         x.iter().zip(self.lower.iter().zip(&self.upper)).map(|(v, (l, u))| v.clamp(*l, *u)).collect()
     }
@@ -152,9 +155,26 @@ pub trait DesignProblem {
     }
 }
 
-/// Options of [`projected_gradient`].
+/// How the outer loop chooses its steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OuterMethod {
+    /// Projected gradient with Armijo backtracking (Bertsekas 1976): robust, but on
+    /// the default cohort it needed 24 designs after the start (README, *Design
+    /// optimisation*), as the eight parameters' curvatures differ by orders of
+    /// magnitude.
+    ProjectedGradient,
+    /// Two-metric projected quasi-Newton (Bertsekas 1982) with the damped BFGS
+    /// model of [`bfgs`]: Newton steps of the model on the free variables, scaled
+    /// gradient steps on those held at a bound, the same Armijo backtracking.
+    #[default]
+    ProjectedBfgs,
+}
+
+/// Options of [`minimize`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct OptimizerOptions {
+    pub method: OuterMethod,
     pub max_iterations: usize,
     /// Stop when the relative projected-gradient norm is at most this.
     pub gradient_tolerance: f64,
@@ -162,8 +182,13 @@ pub struct OptimizerOptions {
     /// for [`OptimizerOptions::stall_iterations`] iterations in a row.
     pub improvement_tolerance: f64,
     pub stall_iterations: usize,
-    /// Largest change of a scaled variable in the first trial step.
+    /// Largest change of a scaled variable in the first trial step (and the scale
+    /// of the quasi-Newton model until its first update).
     pub initial_step: f64,
+    /// Largest change of a scaled variable in any quasi-Newton trial step: a
+    /// model step far beyond the warm starts' basin costs long re-solves for
+    /// little information.
+    pub max_step: f64,
     /// Armijo constant c1 (sufficient decrease).
     pub armijo: f64,
     /// Halvings of the step before the line search gives up.
@@ -173,16 +198,24 @@ pub struct OptimizerOptions {
 impl Default for OptimizerOptions {
     fn default() -> Self {
         OptimizerOptions {
+            method: OuterMethod::default(),
             max_iterations: 20,
             gradient_tolerance: 1e-3,
             improvement_tolerance: 1e-4,
             stall_iterations: 3,
             initial_step: 0.1,
+            max_step: 0.5,
             armijo: 1e-4,
             max_backtracks: 6,
         }
     }
 }
+
+/// Largest width of the ε-active set of the two-metric projection (scaled
+/// variables): a variable this close to a bound that its gradient pushes against is
+/// moved by a scaled gradient step, not by the model (Bertsekas 1982, which needs
+/// ε > 0 for the projected model step to be a descent direction).
+const ACTIVE_WIDTH: f64 = 0.02;
 
 /// One evaluated design (a row of the history): the start point, each trial of
 /// the line searches, accepted or not.
@@ -215,7 +248,7 @@ pub enum Stop {
     LineSearch,
 }
 
-/// Result of [`projected_gradient`].
+/// Result of [`minimize`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Optimum {
     pub x: Vec<f64>,
@@ -247,14 +280,36 @@ fn finite_gradient(g: Vec<f64>) -> Result<Vec<f64>> {
     Ok(g)
 }
 
-/// Projected gradient with Armijo backtracking on the box (Bertsekas 1976): from
-/// x, the trial x(t) = P(x − t ∇f) is accepted when it is admissible
-/// ([`DesignSpace::admissible`]) and f(x(t)) ≤ f(x) + c1 ∇f·(x(t) − x); otherwise t
-/// is halved. A trial beyond the static-deformation limit is rejected without
-/// evaluating it, so the loop never leaves the admissible set (the start must be
-/// admissible). The first t moves the largest variable by `initial_step`; after an
-/// accepted step the next starts at twice the accepted t.
-pub fn projected_gradient(
+/// The variables the quasi-Newton model moves: all but those within ε of a bound
+/// that the gradient pushes against, with ε = min([`ACTIVE_WIDTH`], ‖x − P(x − g / σ)‖∞)
+/// and σ the model's mean curvature (so ε shrinks to 0 at a KKT point).
+fn free_variables(space: &DesignSpace, x: &[f64], g: &[f64], sigma: f64) -> Vec<bool> {
+    let step: Vec<f64> = x.iter().zip(g).map(|(xi, gi)| xi - gi / sigma).collect();
+    let w = space.project(&step).iter().zip(x).map(|(p, xi)| (p - xi).abs()).fold(0.0, f64::max);
+    let eps = ACTIVE_WIDTH.min(w);
+    (0..x.len())
+        .map(|i| {
+            let at_lower = x[i] - space.lower[i] <= eps && g[i] > 0.0;
+            let at_upper = space.upper[i] - x[i] <= eps && g[i] < 0.0;
+            !(at_lower || at_upper)
+        })
+        .collect()
+}
+
+/// The bounded outer loop. From x, a direction d (−∇f for
+/// [`OuterMethod::ProjectedGradient`], the two-metric quasi-Newton step for
+/// [`OuterMethod::ProjectedBfgs`]) gives trials x(t) = P(x + t d), accepted when
+/// admissible ([`DesignSpace::admissible`]) with the Armijo decrease
+/// f(x(t)) ≤ f(x) + c1 ∇f·(x(t) − x); otherwise t is halved. A trial beyond the
+/// static-deformation limit is rejected without evaluating it, so the loop never
+/// leaves the admissible set (the start must be admissible).
+///
+/// Step lengths: the projected gradient's first t moves the largest variable by
+/// `initial_step`, and after an accepted step the next starts at twice the accepted
+/// t. The quasi-Newton trial starts at t = 1 (capped by `max_step`); when its line
+/// search fails, the model is reset to a scaled identity and the iteration tried
+/// once more before the loop stops.
+pub fn minimize(
     problem: &mut dyn DesignProblem,
     space: &DesignSpace,
     x0: &[f64],
@@ -264,6 +319,7 @@ pub fn projected_gradient(
         bail!("the start design {x0:?} is not admissible (box or static-deformation limit)");
     }
     let t0 = std::time::Instant::now();
+    let n = x0.len();
     let mut x = x0.to_vec();
     let mut f = problem.value(&x)?;
     if !f.is_finite() {
@@ -282,7 +338,10 @@ pub fn projected_gradient(
         seconds: t0.elapsed().as_secs_f64(),
     }];
     let gmax = g.iter().fold(0.0f64, |a, b| a.max(b.abs()));
-    let mut t = if gmax > 0.0 { options.initial_step / gmax } else { 0.0 };
+    // The model's initial curvature makes its first step the projected gradient's.
+    let sigma0 = if gmax > 0.0 { gmax / options.initial_step } else { 1.0 };
+    let mut model = Bfgs::scaled_identity(n, sigma0);
+    let mut t_gradient = if gmax > 0.0 { options.initial_step / gmax } else { 0.0 };
     let (mut stalled, mut iteration) = (0, 0);
     let stop = loop {
         if pg <= options.gradient_tolerance {
@@ -296,40 +355,78 @@ pub fn projected_gradient(
         }
         iteration += 1;
         let mut accepted = None;
-        for _ in 0..=options.max_backtracks {
-            let started = std::time::Instant::now();
-            let trial = space.project(&x.iter().zip(&g).map(|(xi, gi)| xi - t * gi).collect::<Vec<_>>());
-            let decrease: f64 = g.iter().zip(trial.iter().zip(&x)).map(|(gi, (a, b))| gi * (a - b)).sum();
-            let value = if space.admissible(&trial) { problem.value(&trial)? } else { f64::NAN };
-            let ok = value.is_finite() && value <= f + options.armijo * decrease && decrease < 0.0;
-            history.push(Trial {
-                iteration,
-                x: trial.clone(),
-                value,
-                projected_gradient: f64::NAN,
-                gradient: Vec::new(),
-                accepted: ok,
-                seconds: started.elapsed().as_secs_f64(),
-            });
-            if ok {
-                accepted = Some((trial, value));
+        let attempts = match options.method {
+            OuterMethod::ProjectedGradient => 1,
+            OuterMethod::ProjectedBfgs => 2,
+        };
+        for attempt in 0..attempts {
+            let (d, mut t) = match options.method {
+                OuterMethod::ProjectedGradient => (g.iter().map(|v| -v).collect::<Vec<_>>(), t_gradient),
+                OuterMethod::ProjectedBfgs => {
+                    if attempt > 0 {
+                        if model.updates() == 0 {
+                            break; // the model was the scaled identity already
+                        }
+                        model = Bfgs::scaled_identity(n, sigma0);
+                    }
+                    let free = free_variables(space, &x, &g, model.mean_diagonal());
+                    let d = match model.direction(&g, &free) {
+                        Some(d) => d,
+                        None => {
+                            model = Bfgs::scaled_identity(n, sigma0);
+                            model.direction(&g, &free).expect("a positive scaled identity")
+                        }
+                    };
+                    let dmax = d.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+                    (d, if dmax > 0.0 { (options.max_step / dmax).min(1.0) } else { 0.0 })
+                }
+            };
+            for _ in 0..=options.max_backtracks {
+                let started = std::time::Instant::now();
+                let trial = space.project(&x.iter().zip(&d).map(|(xi, di)| xi + t * di).collect::<Vec<_>>());
+                let decrease: f64 = g.iter().zip(trial.iter().zip(&x)).map(|(gi, (a, b))| gi * (a - b)).sum();
+                let value = if space.admissible(&trial) { problem.value(&trial)? } else { f64::NAN };
+                let ok = value.is_finite() && value <= f + options.armijo * decrease && decrease < 0.0;
+                history.push(Trial {
+                    iteration,
+                    x: trial.clone(),
+                    value,
+                    projected_gradient: f64::NAN,
+                    gradient: Vec::new(),
+                    accepted: ok,
+                    seconds: started.elapsed().as_secs_f64(),
+                });
+                if ok {
+                    accepted = Some((trial, value));
+                    break;
+                }
+                t /= 2.0;
+            }
+            if options.method == OuterMethod::ProjectedGradient {
+                t_gradient = t;
+            }
+            if accepted.is_some() {
                 break;
             }
-            t /= 2.0;
         }
         let Some((xn, fnew)) = accepted else { break Stop::LineSearch };
         let started = std::time::Instant::now();
         problem.accept(&xn)?;
-        g = finite_gradient(problem.gradient(&xn)?)?;
+        let gn = finite_gradient(problem.gradient(&xn)?)?;
+        if options.method == OuterMethod::ProjectedBfgs {
+            let s: Vec<f64> = xn.iter().zip(&x).map(|(a, b)| a - b).collect();
+            let y: Vec<f64> = gn.iter().zip(&g).map(|(a, b)| a - b).collect();
+            model.update(&s, &y);
+        }
         let improvement = (f - fnew) / f.abs().max(f64::MIN_POSITIVE);
         stalled = if improvement <= options.improvement_tolerance { stalled + 1 } else { 0 };
-        (x, f) = (xn, fnew);
+        (x, f, g) = (xn, fnew, gn);
         pg = relative_projected_gradient(space, &x, f, &g);
         let last = history.last_mut().expect("the accepted trial");
         last.projected_gradient = pg;
         last.gradient = g.clone();
         last.seconds += started.elapsed().as_secs_f64();
-        t *= 2.0;
+        t_gradient *= 2.0;
     };
     Ok(Optimum { x, value: f, gradient: g, projected_gradient: pg, iterations: iteration, stop, history })
 }
@@ -371,19 +468,70 @@ mod tests {
         }
     }
 
+    const METHODS: [OuterMethod; 2] = [OuterMethod::ProjectedGradient, OuterMethod::ProjectedBfgs];
+
     #[test]
     fn a_quadratic_with_an_active_bound_converges_to_the_projection() {
-        let s = space(vec![DesignParameter::RfAlpha1, DesignParameter::RfBeta], 1000.0);
-        let mut q = Quadratic { c: vec![0.2, 1.4], w: vec![1.0, 4.0], values: 0 };
-        let o = OptimizerOptions { max_iterations: 100, ..OptimizerOptions::default() };
-        let opt = projected_gradient(&mut q, &s, &[1.0, 1.0], &o).unwrap();
-        assert_eq!(opt.stop, Stop::Gradient, "{opt:?}");
-        assert_eq!(opt.x[0], 0.5, "the lower bound is active");
-        assert!((opt.x[1] - 1.4).abs() < 1e-3, "{:?}", opt.x);
-        // accepted values decrease monotonically
-        let accepted: Vec<f64> = opt.history.iter().filter(|t| t.accepted).map(|t| t.value).collect();
-        assert!(accepted.windows(2).all(|w| w[1] < w[0]), "{accepted:?}");
-        assert_eq!(q.values, opt.history.iter().filter(|t| !t.value.is_nan()).count());
+        for method in METHODS {
+            let s = space(vec![DesignParameter::RfAlpha1, DesignParameter::RfBeta], 1000.0);
+            let mut q = Quadratic { c: vec![0.2, 1.4], w: vec![1.0, 4.0], values: 0 };
+            let o = OptimizerOptions { method, max_iterations: 100, ..OptimizerOptions::default() };
+            let opt = minimize(&mut q, &s, &[1.0, 1.0], &o).unwrap();
+            assert_eq!(opt.stop, Stop::Gradient, "{method:?}: {opt:?}");
+            assert_eq!(opt.x[0], 0.5, "{method:?}: the lower bound is active");
+            assert!((opt.x[1] - 1.4).abs() < 1e-3, "{method:?}: {:?}", opt.x);
+            // accepted values decrease monotonically
+            let accepted: Vec<f64> = opt.history.iter().filter(|t| t.accepted).map(|t| t.value).collect();
+            assert!(accepted.windows(2).all(|w| w[1] < w[0]), "{method:?}: {accepted:?}");
+            assert_eq!(q.values, opt.history.iter().filter(|t| !t.value.is_nan()).count());
+        }
+    }
+
+    /// A coupled, badly scaled quadratic (curvatures 1 … 400 along rotated axes,
+    /// as the midsole's eight parameters are): the quasi-Newton loop reaches the
+    /// tolerance in far fewer evaluations than the projected gradient, which is
+    /// why it is the default.
+    #[test]
+    fn quasi_newton_needs_fewer_designs_on_an_ill_conditioned_quadratic() {
+        // f = 3 + ½ (x − c)ᵀ H (x − c), H = Rᵀ diag(1, 20, 400) R.
+        struct Coupled {
+            h: nalgebra::Matrix3<f64>,
+            c: nalgebra::Vector3<f64>,
+            values: usize,
+        }
+        impl DesignProblem for Coupled {
+            fn value(&mut self, x: &[f64]) -> Result<f64> {
+                self.values += 1;
+                let e = nalgebra::Vector3::from_column_slice(x) - self.c;
+                Ok(3.0 + 0.5 * e.dot(&(self.h * e)))
+            }
+            fn gradient(&mut self, x: &[f64]) -> Result<Vec<f64>> {
+                let e = nalgebra::Vector3::from_column_slice(x) - self.c;
+                Ok((self.h * e).as_slice().to_vec())
+            }
+        }
+        let r = nalgebra::Rotation3::from_euler_angles(0.4, -0.3, 0.7).into_inner();
+        let h = r.transpose() * nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 20.0, 400.0)) * r;
+        let c = nalgebra::Vector3::new(0.7, 1.3, 1.1);
+        let s = space(vec![DesignParameter::FfAlpha1, DesignParameter::FfAlpha3, DesignParameter::FfBeta], 1000.0);
+        let mut runs = Vec::new();
+        for method in METHODS {
+            let mut p = Coupled { h, c, values: 0 };
+            let o = OptimizerOptions { method, max_iterations: 200, ..OptimizerOptions::default() };
+            let opt = minimize(&mut p, &s, &[1.0; 3], &o).unwrap();
+            let accepted: Vec<f64> = opt.history.iter().filter(|t| t.accepted).map(|t| t.value).collect();
+            assert!(accepted.windows(2).all(|w| w[1] < w[0]), "{method:?}: monotone");
+            runs.push((opt, p.values));
+        }
+        let ((gradient, gradient_values), (bfgs, bfgs_values)) = (&runs[0], &runs[1]);
+        // The quasi-Newton loop meets the gradient tolerance near the minimiser; the
+        // projected gradient, zig-zagging along the stiff axis, stops earlier by the
+        // stall test, higher up and after more evaluations.
+        assert_eq!(bfgs.stop, Stop::Gradient, "{bfgs:?}");
+        let err = (nalgebra::Vector3::from_column_slice(&bfgs.x) - c).abs().max();
+        assert!(err < 0.02, "{:?}", bfgs.x);
+        assert!(bfgs.value <= gradient.value, "BFGS {} vs gradient {}", bfgs.value, gradient.value);
+        assert!(bfgs_values < gradient_values, "BFGS {bfgs_values} vs gradient {gradient_values} evaluations");
     }
 
     struct NanGradient;
@@ -400,8 +548,11 @@ mod tests {
     #[test]
     fn a_non_finite_gradient_is_an_error_not_a_stop() {
         let s = space(vec![DesignParameter::RfAlpha1, DesignParameter::RfBeta], 1000.0);
-        let err = projected_gradient(&mut NanGradient, &s, &[1.0, 1.0], &OptimizerOptions::default()).unwrap_err();
-        assert!(err.to_string().contains("not finite"), "{err:#}");
+        for method in METHODS {
+            let o = OptimizerOptions { method, ..OptimizerOptions::default() };
+            let err = minimize(&mut NanGradient, &s, &[1.0, 1.0], &o).unwrap_err();
+            assert!(err.to_string().contains("not finite"), "{err:#}");
+        }
     }
 
     #[test]
@@ -412,13 +563,16 @@ mod tests {
         let at_ref = static_deformation(&rf, load).unwrap();
         let mut s = space(vec![DesignParameter::RfAlpha1, DesignParameter::RfAlpha2, DesignParameter::RfAlpha3], 0.0);
         s.max_static_deformation_mm = at_ref * 1.05;
-        let mut q = Quadratic { c: vec![0.0; 3], w: vec![1.0; 3], values: 0 };
-        let opt = projected_gradient(&mut q, &s, &[1.0; 3], &OptimizerOptions::default()).unwrap();
-        assert!(opt.value < 6.0, "some progress: {opt:?}");
-        for t in opt.history.iter().filter(|t| t.accepted) {
-            assert!(s.static_deformation_mm(&t.x) <= s.max_static_deformation_mm);
+        for method in METHODS {
+            let mut q = Quadratic { c: vec![0.0; 3], w: vec![1.0; 3], values: 0 };
+            let o = OptimizerOptions { method, ..OptimizerOptions::default() };
+            let opt = minimize(&mut q, &s, &[1.0; 3], &o).unwrap();
+            assert!(opt.value < 6.0, "{method:?}: some progress: {opt:?}");
+            for t in opt.history.iter().filter(|t| t.accepted) {
+                assert!(s.static_deformation_mm(&t.x) <= s.max_static_deformation_mm);
+            }
+            assert!(opt.history.iter().any(|t| t.value.is_nan()), "{method:?}: some trial went beyond the limit");
         }
-        assert!(opt.history.iter().any(|t| t.value.is_nan()), "some trial went beyond the limit");
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The design stage's tables (issue 14): one row type per table, shared by the
 //! stage that writes them and the report section that reads them.
 
-use super::{DesignParameter, Stop};
+use super::{DesignParameter, OuterMethod, Stop};
 use crate::model::parametric::N_CONTACT_PARAMS;
 use serde::{Deserialize, Serialize};
 
@@ -91,6 +91,10 @@ pub struct VerificationRow {
 /// Facts of the run (`design.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DesignSummary {
+    /// The outer loop's method (absent in artifacts written before it was a choice:
+    /// those ran the projected gradient).
+    #[serde(default = "projected_gradient")]
+    pub method: OuterMethod,
     pub stop: Stop,
     pub iterations: usize,
     pub start_e_met: f64,
@@ -102,4 +106,8 @@ pub struct DesignSummary {
     pub fd_gradients: usize,
     pub static_load_n: f64,
     pub seconds: f64,
+}
+
+fn projected_gradient() -> OuterMethod {
+    OuterMethod::ProjectedGradient
 }

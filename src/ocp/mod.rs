@@ -22,6 +22,7 @@ pub mod guess;
 pub mod hessian;
 pub mod layout;
 pub mod multistart;
+pub mod mumps;
 pub mod numenv;
 pub mod profile;
 pub mod sensitivity;

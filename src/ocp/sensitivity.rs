@@ -16,8 +16,8 @@
 //! Jacobian; the right-hand sides come from the model's parameter partials
 //! ([`ParametricDynamics`]): the dynamics rows through f(x_{i+1}; p), the
 //! objective through the tracked GRF outputs y(x_i; p) (J depends on p explicitly
-//! only there; effort and regularisation do not). K is factorised once by a sparse
-//! LU (faer) for all parameters. dJ*/dp = ∂L/∂p by the envelope theorem; the
+//! only there; effort and regularisation do not). K is factorised
+//! once for all parameters. dJ*/dp = ∂L/∂p by the envelope theorem; the
 //! derivative along the path, ∇J·dz/dp + ∂J/∂p, is returned as a check.
 //!
 //! Bounds: a variable with equal bounds is fixed and left out. Every other
@@ -36,9 +36,11 @@
 //! at the lower bound) for the record. Constraint rows without any non-fixed
 //! variable are dropped.
 //!
-//! K is solved by a supernodal LBLᵀ of K with a small shift of its multiplier
-//! block, refined against K ([`KktFactorization`]); the residual on K itself
-//! decides whether the result is accepted.
+//! K is solved by MUMPS's LDLᵀ (the factorisation IPOPT uses, [`super::mumps`]),
+//! refined against K; where that fails, by a supernodal LBLᵀ of K with a small
+//! shift of its multiplier block, refined (or BiCGSTAB preconditioned by it), and
+//! last by a sparse LU ([`KktFactorization`]). The residual on K itself decides
+//! whether a result is accepted.
 
 use anyhow::{Context, Result, anyhow, bail, ensure};
 use faer::Mat;
@@ -112,6 +114,10 @@ pub struct Sensitivity {
     /// and solve [s].
     pub assembly_seconds: f64,
     pub solve_seconds: f64,
+    /// Negative pivots of MUMPS's LDLᵀ (the number of negative eigenvalues of K;
+    /// equal to the number of kept constraint rows at a strict local minimum with
+    /// LICQ); `None` when K was not solved by MUMPS.
+    pub negative_pivots: Option<usize>,
     /// The problem's variable bounds (lower, upper): the solution path stays inside
     /// them, so [`path_derivative`] projects its steps onto them.
     pub bounds: (Vec<f64>, Vec<f64>),
@@ -120,6 +126,10 @@ pub struct Sensitivity {
 /// How K was solved.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum KktFactorization {
+    /// MUMPS's LDLᵀ with threshold pivoting ([`super::mumps`]), refined against K:
+    /// the first choice. The others remain as fallbacks where MUMPS reports K
+    /// singular or its refined residual stays above [`LBLT_ACCEPTED`].
+    Mumps,
     /// Supernodal LBLᵀ (AMD ordering, Bunch–Kaufman pivoting within supernodes) of
     /// K with its multiplier block shifted by −[`DUAL_SHIFT`], refined against K.
     ShiftedLblt,
@@ -287,6 +297,29 @@ fn solve_lblt(
     } else {
         Some((sol, rel, steps, KktFactorization::ShiftedLblt))
     }
+}
+
+/// Solve K d = r by MUMPS's LDLᵀ with iterative refinement against K; the
+/// factor's negative pivots are returned with the solution.
+fn solve_mumps(
+    entries: &[Triplet<usize, usize, f64>],
+    dim: usize,
+    rhs: &Mat<f64>,
+) -> Result<(Mat<f64>, f64, usize, usize)> {
+    let factor = super::mumps::MumpsFactor::new(entries, dim)?;
+    let mut sol = factor.solve(rhs)?;
+    let (mut res, mut rel) = residual(entries, &sol, rhs);
+    let mut steps = 0;
+    while rel.is_finite() && rel > REFINED_RESIDUAL && steps < MAX_REFINEMENTS {
+        let next = &sol + &factor.solve(&res)?;
+        let (next_res, next_rel) = residual(entries, &next, rhs);
+        if !(next_rel < rel) {
+            break;
+        }
+        (sol, res, rel) = (next, next_res, next_rel);
+        steps += 1;
+    }
+    Ok((sol, rel, steps, factor.info.negative_pivots))
 }
 
 /// Solve K d = r by sparse LU with one step of refinement.
@@ -583,12 +616,23 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
         kkt_system(nlp, z, m)?;
     let (n, nc, np) = (col.len(), row.len(), j_p.len());
     let assembly_seconds = t0.elapsed().as_secs_f64();
-    let (sol, kkt_residual, refinements, factorization) = match solve_lblt(&entries, dim, n_variables, &rhs) {
-        Some((sol, rel, steps, how)) if rel <= LBLT_ACCEPTED => (sol, rel, steps, how),
-        _ => {
-            let (sol, rel, steps) = solve_lu(&entries, dim, &rhs)?;
-            (sol, rel, steps, KktFactorization::Lu)
+    let mut negative_pivots = None;
+    let mumps = match solve_mumps(&entries, dim, &rhs) {
+        Ok((sol, rel, steps, negative)) if rel <= LBLT_ACCEPTED => {
+            negative_pivots = Some(negative);
+            Some((sol, rel, steps, KktFactorization::Mumps))
         }
+        _ => None,
+    };
+    let (sol, kkt_residual, refinements, factorization) = match mumps {
+        Some(solved) => solved,
+        None => match solve_lblt(&entries, dim, n_variables, &rhs) {
+            Some((sol, rel, steps, how)) if rel <= LBLT_ACCEPTED => (sol, rel, steps, how),
+            _ => {
+                let (sol, rel, steps) = solve_lu(&entries, dim, &rhs)?;
+                (sol, rel, steps, KktFactorization::Lu)
+            }
+        },
     };
     let solve_seconds = t0.elapsed().as_secs_f64() - assembly_seconds;
     if !(kkt_residual <= 1e-6) {
@@ -611,6 +655,7 @@ pub fn parametric_sensitivity<D: ParametricDynamics>(
         stationarity,
         assembly_seconds,
         solve_seconds,
+        negative_pivots,
         bounds,
     };
     for k in 0..np {

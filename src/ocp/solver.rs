@@ -529,6 +529,12 @@ pub enum SolverError {
 /// factorisations run concurrently (observed: SIGSEGV in `DMUMPS_LOAD_INIT`).
 static SOLVE_LOCK: Mutex<()> = Mutex::new(());
 
+/// The lock of every MUMPS call in the process: IPOPT's solves and the KKT
+/// factorisations of `ocp::mumps`.
+pub(crate) fn mumps_lock() -> std::sync::MutexGuard<'static, ()> {
+    SOLVE_LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Environment variable that sets the number of threads of SCOTCH 7.
 pub const ORDERING_THREADS_ENV: &str = "SCOTCH_PTHREAD_NUMBER";
 
@@ -588,7 +594,7 @@ pub fn solve<P: Nlp>(
         iterations: 0,
         times: RefCell::new(CallbackTimes::default()),
     };
-    let _guard = SOLVE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = mumps_lock();
     pin_ordering_threads();
     super::numenv::limit_blas_threads();
     let mut ip = Ipopt::new(adapter).map_err(|e| SolverError::Create(format!("{e:?}")))?;

@@ -6,6 +6,7 @@ use super::doc::Document;
 use super::figures::{BandSeries, CONTROL, SOFT, line_band_svg};
 use super::sections::{Section, f};
 use crate::contact::Eq1Params;
+use crate::design::OuterMethod;
 use crate::design::results::{DesignSummary, HistoryRow, OptimumRow, VerificationRow};
 use crate::model::parametric::{N_CONTACT_PARAMS, contact_pair};
 use crate::pipeline::Artifact;
@@ -24,9 +25,13 @@ pub fn design_section(design: &Artifact) -> Result<Section> {
     d.h(2, "Design: the energy-optimal midsole");
     let saving = 100.0 * (summary.optimum_e_met - summary.start_e_met) / summary.start_e_met;
     d.p(&format!(
-        "Projected gradient on the scaled parameters p / p_ref (stage `design`): {} outer iterations, stopped by \
+        "{} on the scaled parameters p / p_ref (stage `design`): {} outer iterations, stopped by \
          {:?}; cohort-mean E_met {} → {} J/(kg m) ({}%), {} solves, {} s. Verified by solving the optimum as a \
          material through the normal chain: mean E_met {} J/(kg m).",
+        match summary.method {
+            OuterMethod::ProjectedGradient => "Projected gradient",
+            OuterMethod::ProjectedBfgs => "Projected quasi-Newton (two-metric, damped BFGS)",
+        },
         summary.iterations,
         summary.stop,
         f(summary.start_e_met, 5),

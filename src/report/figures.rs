@@ -213,21 +213,22 @@ fn draw_bands<DB: DrawingBackend>(
         anno.label(s.name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
     }
     if legend {
-        draw_legend(&mut chart)?;
+        draw_legend(&mut chart, None)?;
     }
     Ok(())
 }
 
-/// The legend of the labelled series, in the figures' style.
+/// The legend of the labelled series, in the figures' style, at plotters' default
+/// place (middle right) unless `position` says otherwise.
 fn draw_legend<'a, DB: DrawingBackend + 'a>(
     chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    position: Option<SeriesLabelPosition>,
 ) -> Result<()> {
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK.mix(0.3))
-        .draw()
-        .map_err(|e| anyhow!("{e:?}"))?;
+    let mut labels = chart.configure_series_labels();
+    if let Some(p) = position {
+        labels.position(p);
+    }
+    labels.background_style(WHITE.mix(0.8)).border_style(BLACK.mix(0.3)).draw().map_err(|e| anyhow!("{e:?}"))?;
     Ok(())
 }
 
@@ -327,7 +328,9 @@ pub fn interval_plot_svg(plot: &IntervalPlot<'_>, size: (u32, u32)) -> Result<St
             .map_err(|e| anyhow!("{e}"))?
             .label(point_name)
             .legend(|(x, y)| Circle::new((x, y), 4, CONTROL.filled()));
-        draw_legend(&mut chart)
+        // The callers sort the intervals by their point, ascending: the upper left
+        // is where no interval reaches (in the middle right the legend hid a runner).
+        draw_legend(&mut chart, Some(SeriesLabelPosition::UpperLeft))
     })
 }
 

@@ -1,5 +1,5 @@
 //! Stage `design` (issue 14, steps 3–5): the energy-optimal midsole of a cohort.
-//! The outer loop is [`crate::design::projected_gradient`]; this file supplies its
+//! The outer loop is [`crate::design::minimize`]; this file supplies its
 //! objective (the cohort-mean E_met at `[design] weight`) from solve items in the
 //! store, runs the solves in worker processes, and writes the history, the
 //! optimum, its verification and the optimum as a catalogue entry.
@@ -24,7 +24,7 @@ use super::solve::worker::WorkerBase;
 use super::solve::{ChainMode, solve_chain};
 pub use crate::design::results::{DesignSummary, GradientRow, HistoryRow, OptimumRow, VerificationRow};
 use crate::design::{
-    DesignParameter, DesignProblem, DesignSpace, OptimizerOptions, STATIC_LOAD_BW, Trial, projected_gradient,
+    DesignParameter, DesignProblem, DesignSpace, OptimizerOptions, OuterMethod, STATIC_LOAD_BW, Trial, minimize,
 };
 use crate::ingest::recording::Material;
 use crate::materials::RegionParams;
@@ -42,8 +42,8 @@ use std::path::{Path, PathBuf};
 
 /// Item version: bump when an unchanged iterate or gradient item would change.
 /// 2: gradients from the bound-projected path derivatives (`ocp::sensitivity::path_derivative`)
-/// and the preconditioned KKT solve.
-const ITEM_VERSION: &str = "2";
+/// and the preconditioned KKT solve. 3: K solved by MUMPS's LDLᵀ first.
+const ITEM_VERSION: &str = "3";
 
 /// Relative step of the central differences that replace the IFT gradient of a
 /// runner whose KKT matrix is singular at its solution (README, *Design
@@ -67,6 +67,8 @@ pub struct DesignSection {
     /// 2.5 body weights of the cohort's heaviest runner (`design::static_deformation`).
     pub max_static_deformation_mm: f64,
     pub max_iterations: usize,
+    /// The outer loop's steps: `projected_bfgs` (default) or `projected_gradient`.
+    pub method: OuterMethod,
     /// Start design and scale: one of `[solve] materials`.
     pub reference: Material,
     /// Name of the optimum as a material (its catalogue entry and verification chain).
@@ -83,6 +85,7 @@ impl Default for DesignSection {
             upper: 2.0,
             max_static_deformation_mm: 20.0,
             max_iterations: 20,
+            method: OuterMethod::default(),
             reference: Material::soft(),
             name: Material::new("design-optimum").expect("a material name"),
         }
@@ -530,7 +533,7 @@ impl Stage<StudyConfig> for DesignStage {
         "design"
     }
     fn version(&self) -> &'static str {
-        "1"
+        "2"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["fit_contact", "tracking", "cohort", "solve"]
@@ -589,9 +592,13 @@ impl Stage<StudyConfig> for DesignStage {
             fd_gradients: 0,
             evaluations: Vec::new(),
         };
-        let options = OptimizerOptions { max_iterations: section.max_iterations, ..OptimizerOptions::default() };
+        let options = OptimizerOptions {
+            method: section.method,
+            max_iterations: section.max_iterations,
+            ..OptimizerOptions::default()
+        };
         let x0 = vec![1.0; space.parameters.len()];
-        let opt = projected_gradient(&mut problem, &space, &x0, &options)?;
+        let opt = minimize(&mut problem, &space, &x0, &options)?;
         let (history, gradients) = history_rows(&space, &opt.history, &problem.evaluations);
         let p_opt = space.parameters_of(&opt.x);
         let final_items: Vec<String> = problem.accepted.clone();
@@ -663,6 +670,7 @@ impl Stage<StudyConfig> for DesignStage {
             })
             .collect();
         let summary = DesignSummary {
+            method: section.method,
             stop: opt.stop,
             iterations: opt.iterations,
             start_e_met: opt.history[0].value,
@@ -832,6 +840,10 @@ mod tests {
         let s: DesignSection = toml::from_str("enabled = true\nparameters = [\"rf_alpha1\", \"rf_beta\"]").unwrap();
         assert_eq!(s.parameters, vec![DesignParameter::RfAlpha1, DesignParameter::RfBeta]);
         assert!(toml::from_str::<DesignSection>("parameters = [\"alpha1\"]").is_err());
+        assert_eq!(DesignSection::default().method, OuterMethod::ProjectedBfgs);
+        let s: DesignSection = toml::from_str("method = \"projected_gradient\"").unwrap();
+        assert_eq!(s.method, OuterMethod::ProjectedGradient);
+        assert!(toml::from_str::<DesignSection>("method = \"bfgs\"").is_err());
     }
 
     #[test]

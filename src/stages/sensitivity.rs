@@ -151,8 +151,18 @@ pub struct KktRecord {
     pub kkt_residual: f64,
     pub refinements: usize,
     pub factorization: KktFactorization,
+    /// Negative eigenvalues of K from MUMPS's inertia (absent when another
+    /// factorisation solved K, and in items before version 6).
+    #[serde(default)]
+    pub negative_pivots: Option<usize>,
     pub stationarity: f64,
+    /// Wall time of the item [s], and of its parts: assembling K and the
+    /// right-hand sides, factorising and solving K (absent before version 6).
     pub seconds: f64,
+    #[serde(default)]
+    pub assembly_seconds: f64,
+    #[serde(default)]
+    pub kkt_solve_seconds: f64,
 }
 
 /// The sensitivities of one stored solve item.
@@ -211,8 +221,11 @@ pub(crate) fn item_rows(
         kkt_residual: sens.kkt_residual,
         refinements: sens.refinements,
         factorization: sens.factorization,
+        negative_pivots: sens.negative_pivots,
         stationarity: sens.stationarity,
         seconds: t0.elapsed().as_secs_f64(),
+        assembly_seconds: sens.assembly_seconds,
+        kkt_solve_seconds: sens.solve_seconds,
     };
     Ok((rows, kkt))
 }
@@ -252,7 +265,8 @@ type DoneItem = (String, Artifact, bool);
 /// Item version: bump when the derivatives of an unchanged solve item change.
 // 4: path derivatives projected onto the variable bounds (NaN E_met derivatives at N = 100).
 // 5: BiCGSTAB preconditioned by the shifted LBLᵀ where refinement stalls (W = 1).
-const ITEM_VERSION: &str = "5";
+// 6: K solved by MUMPS's LDLᵀ first (its inertia in kkt.json).
+const ITEM_VERSION: &str = "6";
 
 impl Stage<StudyConfig> for SensitivityStage {
     fn name(&self) -> &'static str {
