@@ -55,9 +55,7 @@ const ORDERING_AUTOMATIC: i32 = 7;
 /// each analysis makes every ordering that of a fresh process. Looked up among the
 /// loaded libraries (libscotch comes with libdmumps_seq); absent, nothing to reset.
 fn reset_ordering_random_state() {
-    // SAFETY: dlsym with RTLD_DEFAULT only searches the loaded objects.
-    let p = unsafe { libc::dlsym(libc::RTLD_DEFAULT, c"SCOTCH_randomReset".as_ptr()) };
-    if !p.is_null() {
+    if let Some(p) = super::numenv::symbol(c"SCOTCH_randomReset") {
         // SAFETY: `void SCOTCH_randomReset(void)` (SCOTCH 7's library interface).
         let f: extern "C" fn() = unsafe { std::mem::transmute(p) };
         f();
@@ -182,20 +180,15 @@ mod tests {
 
     #[test]
     fn a_singular_matrix_is_an_error_not_a_solution() {
-        // Two identical constraint rows: K is singular.
+        // Two identical constraint rows: K is exactly singular (a zero pivot in floating
+        // point), which MUMPS reports as INFOG(1) = −10 (numerically singular) rather
+        // than factoring with a tiny pivot and returning a meaningless solution.
         let full = [(0, 0, 1.0), (1, 0, 1.0), (0, 1, 1.0), (2, 0, 1.0), (0, 2, 1.0)];
         let entries: Vec<_> = full.iter().map(|&(r, c, v)| Triplet::new(r, c, v)).collect();
         let rhs = Mat::from_fn(3, 1, |i, _| i as f64 + 1.0);
         match MumpsFactor::new(&entries, 3).and_then(|f| f.solve(&rhs)) {
-            Err(e) => assert!(e.to_string().contains("INFOG(1)"), "{e:#}"),
-            // MUMPS may factor with a tiny pivot instead: then the result is not finite or
-            // fails the residual, which the caller checks.
-            Ok(x) => {
-                let k =
-                    Mat::from_fn(3, 3, |r, c| full.iter().filter(|e| e.0 == r && e.1 == c).map(|e| e.2).sum::<f64>());
-                let r = &k * &x - &rhs;
-                assert!(!(r.norm_max() < 1e-8), "a singular system cannot be solved: {x:?}");
-            }
+            Err(e) => assert!(e.to_string().contains("INFOG(1) = -10"), "{e:#}"),
+            Ok(x) => panic!("a singular system was solved: {x:?}"),
         }
     }
 }

@@ -74,7 +74,7 @@ pub fn numerical_libraries(maps: &str) -> Vec<LoadedLibrary> {
 }
 
 /// The address of a symbol loaded anywhere in this process, if any.
-fn symbol(name: &CStr) -> Option<*mut libc::c_void> {
+pub(crate) fn symbol(name: &CStr) -> Option<*mut libc::c_void> {
     // SAFETY: dlsym with RTLD_DEFAULT only searches the loaded objects.
     let p = unsafe { libc::dlsym(libc::RTLD_DEFAULT, name.as_ptr()) };
     (!p.is_null()).then_some(p)
