@@ -150,4 +150,17 @@ fn design_quick_converges_matches_differences_and_verifies() {
     let (rf, ff) = entry.eq1.unwrap().pair();
     let p = accepted.last().unwrap().parameters();
     assert_eq!(midsole::model::parametric::contact_vector(&rf, &ff), p);
+
+    // The report's section "Design": the loop's method and stop criterion, the history
+    // and the force–deformation figure with the design load.
+    let (ok, out, err) = common::midsole_in_store(&store_dir, &["run", "--study", STUDY]);
+    assert!(ok, "{out}\n{err}");
+    let report = stage_artifact(&study_file, &store, "report");
+    let md = String::from_utf8(report.bytes("report.md").unwrap()).unwrap();
+    let section = &md[md.find("## Design: the energy-optimal midsole").expect("no design section in the report")..];
+    assert!(section.contains("Projected quasi-Newton"), "{section}");
+    assert!(section.contains(&format!("stopped by {}", summary.stop.describe())), "{section}");
+    assert!(section.contains(&format!("{} outer iterations", summary.iterations)), "{section}");
+    let svg = String::from_utf8(report.bytes("design_force_deformation.svg").unwrap()).unwrap();
+    assert!(svg.contains("design load") && svg.contains("optimum RF"), "figure without its series");
 }

@@ -248,6 +248,18 @@ pub enum Stop {
     LineSearch,
 }
 
+impl Stop {
+    /// The criterion in words, for the report.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Stop::Gradient => "the projected-gradient criterion",
+            Stop::Stalled => "stalling (no relative improvement above the tolerance)",
+            Stop::MaxIterations => "the iteration limit",
+            Stop::LineSearch => "a failed line search (no admissible decrease)",
+        }
+    }
+}
+
 /// Result of [`minimize`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Optimum {

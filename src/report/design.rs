@@ -3,7 +3,7 @@
 //! curves (P Eq. 1 with δ̇ = 0), from the `design` artifact only.
 
 use super::doc::Document;
-use super::figures::{BandSeries, CONTROL, SOFT, line_band_svg};
+use super::figures::{BandSeries, CONTROL, DATA, SOFT, line_band_svg};
 use super::sections::{Section, f};
 use crate::contact::Eq1Params;
 use crate::design::OuterMethod;
@@ -26,14 +26,14 @@ pub fn design_section(design: &Artifact) -> Result<Section> {
     let saving = 100.0 * (summary.optimum_e_met - summary.start_e_met) / summary.start_e_met;
     d.p(&format!(
         "{} on the scaled parameters p / p_ref (stage `design`): {} outer iterations, stopped by \
-         {:?}; cohort-mean E_met {} → {} J/(kg m) ({}%), {} solves, {} s. Verified by solving the optimum as a \
+         {}; cohort-mean E_met {} → {} J/(kg m) ({}%), {} solves; the stage (loop and verification) took {} s. Verified by solving the optimum as a \
          material through the normal chain: mean E_met {} J/(kg m).",
         match summary.method {
             OuterMethod::ProjectedGradient => "Projected gradient",
             OuterMethod::ProjectedBfgs => "Projected quasi-Newton (two-metric, damped BFGS)",
         },
         summary.iterations,
-        summary.stop,
+        summary.stop.describe(),
         f(summary.start_e_met, 5),
         f(summary.optimum_e_met, 5),
         f(saving, 3),
@@ -94,26 +94,36 @@ pub fn design_section(design: &Artifact) -> Result<Section> {
     let best: Vec<f64> = optimum.iter().map(|o| o.optimum).collect();
     let mut files = Vec::new();
     if reference.len() == N_CONTACT_PARAMS {
-        // Solid: rearfoot (heel point), dashed: forefoot (ball point).
+        // Solid: rearfoot (heel point), dashed: forefoot (ball point). Each curve up to
+        // FORCE_RANGE × the design load, the range the manufacturability limit is about
+        // (the cubic terms make the forces of larger deformations dwarf it).
+        const FORCE_RANGE: f64 = 3.0;
+        let load = summary.static_load_n;
         let curves = |p: &[f64], name: &str, color| -> Vec<BandSeries> {
             let (rf, ff) = contact_pair(p);
             [("RF", rf), ("FF", ff)]
                 .into_iter()
                 .map(|(region, law): (&str, Eq1Params)| {
-                    let x: Vec<f64> = (0..=60).map(|i| 0.5 * i as f64).collect();
-                    BandSeries {
-                        name: format!("{name} {region}"),
-                        y: x.iter().map(|d| law.elastic_force(*d)).collect(),
-                        x,
-                        band: None,
-                        color,
-                        dashed: region == "FF",
-                    }
+                    let (x, y): (Vec<f64>, Vec<f64>) = (0..=120)
+                        .map(|i| 0.25 * i as f64)
+                        .map(|d| (d, law.elastic_force(d)))
+                        .take_while(|&(_, force)| force <= FORCE_RANGE * load)
+                        .unzip();
+                    BandSeries { name: format!("{name} {region}"), x, y, band: None, color, dashed: region == "FF" }
                 })
                 .collect()
         };
         let mut series = curves(&reference, "reference", SOFT);
         series.extend(curves(&best, "optimum", CONTROL));
+        let x_max = series.iter().filter_map(|s| s.x.last().copied()).fold(0.0, f64::max);
+        series.push(BandSeries {
+            name: "design load".into(),
+            x: vec![0.0, x_max],
+            y: vec![load, load],
+            band: None,
+            color: DATA,
+            dashed: true,
+        });
         let svg = line_band_svg(
             "Static force–deformation (P Eq. 1, δ̇ = 0)",
             "deformation δ [mm]",
@@ -125,8 +135,10 @@ pub fn design_section(design: &Artifact) -> Result<Section> {
         d.figure(
             "design_force_deformation.svg",
             &format!(
-                "Elastic force of the reference and the optimum per region; the manufacturability limit is the \
-                 deformation under {} N.",
+                "Elastic force of the reference and the optimum per region (solid: rearfoot, dashed: forefoot), \
+                 up to {}× the design load; the manufacturability limit is the deformation under the design \
+                 load, {} N (grey).",
+                FORCE_RANGE,
                 f(summary.static_load_n, 0)
             ),
         );

@@ -210,7 +210,13 @@ fn draw_bands<DB: DrawingBackend>(
         } else {
             chart.draw_series(LineSeries::new(pts, style)).map_err(|e| anyhow!("{e:?}"))?
         };
-        anno.label(s.name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+        // The legend's glyph is dashed like its line (two dashes vs one unbroken segment).
+        let gap = if s.dashed { 4 } else { 0 };
+        anno.label(s.name.clone()).legend(move |(x, y)| {
+            EmptyElement::at((x, y))
+                + PathElement::new(vec![(0, 0), (8 - gap, 0)], color.stroke_width(2))
+                + PathElement::new(vec![(8 + gap, 0), (16, 0)], color.stroke_width(2))
+        });
     }
     if legend {
         draw_legend(&mut chart, None)?;

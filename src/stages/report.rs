@@ -162,7 +162,7 @@ impl Stage<StudyConfig> for Report {
         "report"
     }
     fn version(&self) -> &'static str {
-        "9"
+        "10"
     }
     fn inputs(&self) -> &'static [&'static str] {
         &["fit_contact", "tracking", "solve", "sensitivity", "metabolics", "design", "statistics"]
