@@ -49,6 +49,16 @@ fn design_quick_converges_matches_differences_and_verifies() {
     let (ok, out, err) = common::midsole_in_store(&store_dir, &["run", "--study", STUDY, "--stage", "design"]);
     assert!(ok, "design run failed:\n{out}\n{err}");
     eprintln!("design-quick: {:.0} s\n{err}", t0.elapsed().as_secs_f64());
+    // Progress on stderr (a pipe here, so plain lines): each evaluated design, the
+    // solves of the first trial design and of the verification as they finish.
+    for line in [
+        "design: evaluation 0: mean E_met",
+        "design evaluation 1: 1 of 2 problems done",
+        "design: evaluation 1: mean E_met",
+        "design verification: 0 of ",
+    ] {
+        assert!(err.contains(line), "no progress line {line:?} in:\n{err}");
+    }
     // The study's plan (the stage keys) names the store of MIDSOLE_ARTIFACTS, as in
     // the runs above; the only test of this binary, so no other thread reads it.
     // SAFETY: no other thread of this process reads or writes the environment.

@@ -19,7 +19,7 @@ use super::sensitivity::{DerivativeRow, MeasureSetting, differentiated_measures}
 use super::solve::chain::{read_guess, write_solution_item};
 use super::solve::inputs::{ChainId, SolveInputs};
 use super::solve::item::read_solution;
-use super::solve::record::{RecordContext, SolveRecord, SolveRow};
+use super::solve::record::{RecordContext, SolveRecord, SolveRow, item_failed};
 use super::solve::worker::WorkerBase;
 use super::solve::{ChainMode, solve_chain};
 pub use crate::design::results::{DesignSummary, GradientRow, HistoryRow, OptimumRow, VerificationRow};
@@ -32,6 +32,7 @@ use crate::metabolics::measures::MeasureOptions;
 use crate::model::parametric::{N_CONTACT_PARAMS, contact_pair, contact_vector};
 use crate::ocp::collocation::ProblemSpec;
 use crate::ocp::continuation::{ChainProblem, ChainStart, solve_item};
+use crate::pipeline::progress::{self, Mode, Progress, Watched};
 use crate::pipeline::stage::{cached_item, item_key};
 use crate::pipeline::workers::{Job, run_jobs, worker_count};
 use crate::pipeline::{Artifact, RunCtx, Stage, Store, Table};
@@ -363,13 +364,16 @@ impl CohortObjective<'_> {
     }
 
     /// The iterates of every (runner, p, from) in `wanted`, solving the missing ones in workers.
-    fn iterates(&mut self, wanted: &[(String, [f64; N_CONTACT_PARAMS], String)]) -> Result<Vec<Artifact>> {
+    /// The solve items of `wanted` (runner, design, start key), solving the missing
+    /// ones in worker processes; `what` names them in the progress display.
+    fn iterates(&mut self, what: &str, wanted: &[(String, [f64; N_CONTACT_PARAMS], String)]) -> Result<Vec<Artifact>> {
         let w = self.config.design.weight;
         let keys: Vec<String> =
             wanted.iter().map(|(r, p, f)| iterate_key(self.inp, w, r, p, f)).collect::<Result<_>>()?;
-        let mut jobs = Vec::new();
+        let (mut jobs, mut watched) = (Vec::new(), Vec::new());
         for ((r, p, f), k) in wanted.iter().zip(&keys) {
             if self.store.lookup("design", true, k)?.is_none() {
+                watched.push(Watched { label: format!("{r}/iterate"), dir: self.store.dir("design", true, k) });
                 let args = DesignWorkerArgs {
                     base: self.worker_base(),
                     runner: r.clone(),
@@ -380,7 +384,7 @@ impl CohortObjective<'_> {
                 jobs.push(Job { label: format!("{r} design"), args: args.to_args(), after: Vec::new() });
             }
         }
-        run_design_jobs(&jobs, self.workers)?;
+        run_design_jobs(what, &jobs, watched, self.workers)?;
         self.solves += jobs.len();
         keys.iter()
             .map(|k| self.store.lookup("design", true, k)?.ok_or_else(|| anyhow!("design item {k} missing")))
@@ -400,12 +404,21 @@ impl CohortObjective<'_> {
     }
 }
 
-/// Run worker jobs; an error names every failed one.
-fn run_design_jobs(jobs: &[Job], workers: usize) -> Result<()> {
+/// Run worker jobs, showing the progress of the `watched` items they write (as the
+/// solve stage does: a bar on a terminal, lines in a log, nothing with `--quiet`);
+/// an error names every failed job.
+fn run_design_jobs(what: &str, jobs: &[Job], watched: Vec<Watched>, workers: usize) -> Result<()> {
     if jobs.is_empty() {
         return Ok(());
     }
-    let outcomes = run_jobs(jobs, workers, |_| {})?;
+    let progress = Progress::start(what, watched, item_failed, Mode::detect());
+    let outcomes = run_jobs(jobs, workers, |o| {
+        if !o.ok {
+            progress.worker_failed(&o.label, &o.message);
+        }
+    });
+    progress.finish();
+    let outcomes = outcomes?;
     let failed: Vec<String> =
         outcomes.iter().filter(|o| !o.ok).map(|o| format!("{}: {}", o.label, o.message)).collect();
     if !failed.is_empty() {
@@ -422,10 +435,19 @@ impl DesignProblem for CohortObjective<'_> {
         let items = if x.iter().all(|v| *v == 1.0) && self.last.is_none() {
             self.accepted.iter().map(|k| find_item(self.store, k)).collect::<Result<Vec<_>>>()?
         } else {
-            self.iterates(&wanted)?
+            self.iterates(&format!("design evaluation {}", self.evaluations.len()), &wanted)?
         };
-        self.evaluations.push(Evaluation::of(&items)?);
+        let evaluation = Evaluation::of(&items)?;
+        self.evaluations.push(evaluation);
         let f = self.mean_e_met(&items)?;
+        if !progress::is_quiet() {
+            eprintln!(
+                "design: evaluation {}: mean E_met {f:.5} J/(kg m) over {} runners ({:.0} s of solve time)",
+                self.evaluations.len() - 1,
+                items.len(),
+                evaluation.seconds
+            );
+        }
         self.last = Some((x.to_vec(), items));
         Ok(f)
     }
@@ -434,6 +456,9 @@ impl DesignProblem for CohortObjective<'_> {
         let (lx, items) = self.last.as_ref().ok_or_else(|| anyhow!("accept before value"))?;
         anyhow::ensure!(lx == x, "accept of a design that was not evaluated last");
         self.accepted = items.iter().map(|a| a.manifest.key.clone()).collect();
+        if !progress::is_quiet() {
+            eprintln!("design: evaluation {} accepted", self.evaluations.len().saturating_sub(1));
+        }
         Ok(())
     }
 
@@ -476,7 +501,8 @@ impl DesignProblem for CohortObjective<'_> {
                     }
                 }
             }
-            let fd_items = self.iterates(&wanted)?;
+            let what = format!("design evaluation {} differences", self.evaluations.len().saturating_sub(1));
+            let fd_items = self.iterates(&what, &wanted)?;
             let fd = Evaluation::of(&fd_items)?;
             if let Some(e) = self.evaluations.last_mut() {
                 e.solves += fd.solves;
@@ -620,7 +646,15 @@ impl Stage<StudyConfig> for DesignStage {
         let k = weight_index(&inp, section.weight)?;
         let pending = verify_pending(ctx.store, &verify_inp, &runners, &section.name, k)?;
         let jobs: Vec<Job> = jobs.into_iter().zip(&pending).filter(|(_, p)| **p).map(|(j, _)| j).collect();
-        run_design_jobs(&jobs, workers)?;
+        let mut watched = Vec::new();
+        for (r, _) in runners.iter().zip(&pending).filter(|(_, p)| **p) {
+            for it in verify_inp.chain_items(&ChainId::first(r, &section.name))? {
+                if ctx.store.lookup("solve", true, &it.key)?.is_none() {
+                    watched.push(Watched { dir: ctx.store.dir("solve", true, &it.key), label: it.id });
+                }
+            }
+        }
+        run_design_jobs("design verification", &jobs, watched, workers)?;
         let basal = config.metabolics.basal_w_per_kg;
         let mut verification = Vec::new();
         for ((r, key), start) in runners.iter().zip(&final_items).zip(&start_keys) {
