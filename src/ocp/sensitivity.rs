@@ -231,23 +231,12 @@ fn solve_lblt(
         Default::default(),
     );
     let mut solve_buf = MemBuffer::try_new(symbolic.solve_in_place_scratch::<f64>(rhs.ncols(), par)).ok()?;
-    let mut solve = |m: &mut Mat<f64>| {
-        factor.solve_in_place_with_conj(faer::Conj::No, m.as_mut(), par, MemStack::new(&mut solve_buf))
-    };
-    let mut sol = rhs.clone();
-    solve(&mut sol);
-    let (mut res, mut rel) = residual(entries, &sol, rhs);
-    let mut steps = 0;
-    while rel.is_finite() && rel > REFINED_RESIDUAL && steps < MAX_REFINEMENTS {
-        solve(&mut res);
-        let next = &sol + &res;
-        let (next_res, next_rel) = residual(entries, &next, rhs);
-        if !(next_rel < rel) {
-            break;
-        }
-        (sol, res, rel) = (next, next_res, next_rel);
-        steps += 1;
-    }
+    let (sol, rel, steps) = refined(entries, rhs, |m| {
+        let mut x = m.clone();
+        factor.solve_in_place_with_conj(faer::Conj::No, x.as_mut(), par, MemStack::new(&mut solve_buf));
+        Ok(x)
+    })
+    .ok()?;
     if !rel.is_finite() {
         return None;
     }
@@ -307,11 +296,23 @@ fn solve_mumps(
     rhs: &Mat<f64>,
 ) -> Result<(Mat<f64>, f64, usize, usize)> {
     let factor = super::mumps::MumpsFactor::new(entries, dim)?;
-    let mut sol = factor.solve(rhs)?;
+    let (sol, rel, steps) = refined(entries, rhs, |m| factor.solve(m))?;
+    Ok((sol, rel, steps, factor.info.negative_pivots))
+}
+
+/// x = solve(r), then iterative refinement against K (`entries`): x += solve(r − K x)
+/// while the relative residual falls, up to [`MAX_REFINEMENTS`] steps or
+/// [`REFINED_RESIDUAL`]. Returns x, its relative residual and the steps taken.
+fn refined(
+    entries: &[Triplet<usize, usize, f64>],
+    rhs: &Mat<f64>,
+    mut solve: impl FnMut(&Mat<f64>) -> Result<Mat<f64>>,
+) -> Result<(Mat<f64>, f64, usize)> {
+    let mut sol = solve(rhs)?;
     let (mut res, mut rel) = residual(entries, &sol, rhs);
     let mut steps = 0;
     while rel.is_finite() && rel > REFINED_RESIDUAL && steps < MAX_REFINEMENTS {
-        let next = &sol + &factor.solve(&res)?;
+        let next = &sol + &solve(&res)?;
         let (next_res, next_rel) = residual(entries, &next, rhs);
         if !(next_rel < rel) {
             break;
@@ -319,7 +320,7 @@ fn solve_mumps(
         (sol, res, rel) = (next, next_res, next_rel);
         steps += 1;
     }
-    Ok((sol, rel, steps, factor.info.negative_pivots))
+    Ok((sol, rel, steps))
 }
 
 /// Solve K d = r by sparse LU with one step of refinement.

@@ -363,7 +363,6 @@ impl CohortObjective<'_> {
         WorkerBase::new(self.study_file, self.store, &self.inp.input_keys)
     }
 
-    /// The iterates of every (runner, p, from) in `wanted`, solving the missing ones in workers.
     /// The solve items of `wanted` (runner, design, start key), solving the missing
     /// ones in worker processes; `what` names them in the progress display.
     fn iterates(&mut self, what: &str, wanted: &[(String, [f64; N_CONTACT_PARAMS], String)]) -> Result<Vec<Artifact>> {
