@@ -78,15 +78,19 @@ void *midsole_mumps_factor(int32_t n, int64_t nnz, int32_t *irn, int32_t *jcn, d
   id->a = a;
   id->job = JOB_ANALYSE;
   dmumps_c(id);
-  for (int retry = 0; id->INFOG(1) >= 0; retry++) {
-    id->job = JOB_FACTOR;
-    dmumps_c(id);
-    int e = id->INFOG(1);
-    int workspace = e == ERR_WORKSPACE_FACTOR || e == ERR_WORKSPACE_MEMORY || e == ERR_WORKSPACE_INT ||
-                    e == ERR_WORKSPACE_REAL;
-    if (!workspace || retry >= MAX_MEMORY_RETRIES) break;
-    id->ICNTL(14) *= 2;
-    info->memory_retries = retry + 1;
+  /* A failed analysis goes straight to the error report; a factorisation short of
+   * workspace is retried with twice the margin, up to MAX_MEMORY_RETRIES times. */
+  if (id->INFOG(1) >= 0) {
+    for (int retry = 0;; retry++) {
+      id->job = JOB_FACTOR;
+      dmumps_c(id);
+      int e = id->INFOG(1);
+      int workspace = e == ERR_WORKSPACE_FACTOR || e == ERR_WORKSPACE_MEMORY || e == ERR_WORKSPACE_INT ||
+                      e == ERR_WORKSPACE_REAL;
+      if (!workspace || retry >= MAX_MEMORY_RETRIES) break;
+      id->ICNTL(14) *= 2;
+      info->memory_retries = retry + 1;
+    }
   }
   info->infog1 = id->INFOG(1);
   info->infog2 = id->INFOG(2);

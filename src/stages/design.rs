@@ -43,8 +43,9 @@ use std::path::{Path, PathBuf};
 
 /// Item version: bump when an unchanged iterate or gradient item would change.
 /// 2: gradients from the bound-projected path derivatives (`ocp::sensitivity::path_derivative`)
-/// and the preconditioned KKT solve. 3: K solved by MUMPS's LDLᵀ first.
-const ITEM_VERSION: &str = "3";
+/// and the preconditioned KKT solve. 3: K solved by MUMPS's LDLᵀ first. 4: MUMPS's
+/// workspace retry works (small problems had fallen back to the shifted LBLᵀ).
+const ITEM_VERSION: &str = "4";
 
 /// Relative step of the central differences that replace the IFT gradient of a
 /// runner whose KKT matrix is singular at its solution (README, *Design

@@ -266,7 +266,8 @@ type DoneItem = (String, Artifact, bool);
 // 4: path derivatives projected onto the variable bounds (NaN E_met derivatives at N = 100).
 // 5: BiCGSTAB preconditioned by the shifted LBLᵀ where refinement stalls (W = 1).
 // 6: K solved by MUMPS's LDLᵀ first (its inertia in kkt.json).
-const ITEM_VERSION: &str = "6";
+// 7: MUMPS's workspace retry works (at N = 50 every K had fallen back to the shifted LBLᵀ).
+const ITEM_VERSION: &str = "7";
 
 impl Stage<StudyConfig> for SensitivityStage {
     fn name(&self) -> &'static str {
