@@ -32,9 +32,18 @@ pub const FLAG_RETRY_MAX_ITER: i32 = 1000;
 /// start from the previous multipliers (`warm_start_init_point`), a small
 /// initial barrier parameter and small bound push/fraction so that IPOPT does
 /// not move the previous solution away from its bounds (which can make it hop
-/// to a neighbouring minimum, MODEL.md 8.9).
+/// to a neighbouring minimum, MODEL.md 8.9). A warm start takes its push from
+/// IPOPT's `warm_start_*` options, not from `bound_push`/`bound_frac` (until solve
+/// version 7 the 1e-6 here had no effect and IPOPT pushed by its default 1e-3).
 pub fn warm_start_options(base: &SolverOptions) -> SolverOptions {
-    SolverOptions { warm_start: true, mu_init: Some(1e-4), bound_push: 1e-6, bound_frac: 1e-6, ..base.clone() }
+    SolverOptions {
+        warm_start: true,
+        mu_init: Some(1e-4),
+        bound_push: 1e-6,
+        bound_frac: 1e-6,
+        warm_start_push: Some(1e-6),
+        ..base.clone()
+    }
 }
 
 /// Options of the exact-Hessian polish of a converged solution (MODEL.md 8.10:
@@ -51,6 +60,7 @@ pub fn polish_options(base: &SolverOptions) -> SolverOptions {
         bound_push: 1e-9,
         bound_frac: 1e-9,
         warm_start: true,
+        warm_start_push: Some(1e-9),
         max_iter: 200,
         ..base.clone()
     }
@@ -577,5 +587,17 @@ mod tests {
         assert_eq!(warm.max_iter, 300);
         assert_eq!(o.retry(true).max_iter, FLAG_RETRY_MAX_ITER);
         assert_eq!(o.retry(false), o.base);
+    }
+
+    #[test]
+    fn warm_starts_and_the_polish_set_ipopts_warm_start_push() {
+        // IPOPT's warm start ignores bound_push/bound_frac: the small pushes must
+        // reach its warm_start_* options, the cold solves keep IPOPT's defaults.
+        let o = options();
+        assert_eq!(o.warm().warm_start_push, Some(1e-6));
+        assert_eq!(o.start().warm_start_push, Some(1e-6));
+        assert_eq!(polish_options(&o.base).warm_start_push, Some(1e-9));
+        assert_eq!(o.base.warm_start_push, None);
+        assert_eq!(o.retry(false).warm_start_push, None);
     }
 }

@@ -54,7 +54,8 @@ const ORDERING_AUTOMATIC: i32 = 7;
 /// 160 derivatives differed in the last digits). Resetting the generator before
 /// each analysis makes every ordering that of a fresh process. Looked up among the
 /// loaded libraries (libscotch comes with libdmumps_seq); absent, nothing to reset.
-fn reset_ordering_random_state() {
+/// IPOPT's solves call it too ([`super::solver::solve`]).
+pub(crate) fn reset_ordering_random_state() {
     if let Some(p) = super::numenv::symbol(c"SCOTCH_randomReset") {
         // SAFETY: `void SCOTCH_randomReset(void)` (SCOTCH 7's library interface).
         let f: extern "C" fn() = unsafe { std::mem::transmute(p) };

@@ -75,6 +75,22 @@ pub enum HessianMode {
     LimitedMemory,
 }
 
+/// Scaling of the primal-dual (KKT) matrix inside MUMPS, IPOPT's `mumps_scaling`
+/// (ICNTL(8)) and `mumps_permuting_scaling` (ICNTL(6)). Serialized as in the study
+/// file and the solve item keys: "automatic", "none".
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KktScaling {
+    /// MUMPS's own choice (ICNTL(6) = 7, ICNTL(8) = 77), IPOPT's default.
+    Automatic,
+    /// No MUMPS scaling (ICNTL(6) = ICNTL(8) = 0). Issue 15: on one warm W = 100 solve
+    /// of RBDS001 SOFT (N = 100, exact Hessian) 57 instead of 77 iterations at less
+    /// time per iteration, but over the default study 5 % more solver time than
+    /// `Automatic` (the L-BFGS chain starts about 18 % dearer per iteration), so it is
+    /// an option, not the default.
+    None,
+}
+
 /// Value of a free-form IPOPT option.
 #[derive(Debug, Clone, PartialEq)]
 pub enum OptionValue {
@@ -104,6 +120,14 @@ pub struct SolverOptions {
     pub user_scaling: bool,
     /// Start from the supplied multipliers (`warm_start_init_point yes`).
     pub warm_start: bool,
+    /// With `warm_start`: how close to their bounds IPOPT may leave the starting point,
+    /// its slacks and its bound multipliers (`warm_start_bound_push`, `_bound_frac`,
+    /// `_slack_bound_push`, `_slack_bound_frac`, `_mult_bound_push`, all set to this
+    /// value). A warm start ignores `bound_push`/`bound_frac`; `None` keeps IPOPT's
+    /// warm-start defaults (1e-3).
+    pub warm_start_push: Option<f64>,
+    /// MUMPS's scaling of the primal-dual matrix.
+    pub kkt_scaling: KktScaling,
     /// Any further options, passed verbatim after the ones above.
     pub extra: Vec<(String, OptionValue)>,
 }
@@ -124,6 +148,8 @@ impl Default for SolverOptions {
             print_level: 0,
             user_scaling: false,
             warm_start: false,
+            warm_start_push: None,
+            kkt_scaling: KktScaling::Automatic,
             extra: Vec::new(),
         }
     }
@@ -627,6 +653,21 @@ pub fn solve<P: Nlp>(
     }
     if opts.warm_start && warm.is_some() {
         set("warm_start_init_point", Str("yes".into()))?;
+        if let Some(p) = opts.warm_start_push {
+            for name in [
+                "warm_start_bound_push",
+                "warm_start_bound_frac",
+                "warm_start_slack_bound_push",
+                "warm_start_slack_bound_frac",
+                "warm_start_mult_bound_push",
+            ] {
+                set(name, Num(p))?;
+            }
+        }
+    }
+    if opts.kkt_scaling == KktScaling::None {
+        set("mumps_scaling", Int(0))?;
+        set("mumps_permuting_scaling", Int(0))?;
     }
     // IPOPT's timing statistics go to a file of their own (the terminal stays quiet at
     // print_level 0); read after the solve for the profile. Level 3 holds the summary only.
@@ -641,6 +682,11 @@ pub fn solve<P: Nlp>(
     }
     ip.set_intermediate_callback(Some(count_iteration::<P>));
 
+    // Every solve orders its KKT matrix as a fresh process would: SCOTCH's random
+    // state otherwise carries over from the solves before it in the process, and a
+    // warm W = 100 step then took 56–75 iterations depending on what ran before
+    // (measured on RBDS001 SOFT, the same inputs).
+    super::mumps::reset_ordering_random_state();
     let wall0 = Instant::now();
     let cpu0 = process_cpu_time();
     let res = ip.solve();

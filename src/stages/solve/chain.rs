@@ -183,11 +183,10 @@ impl ChainCache for StoreChain<'_> {
 /// item k with [`ChainMode::Only`]). Returns the item artifacts.
 ///
 /// [`ChainMode::Spawn`] is the worker re-invoking itself with `--item k`, so that
-/// each solve runs in a fresh process whatever came before it: repeated solves
-/// within one process vary with its allocation history (rounding in MUMPS and
-/// the BLAS; measured in `benches/solve.rs`), while a fresh process, with SCOTCH
-/// on one thread ([`crate::ocp::solver::pin_ordering_threads`]), gives the same
-/// bits every time. A MUMPS crash then also costs one item only.
+/// each solve runs in a fresh process whatever came before it: a fresh process, with
+/// SCOTCH on one thread ([`crate::ocp::solver::pin_ordering_threads`]) and its random
+/// state reset before every solve, gives the same bits every time, and a MUMPS crash
+/// costs one item only.
 pub fn solve_chain(
     store: &Store,
     inp: &SolveInputs,

@@ -8,7 +8,7 @@ use crate::contact::Eq1Params;
 use crate::ingest::recording::Material;
 use crate::model::MuscleParams;
 use crate::ocp::multistart::StartPerturbation;
-use crate::ocp::solver::HessianMode;
+use crate::ocp::solver::{HessianMode, KktScaling};
 use crate::pipeline::stage::item_key;
 use crate::stages::cohort::RunnerRow;
 use anyhow::Result;
@@ -25,6 +25,7 @@ pub struct GuessSettings {
     pub max_iter: i32,
     pub guess_duration: f64,
     pub guess_material: Material,
+    pub kkt_scaling: KktScaling,
 }
 
 /// What of `[solve]` only the chain solves use (MODEL.md 8.9–8.10 policy).
@@ -47,6 +48,7 @@ impl SolveSection {
             max_iter: self.max_iter,
             guess_duration: self.guess_duration,
             guess_material: self.guess_material.clone(),
+            kkt_scaling: self.kkt_scaling,
         }
     }
     /// The section's further share of the chain items' keys.
@@ -278,9 +280,9 @@ mod tests {
         let base = SolveSection::default();
         let json = serde_json::to_value(&base).unwrap();
         let base_keys = all_keys(base);
-        let candidates = ["soft", "control", "exact", "limited-memory", "catalogue", "fitted"];
+        let candidates = ["soft", "control", "exact", "limited-memory", "catalogue", "fitted", "automatic", "none"];
         let fields = json.as_object().unwrap();
-        assert_eq!(fields.len(), 15, "a new [solve] field: is it in the key or execution-only?");
+        assert_eq!(fields.len(), 16, "a new [solve] field: is it in the key or execution-only?");
         for (name, v) in fields {
             let alts: Vec<Value> = match v {
                 // A list: one element fewer.
@@ -328,5 +330,6 @@ mod tests {
         // what the generic guess solve uses changes its key (and so every chain's)
         assert_eq!(alt(&|s| s.tol = 1e-3), (true, false));
         assert_eq!(alt(&|s| s.guess_duration = 0.3), (true, false));
+        assert_eq!(alt(&|s| s.kkt_scaling = KktScaling::None), (true, false));
     }
 }

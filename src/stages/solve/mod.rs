@@ -41,7 +41,7 @@ pub use worker::{WorkerArgs, worker};
 use crate::ingest::recording::Material;
 use crate::ocp::continuation::ContinuationOptions;
 use crate::ocp::numenv::NumericalEnvironment;
-use crate::ocp::solver::{HessianMode, SolverOptions};
+use crate::ocp::solver::{HessianMode, KktScaling, SolverOptions};
 use crate::pipeline::progress::{Mode, Progress};
 use crate::pipeline::workers::{Job, Utilisation, run_jobs, worker_count};
 use crate::pipeline::{Health, RunCtx, Stage, Store, Table};
@@ -51,7 +51,10 @@ use serde::{Deserialize, Serialize};
 
 /// Code version of the solve items (one solved problem): bump when a solution
 /// for the same description would change. Bumping it re-solves everything.
-pub const VERSION: &str = "6";
+// 7: SCOTCH's random state reset before every IPOPT solve (each solve orders its
+// KKT matrix as a fresh process would); the warm starts' bound pushes reach IPOPT
+// (`warm_start_*`); `kkt_scaling` in the keys.
+pub const VERSION: &str = "7";
 /// Version of the stage artifact (the solves, timings and jobs tables).
 pub const STAGE_VERSION: &str = "7";
 
@@ -109,6 +112,13 @@ pub struct SolveSection {
     pub polish: bool,
     /// Material of the per-subject generic guess solution.
     pub guess_material: Material,
+    /// MUMPS's scaling of IPOPT's primal-dual matrix in every running solve (the
+    /// generic solution, chain starts, warm steps, retries, polish): "automatic"
+    /// (MUMPS's choice, IPOPT's default, the default) or "none" (issue 15: fewer
+    /// iterations on single warm solves, but in the default study 5 % more solver
+    /// time, the L-BFGS chain starts 18 % dearer per iteration; README, Where the
+    /// solver time goes).
+    pub kkt_scaling: KktScaling,
     /// Worker processes (execution only, not part of any key; 0 = number of cores).
     pub workers: usize,
     /// Starting points K per (runner, material) chain (issue 18, [`crate::ocp::multistart`]):
@@ -143,6 +153,7 @@ impl Default for SolveSection {
             start_hessian: HessianMode::LimitedMemory,
             polish: true,
             guess_material: Material::soft(),
+            kkt_scaling: KktScaling::Automatic,
             workers: 0,
             starts: 1,
         }
@@ -194,7 +205,12 @@ impl SolveSection {
 
     /// IPOPT options of the cold running solves.
     pub fn solver(&self) -> SolverOptions {
-        SolverOptions { tol: self.tol, max_iter: self.max_iter, ..SolverOptions::default() }
+        SolverOptions {
+            tol: self.tol,
+            max_iter: self.max_iter,
+            kkt_scaling: self.kkt_scaling,
+            ..SolverOptions::default()
+        }
     }
     /// The continuation's solver settings (MODEL.md 8.9–8.10).
     pub fn continuation(&self) -> ContinuationOptions {
