@@ -175,7 +175,7 @@ mod tests {
     /// Number of fields of each struct of the description, by JSON pointer: a new
     /// field must be added here, i.e. looked at (every leaf is perturbed below).
     const FIELDS: [(&str, usize); 6] =
-        [("", 5), ("/base", 8), ("/base/runner", 6), ("/base/solve", 6), ("/chain_solver", 4), ("/perturbation", 5)];
+        [("", 5), ("/base", 8), ("/base/runner", 6), ("/base/solve", 7), ("/chain_solver", 4), ("/perturbation", 5)];
 
     #[test]
     fn changing_any_field_of_the_item_description_changes_the_key() {
@@ -190,7 +190,7 @@ mod tests {
         let perturbation = inp.start_perturbation(r, 2).unwrap();
         let first_of_start = SolveItemKey::Solve { w, start, base, chain_solver, perturbation };
         // Field values that stay valid after a change (enum names, other strings).
-        let candidates = ["exact", "limited-memory", "soft", "control", "other"];
+        let candidates = ["exact", "limited-memory", "soft", "control", "automatic", "none", "other"];
         for desc in [&guess, &item, &first_of_start] {
             let json = serde_json::to_value(desc).unwrap();
             for (p, n) in FIELDS {

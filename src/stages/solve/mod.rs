@@ -548,7 +548,7 @@ mod tests {
             "materials": ["soft", "control"], "reference": "control", "weights": [1.0, 10.0, 100.0, 1000.0],
             "speed": 3.5, "w_reg": 1e-4, "contact": "catalogue", "tol": 5e-4, "max_iter": 5000, "guess_duration": 0.33,
             "hessian": "exact", "warm_max_iter": 300, "start_hessian": "limited-memory", "polish": true,
-            "guess_material": "soft", "workers": 0,
+            "guess_material": "soft", "kkt_scaling": "automatic", "workers": 0,
         });
         assert_eq!(j, expected);
         // `starts` enters the JSON (and so the stage key) only when it is not 1.
