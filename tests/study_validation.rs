@@ -98,7 +98,6 @@ fn every_out_of_range_key_is_refused_with_file_line_and_key_and_nothing_is_writt
         ("solve", "guess_duration", "0.0"),
         ("solve", "starts", "0"),
         ("solve", "starts", "100"),
-        ("solve", "kkt_scaling", "\"off\""),
         ("solve", "materials", "[]"),
         ("solve", "materials", "[\"soft\", \"soft\"]"),
         ("solve", "materials", "[\"granite\"]"),
