@@ -78,7 +78,7 @@ fn main() {
     let reps: usize = std::env::var("MIDSOLE_BENCH_REPS").ok().and_then(|s| s.parse().ok()).unwrap_or(3);
     let dir = std::env::temp_dir().join(format!("midsole-bench-chain-{}", std::process::id()));
     let mut chains: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
-    let (mut stage, mut throughput) = (Vec::new(), Vec::new());
+    let (mut stage, mut throughput, mut counts) = (Vec::new(), Vec::new(), Vec::new());
     for rep in 0..reps {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("bench folder");
@@ -105,6 +105,7 @@ fn main() {
         let solves = find(&store.join("solve"), "solves.parquet").expect("the solve stage's solves table");
         let problems = show(&bin, &solves).1.len() + 1; // + the generic solution
         stage.push(wall);
+        counts.push(problems as f64);
         throughput.push(problems as f64 / (wall / 60.0));
         eprintln!("rep {}: solve stage {wall:.1} s, {problems} problems", rep + 1);
     }
@@ -119,7 +120,8 @@ fn main() {
         );
     }
     println!(
-        "solve stage (17 problems, {} workers): median {:.1} s, {:.2} problems per minute",
+        "solve stage ({} problems, {} workers): median {:.1} s, {:.2} problems per minute",
+        median(counts),
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         median(stage),
         median(throughput)
