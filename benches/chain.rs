@@ -6,6 +6,9 @@
 //! wall time of its worker job, the generic solution's, and the problems per minute
 //! of the whole stage. `MIDSOLE_BENCH_REPS` sets the repetitions (default 3).
 
+use midsole::pipeline::table::Table;
+use midsole::stages::solve::JobRow;
+use midsole::stages::solve::record::SolveRow;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -40,15 +43,9 @@ fn median(mut v: Vec<f64>) -> f64 {
     if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
-/// `midsole show` of a table as (header, rows) of CSV fields.
-fn show(bin: &Path, table: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let out = Command::new(bin).arg("show").arg(table).output().expect("midsole show");
-    assert!(out.status.success(), "midsole show {}: {}", table.display(), String::from_utf8_lossy(&out.stderr));
-    let text = String::from_utf8(out.stdout).expect("CSV");
-    let mut lines = text.lines().filter(|l| !l.starts_with('#') && !l.is_empty());
-    let split = |l: &str| l.split(',').map(|s| s.trim_matches('"').to_string()).collect::<Vec<_>>();
-    let header = split(lines.next().expect("header"));
-    (header, lines.map(split).collect())
+/// The typed rows of a stage table (the library's row struct is the schema).
+fn rows<T: serde::Serialize + serde::de::DeserializeOwned>(table: &Path) -> Vec<T> {
+    Table::read_parquet(table).and_then(|t| t.rows()).unwrap_or_else(|e| panic!("{}: {e:#}", table.display()))
 }
 
 fn find(dir: &Path, name: &str) -> Option<PathBuf> {
@@ -95,15 +92,11 @@ fn main() {
         assert!(st.expect("midsole run").success(), "solve stage failed");
         let store = dir.join("store");
         let jobs = find(&store.join("solve"), "jobs.parquet").expect("the solve stage's jobs table");
-        let (h, rows) = show(&bin, &jobs);
-        let col = |n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("jobs column {n}"));
-        let (l, s, e) = (col("label"), col("start_s"), col("end_s"));
-        for r in &rows {
-            let t = r[e].parse::<f64>().unwrap() - r[s].parse::<f64>().unwrap();
-            chains.entry(r[l].clone()).or_default().push(t);
+        for job in rows::<JobRow>(&jobs) {
+            chains.entry(job.label).or_default().push(job.end_s - job.start_s);
         }
         let solves = find(&store.join("solve"), "solves.parquet").expect("the solve stage's solves table");
-        let problems = show(&bin, &solves).1.len() + 1; // + the generic solution
+        let problems = rows::<SolveRow>(&solves).len() + 1; // + the generic solution
         stage.push(wall);
         counts.push(problems as f64);
         throughput.push(problems as f64 / (wall / 60.0));

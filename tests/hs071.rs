@@ -1,7 +1,7 @@
 //! HS071 (Hock & Schittkowski problem 71) through our NLP wrapper, with the exact
 //! sparse Jacobian and exact Hessian, and with the limited-memory Hessian.
 
-use midsole::ocp::solver::{HessianMode, Nlp, ORDERING_THREADS_ENV, SolverOptions, Status, solve};
+use midsole::ocp::solver::{HessianMode, LowRankSystem, Nlp, ORDERING_THREADS_ENV, SolverOptions, Status, solve};
 
 struct Hs071 {
     jac: Vec<(usize, usize)>,
@@ -88,6 +88,10 @@ const F_STAR: f64 = 17.014_017_3;
 const X_STAR: [f64; 4] = [1.0, 4.742_999_6, 3.821_149_9, 1.379_408_3];
 
 fn run(hessian: HessianMode) -> midsole::ocp::solver::SolveReport {
+    run_with(hessian, LowRankSystem::Extended)
+}
+
+fn run_with(hessian: HessianMode, low_rank_system: LowRankSystem) -> midsole::ocp::solver::SolveReport {
     let mut p = Hs071::new();
     let mut x0 = [0.0; 4];
     p.initial_point(&mut x0);
@@ -99,6 +103,7 @@ fn run(hessian: HessianMode) -> midsole::ocp::solver::SolveReport {
         bound_push: 1e-2,
         bound_frac: 1e-2,
         hessian,
+        low_rank_system,
         ..SolverOptions::default()
     };
     let r = solve(&mut p, &x0, None, &opts).expect("ipopt setup");
@@ -157,6 +162,17 @@ fn hs071_exact_hessian() {
 fn hs071_limited_memory() {
     let r = run(HessianMode::LimitedMemory);
     check(&r, 1e-4);
+}
+
+/// Both ways of solving the L-BFGS primal-dual system reach IPOPT (an option it did
+/// not know would be an error) and find the optimum; they are different linear
+/// algebra, so the iterates need not be the same.
+#[test]
+fn hs071_limited_memory_with_either_low_rank_system() {
+    for system in [LowRankSystem::ShermanMorrison, LowRankSystem::Extended] {
+        let r = run_with(HessianMode::LimitedMemory, system);
+        check(&r, 1e-4);
+    }
 }
 
 /// MUMPS's SCOTCH ordering is multithreaded and then not reproducible; a solve pins

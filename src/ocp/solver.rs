@@ -91,6 +91,25 @@ pub enum KktScaling {
     None,
 }
 
+/// How IPOPT solves the primal-dual system when the Hessian is the L-BFGS
+/// approximation B = σI + low-rank (`limited_memory_aug_solver`). Exact-Hessian
+/// solves do not use it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LowRankSystem {
+    /// IPOPT's default: factor the matrix with B₀ = σI and apply the low-rank part by
+    /// the Sherman–Morrison–Woodbury formula. With history m that is 2m further
+    /// back-solves, one right-hand side at a time, whenever the matrix changes
+    /// (issue 15: 14 back-solves per factorization at m = 6, 3.3–4.4 ms each at N = 100,
+    /// so twice the factorizations' time).
+    ShermanMorrison,
+    /// The low-rank vectors as extra rows and columns of the factored matrix
+    /// ("extended"): a somewhat dearer factorization, no further back-solves. Issue 15,
+    /// subject 1's default runner (N = 100): the generic solution 72.9 → 38.9 s, the
+    /// CONTROL W = 1 chain start 307 it, 25.6 s → 295 it, 17.6 s (83 → 60 ms per
+    /// iteration), the same optimum (|ΔJ/J| < 1e-13).
+    Extended,
+}
+
 /// Value of a free-form IPOPT option.
 #[derive(Debug, Clone, PartialEq)]
 pub enum OptionValue {
@@ -128,6 +147,8 @@ pub struct SolverOptions {
     pub warm_start_push: Option<f64>,
     /// MUMPS's scaling of the primal-dual matrix.
     pub kkt_scaling: KktScaling,
+    /// The primal-dual system of the L-BFGS solves.
+    pub low_rank_system: LowRankSystem,
     /// Any further options, passed verbatim after the ones above.
     pub extra: Vec<(String, OptionValue)>,
 }
@@ -150,6 +171,7 @@ impl Default for SolverOptions {
             warm_start: false,
             warm_start_push: None,
             kkt_scaling: KktScaling::Automatic,
+            low_rank_system: LowRankSystem::Extended,
             extra: Vec::new(),
         }
     }
@@ -640,6 +662,13 @@ pub fn solve<P: Nlp>(
     set("max_iter", Int(opts.max_iter))?;
     let hess = if exact { "exact" } else { "limited-memory" };
     set("hessian_approximation", Str(hess.into()))?;
+    if !exact {
+        let system = match opts.low_rank_system {
+            LowRankSystem::ShermanMorrison => "sherman-morrison",
+            LowRankSystem::Extended => "extended",
+        };
+        set("limited_memory_aug_solver", Str(system.into()))?;
+    }
     set("mu_strategy", Str(opts.mu_strategy.clone()))?;
     if let Some(mu) = opts.mu_init {
         set("mu_init", Num(mu))?;

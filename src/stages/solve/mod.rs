@@ -53,10 +53,11 @@ use serde::{Deserialize, Serialize};
 /// for the same description would change. Bumping it re-solves everything.
 // 7: SCOTCH's random state reset before every IPOPT solve (each solve orders its
 // KKT matrix as a fresh process would); the warm starts' bound pushes reach IPOPT
-// (`warm_start_*`); `kkt_scaling` in the keys.
-pub const VERSION: &str = "7";
+// (`warm_start_*`); `kkt_scaling` in the keys. 8: the L-BFGS solves' primal-dual
+// system extended by the low-rank vectors (`ocp::solver::LowRankSystem::Extended`).
+pub const VERSION: &str = "8";
 /// Version of the stage artifact (the solves, timings and jobs tables).
-pub const STAGE_VERSION: &str = "7";
+pub const STAGE_VERSION: &str = "8";
 
 /// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
