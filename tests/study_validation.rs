@@ -149,3 +149,20 @@ fn every_out_of_range_key_is_refused_with_file_line_and_key_and_nothing_is_writt
     }
     assert!(failures.is_empty(), "{} of {} cases wrong:\n{}", failures.len(), cases.len(), failures.join("\n"));
 }
+
+/// An unknown enum value (here `[solve] kkt_scaling`) is refused by the TOML parser,
+/// not by `validate()`: the message names the file, the line and the allowed values,
+/// and nothing is written.
+#[test]
+fn an_unknown_enum_value_is_refused_with_file_line_and_the_allowed_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = study_text(&[("solve", "kkt_scaling", "\"off\"")]);
+    let f = dir.path().join("bad.toml");
+    std::fs::write(&f, &text).unwrap();
+    let line = text.lines().position(|l| l.starts_with("kkt_scaling = \"off\"")).map(|l| l + 1).unwrap();
+    let (ok, err) = midsole(dir.path(), &["run", "--study", f.to_str().unwrap(), "--stage", "tracking"]);
+    assert!(!ok, "an unknown kkt_scaling was accepted");
+    assert!(err.contains(&f.display().to_string()) && err.contains(&line.to_string()), "{err}");
+    assert!(err.contains("automatic") && err.contains("none"), "the allowed values are not named:\n{err}");
+    assert_eq!(files_under(&dir.path().join("artifacts")), 0);
+}
