@@ -94,6 +94,7 @@ fn every_out_of_range_key_is_refused_with_file_line_and_key_and_nothing_is_writt
         ("solve", "tol", "0.0"),
         ("solve", "max_iter", "0"),
         ("solve", "warm_max_iter", "-3"),
+        ("solve", "start_lbfgs_max_iter", "0"),
         ("solve", "w_reg", "-1e-4"),
         ("solve", "guess_duration", "0.0"),
         ("solve", "starts", "0"),

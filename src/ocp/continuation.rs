@@ -18,7 +18,7 @@ use super::collocation::{ProblemSpec, gait_bounds};
 use super::guess::{
     RunningGuessOptions, StandingHooks, StandingOptions, StandingSolution, running_guess, solve_standing,
 };
-use super::solver::{HessianMode, SolveReport, SolverOptions};
+use super::solver::{HessianMode, MuStrategy, SolveReport, SolverOptions, Status};
 use super::tracking::TrackingData;
 use super::{InitialGuess, RunningSolution, SolutionCheck, check_solution, solve_running};
 use crate::model::{ImplicitDynamics, Model};
@@ -54,8 +54,8 @@ pub fn warm_start_options(base: &SolverOptions) -> SolverOptions {
 pub fn polish_options(base: &SolverOptions) -> SolverOptions {
     SolverOptions {
         hessian: HessianMode::Exact,
-        tol: 1e-10,
-        mu_strategy: "monotone".into(),
+        tol: POLISH_TOL,
+        mu_strategy: MuStrategy::Monotone,
         mu_init: Some(1e-9),
         bound_push: 1e-9,
         bound_frac: 1e-9,
@@ -65,6 +65,10 @@ pub fn polish_options(base: &SolverOptions) -> SolverOptions {
         ..base.clone()
     }
 }
+
+/// Tolerance of the polish (MODEL.md 8.10), also that of a chain start's
+/// exact-Hessian finish ([`ContinuationOptions::start_handover`]).
+pub const POLISH_TOL: f64 = 1e-10;
 
 /// Solver settings of a continuation (MODEL.md 8.9–8.10).
 #[derive(Debug, Clone, PartialEq)]
@@ -80,6 +84,15 @@ pub struct ContinuationOptions {
     pub warm_max_iter: i32,
     /// Polish every accepted solution (MODEL.md 8.10).
     pub polish: bool,
+    /// L-BFGS iterations of a chain start (`start_hessian` limited-memory) before it
+    /// hands over to exact-Hessian iterations from wherever it got, warm-started
+    /// and run to the polish tolerance ([`Self::finish`]); `None` runs L-BFGS to
+    /// convergence. Issue 15: L-BFGS gets near a runner's minimum in about a hundred
+    /// iterations and then crawls (300–550 iterations in all), while exact Newton
+    /// steps from the generic solution itself stall (README, Levers tried); on
+    /// subject 1's randomized runners 100 L-BFGS + 40–110 exact iterations reached
+    /// the same minima in about half the time, polish included.
+    pub start_handover: Option<i32>,
 }
 
 impl ContinuationOptions {
@@ -87,14 +100,28 @@ impl ContinuationOptions {
     pub fn warm(&self) -> SolverOptions {
         self.warm_with(self.hessian)
     }
-    /// Options of a chain's first solve (from the generic solution).
+    /// Options of a chain's first solve (from the generic solution); an L-BFGS
+    /// start stops after [`Self::start_handover`] iterations, if set.
     pub fn start(&self) -> SolverOptions {
-        self.warm_with(self.start_hessian)
+        let o = self.warm_with(self.start_hessian);
+        match self.start_handover {
+            Some(k) if self.start_hessian == HessianMode::LimitedMemory => {
+                SolverOptions { max_iter: k.min(o.max_iter), ..o }
+            }
+            _ => o,
+        }
     }
     fn warm_with(&self, hessian: HessianMode) -> SolverOptions {
         let max_iter =
             if hessian == HessianMode::Exact { self.warm_max_iter.min(self.base.max_iter) } else { self.base.max_iter };
         warm_start_options(&SolverOptions { hessian, max_iter, ..self.base.clone() })
+    }
+    /// Options of the exact-Hessian finish of a chain start cut short after
+    /// [`Self::start_handover`] L-BFGS iterations: a warm step ([`Self::warm`]) to
+    /// the polish tolerance, since stopping it at `tol` would leave the polish
+    /// most of the work (measured: up to 118 polish iterations after it).
+    pub fn finish(&self) -> SolverOptions {
+        SolverOptions { tol: POLISH_TOL, ..self.warm() }
     }
     /// Options of the cold retry; a valid (only flagged) first attempt gets a
     /// bounded budget ([`FLAG_RETRY_MAX_ITER`]).
@@ -319,9 +346,23 @@ pub fn solve_item<D: ImplicitDynamics>(
     let (dynamics, tracking) = (problem.dynamics, problem.tracking);
     let spec = ProblemSpec { effort_weight: w, ..problem.spec.clone() };
     let opts = if start.generic { options.start() } else { options.warm() };
-    let first = Attempt::new(solve_running(dynamics, tracking, &spec, &opts, &start.guess)?);
+    let mut first_sol = solve_running(dynamics, tracking, &spec, &opts, &start.guess)?;
+    let mut description = start.description.clone();
+    // A chain start cut short by the handover continues with exact-Hessian steps;
+    // its L-BFGS part counts towards the item's time and the first attempt's iterations.
+    let mut handover: Option<SolveReport> = None;
+    if start.generic
+        && opts.hessian == HessianMode::LimitedMemory
+        && options.start_handover.is_some()
+        && first_sol.report.status == Status::MaximumIterationsExceeded
+    {
+        let exact = solve_running(dynamics, tracking, &spec, &options.finish(), &first_sol.as_guess())?;
+        description = format!("{description}, {} L-BFGS iterations then exact", first_sol.report.iterations);
+        handover = Some(std::mem::replace(&mut first_sol, exact).report);
+    }
+    let first = Attempt::new(first_sol);
     let mut out = if first.check.clean() {
-        ItemOutcome::from_attempt(first, 1, start.description.clone())
+        ItemOutcome::from_attempt(first, 1, description)
     } else {
         // The alternative start: the same primal point, without multipliers.
         let alt = InitialGuess::cold(start.guess.trajectory.clone());
@@ -334,13 +375,14 @@ pub fn solve_item<D: ImplicitDynamics>(
         both.add(&first.solution.report);
         both.add(&second.solution.report);
         let mut o = if prefer_retry(first.verdict(), second.verdict()) {
-            let note = format!("first attempt: {}", first.summary());
+            let note = format!("first attempt ({description}): {}", first.summary());
             let mut o = ItemOutcome::from_attempt(second, 2, format!("retry (cold) of {}", start.description));
             o.issues.insert(0, note);
             o
         } else {
             let note = format!("retry (cold) not better: {} J = {:.6}", second.summary(), second.verdict().objective);
-            let mut o = ItemOutcome::from_attempt(first, 2, start.description.clone());
+            let mut o = ItemOutcome::from_attempt(first, 2, description);
+            o.iterations += handover.as_ref().map_or(0, |r| r.iterations);
             o.issues.push(note);
             o
         };
@@ -349,6 +391,14 @@ pub fn solve_item<D: ImplicitDynamics>(
         o.profile.solve = both;
         o
     };
+    if let Some(r) = &handover {
+        if out.attempts == 1 {
+            out.iterations += r.iterations;
+        }
+        out.wall_s += r.wall_time;
+        out.cpu_s += r.cpu_time;
+        out.profile.solve.add(r);
+    }
     if options.polish && out.valid {
         out = polish(dynamics, tracking, &spec, &options.base, out)?;
     }
@@ -571,6 +621,7 @@ mod tests {
             start_hessian: HessianMode::LimitedMemory,
             warm_max_iter: 300,
             polish: true,
+            start_handover: Some(100),
         }
     }
 
@@ -580,12 +631,21 @@ mod tests {
         let start = o.start();
         assert_eq!(start.hessian, HessianMode::LimitedMemory);
         assert!(start.warm_start);
-        assert_eq!(start.max_iter, 5000);
+        assert_eq!(start.max_iter, 100);
+        let through = ContinuationOptions { start_handover: None, ..o.clone() };
+        assert_eq!(through.start().max_iter, 5000);
         let warm = o.warm();
         assert_eq!(warm.hessian, HessianMode::Exact);
         assert!(warm.warm_start);
         assert_eq!(warm.max_iter, 300);
         assert_eq!(o.retry(true).max_iter, FLAG_RETRY_MAX_ITER);
+        // The handover's exact finish: a warm exact step to the polish tolerance.
+        let finish = o.finish();
+        assert_eq!(finish.hessian, HessianMode::Exact);
+        assert!(finish.warm_start);
+        assert_eq!(finish.max_iter, 300);
+        assert_eq!(finish.tol, POLISH_TOL);
+        assert_eq!(finish.warm_start_push, Some(1e-6));
         assert_eq!(o.retry(false), o.base);
     }
 

@@ -91,6 +91,26 @@ pub enum KktScaling {
     None,
 }
 
+/// IPOPT's barrier-parameter update (`mu_strategy`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MuStrategy {
+    /// Fiacco–McCormick: μ decreases only once the barrier problem is solved to
+    /// its tolerance (IPOPT's default); the polish uses it from a tiny μ.
+    Monotone,
+    /// μ chosen afresh each iteration by the oracle (the toolbox's choice, MODEL.md 8.10).
+    Adaptive,
+}
+
+impl MuStrategy {
+    /// IPOPT's name of the strategy.
+    pub fn ipopt_name(self) -> &'static str {
+        match self {
+            MuStrategy::Monotone => "monotone",
+            MuStrategy::Adaptive => "adaptive",
+        }
+    }
+}
+
 /// How IPOPT solves the primal-dual system when the Hessian is the L-BFGS
 /// approximation B = σI + low-rank (`limited_memory_aug_solver`). Exact-Hessian
 /// solves do not use it.
@@ -127,8 +147,7 @@ pub struct SolverOptions {
     pub acceptable_tol: f64,
     pub max_iter: i32,
     pub hessian: HessianMode,
-    /// "adaptive" or "monotone".
-    pub mu_strategy: String,
+    pub mu_strategy: MuStrategy,
     /// Initial barrier parameter; `None` keeps IPOPT's default (0.1).
     pub mu_init: Option<f64>,
     pub bound_push: f64,
@@ -162,7 +181,7 @@ impl Default for SolverOptions {
             acceptable_tol: 1e-6,
             max_iter: 4000,
             hessian: HessianMode::LimitedMemory,
-            mu_strategy: "adaptive".into(),
+            mu_strategy: MuStrategy::Adaptive,
             mu_init: None,
             bound_push: 1e-3,
             bound_frac: 1e-3,
@@ -669,7 +688,7 @@ pub fn solve<P: Nlp>(
         };
         set("limited_memory_aug_solver", Str(system.into()))?;
     }
-    set("mu_strategy", Str(opts.mu_strategy.clone()))?;
+    set("mu_strategy", Str(opts.mu_strategy.ipopt_name().into()))?;
     if let Some(mu) = opts.mu_init {
         set("mu_init", Num(mu))?;
     }

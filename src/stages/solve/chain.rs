@@ -27,7 +27,7 @@ use std::collections::BTreeMap;
 pub const ENVIRONMENT_NOTE: &str = "numerical_environment";
 
 /// Read the warm start (trajectory and multipliers) stored in an item.
-pub(crate) fn read_guess(a: &Artifact) -> Result<InitialGuess> {
+pub fn read_guess(a: &Artifact) -> Result<InitialGuess> {
     let trajectory = read_solution(&a.table("solution")?)?.to_trajectory();
     let multipliers = read_multipliers(&a.table("multipliers_g")?, &a.table("multipliers_x")?)?;
     Ok(InitialGuess { trajectory, multipliers: Some(multipliers) })

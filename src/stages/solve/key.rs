@@ -35,6 +35,7 @@ pub struct ChainSolverSettings {
     pub hessian: HessianMode,
     pub start_hessian: HessianMode,
     pub warm_max_iter: i32,
+    pub start_lbfgs_max_iter: i32,
     pub polish: bool,
 }
 
@@ -57,6 +58,7 @@ impl SolveSection {
             hessian: self.hessian,
             start_hessian: self.start_hessian,
             warm_max_iter: self.warm_max_iter,
+            start_lbfgs_max_iter: self.start_lbfgs_max_iter,
             polish: self.polish,
         }
     }
@@ -175,7 +177,7 @@ mod tests {
     /// Number of fields of each struct of the description, by JSON pointer: a new
     /// field must be added here, i.e. looked at (every leaf is perturbed below).
     const FIELDS: [(&str, usize); 6] =
-        [("", 5), ("/base", 8), ("/base/runner", 6), ("/base/solve", 7), ("/chain_solver", 4), ("/perturbation", 5)];
+        [("", 5), ("/base", 8), ("/base/runner", 6), ("/base/solve", 7), ("/chain_solver", 5), ("/perturbation", 5)];
 
     #[test]
     fn changing_any_field_of_the_item_description_changes_the_key() {
@@ -282,7 +284,7 @@ mod tests {
         let base_keys = all_keys(base);
         let candidates = ["soft", "control", "exact", "limited-memory", "catalogue", "fitted", "automatic", "none"];
         let fields = json.as_object().unwrap();
-        assert_eq!(fields.len(), 16, "a new [solve] field: is it in the key or execution-only?");
+        assert_eq!(fields.len(), 17, "a new [solve] field: is it in the key or execution-only?");
         for (name, v) in fields {
             let alts: Vec<Value> = match v {
                 // A list: one element fewer.
@@ -326,6 +328,7 @@ mod tests {
         assert_eq!(alt(&|s| s.start_hessian = HessianMode::Exact), (false, true));
         assert_eq!(alt(&|s| s.hessian = HessianMode::LimitedMemory), (false, true));
         assert_eq!(alt(&|s| s.warm_max_iter = 100), (false, true));
+        assert_eq!(alt(&|s| s.start_lbfgs_max_iter = 5000), (false, true));
         assert_eq!(alt(&|s| s.polish = false), (false, true));
         // what the generic guess solve uses changes its key (and so every chain's)
         assert_eq!(alt(&|s| s.tol = 1e-3), (true, false));

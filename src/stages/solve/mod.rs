@@ -55,9 +55,11 @@ use serde::{Deserialize, Serialize};
 // KKT matrix as a fresh process would); the warm starts' bound pushes reach IPOPT
 // (`warm_start_*`); `kkt_scaling` in the keys. 8: the L-BFGS solves' primal-dual
 // system extended by the low-rank vectors (`ocp::solver::LowRankSystem::Extended`).
-pub const VERSION: &str = "8";
+// 9: a chain start hands over from L-BFGS to exact-Hessian iterations after
+// `start_lbfgs_max_iter` (100) iterations (`ContinuationOptions::start_handover`).
+pub const VERSION: &str = "9";
 /// Version of the stage artifact (the solves, timings and jobs tables).
-pub const STAGE_VERSION: &str = "8";
+pub const STAGE_VERSION: &str = "9";
 
 /// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -109,6 +111,12 @@ pub struct SolveSection {
     /// converging) while limited-memory converged in 439 iterations / 25 s; on chains
     /// where both converge the exact start saves only a few seconds.
     pub start_hessian: HessianMode,
+    /// L-BFGS iterations of a chain's first solve (from the generic solution) before
+    /// it hands over to exact-Hessian iterations, warm from where it got, to the
+    /// polish tolerance ([`crate::ocp::continuation::ContinuationOptions::start_handover`]).
+    /// A value ≥ `max_iter` keeps L-BFGS to convergence (solve versions ≤ 8). Issue 15:
+    /// 100 halves the chain starts' time at the same minima (README, Levers tried).
+    pub start_lbfgs_max_iter: i32,
     /// Polish every solution with a short exact-Hessian solve at tol 1e-10 (MODEL.md 8.9–8.10).
     pub polish: bool,
     /// Material of the per-subject generic guess solution.
@@ -152,6 +160,7 @@ impl Default for SolveSection {
             hessian: HessianMode::Exact,
             warm_max_iter: 300,
             start_hessian: HessianMode::LimitedMemory,
+            start_lbfgs_max_iter: 100,
             polish: true,
             guess_material: Material::soft(),
             kkt_scaling: KktScaling::Automatic,
@@ -166,7 +175,8 @@ impl SolveSection {
     /// catalogue and `reference` is one of them is checked by
     /// [`super::load_study`], which has the catalogue); `weights` non-empty, each
     /// finite and > 0; `speed`, `tol`, `guess_duration` finite and > 0; `w_reg`
-    /// finite and ≥ 0; `max_iter`, `warm_max_iter` ≥ 1; `starts` 1 … [`MAX_STARTS`].
+    /// finite and ≥ 0; `max_iter`, `warm_max_iter`, `start_lbfgs_max_iter` ≥ 1;
+    /// `starts` 1 … [`MAX_STARTS`].
     pub fn validate(&self) -> Result<(), super::Invalid> {
         use super::{Invalid, non_negative, positive};
         if self.materials.is_empty() {
@@ -198,6 +208,12 @@ impl SolveSection {
         if self.warm_max_iter < 1 {
             return Err(Invalid::new("warm_max_iter", format!("{} must be at least 1", self.warm_max_iter)));
         }
+        if self.start_lbfgs_max_iter < 1 {
+            return Err(Invalid::new(
+                "start_lbfgs_max_iter",
+                format!("{} must be at least 1", self.start_lbfgs_max_iter),
+            ));
+        }
         if !(1..=MAX_STARTS).contains(&self.starts) {
             return Err(Invalid::new("starts", format!("{} must be between 1 and {MAX_STARTS}", self.starts)));
         }
@@ -221,6 +237,7 @@ impl SolveSection {
             start_hessian: self.start_hessian,
             warm_max_iter: self.warm_max_iter,
             polish: self.polish,
+            start_handover: (self.start_lbfgs_max_iter < self.max_iter).then_some(self.start_lbfgs_max_iter),
         }
     }
     /// Options of the warm-started continuation steps.
@@ -548,7 +565,8 @@ mod tests {
         let expected = serde_json::json!({
             "materials": ["soft", "control"], "reference": "control", "weights": [1.0, 10.0, 100.0, 1000.0],
             "speed": 3.5, "w_reg": 1e-4, "contact": "catalogue", "tol": 5e-4, "max_iter": 5000, "guess_duration": 0.33,
-            "hessian": "exact", "warm_max_iter": 300, "start_hessian": "limited-memory", "polish": true,
+            "hessian": "exact", "warm_max_iter": 300, "start_hessian": "limited-memory", "start_lbfgs_max_iter": 100,
+            "polish": true,
             "guess_material": "soft", "kkt_scaling": "automatic", "workers": 0,
         });
         assert_eq!(j, expected);
