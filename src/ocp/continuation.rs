@@ -89,9 +89,10 @@ pub struct ContinuationOptions {
     /// and run to the polish tolerance ([`Self::finish`]); `None` runs L-BFGS to
     /// convergence. Issue 15: L-BFGS gets near a runner's minimum in about a hundred
     /// iterations and then crawls (300–550 iterations in all), while exact Newton
-    /// steps from the generic solution itself stall (README, Levers tried); on
-    /// subject 1's randomized runners 100 L-BFGS + 40–110 exact iterations reached
-    /// the same minima in about half the time, polish included.
+    /// steps from the generic solution itself stall (README, Levers tried). On
+    /// subject 1's randomized runners M02–M09, 100 L-BFGS + 42–119 exact iterations
+    /// reached the same minima in 110 s instead of 164 s (polish included); over the
+    /// default study the chain starts took ×0.70 the time.
     pub start_handover: Option<i32>,
 }
 

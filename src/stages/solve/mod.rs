@@ -115,7 +115,8 @@ pub struct SolveSection {
     /// it hands over to exact-Hessian iterations, warm from where it got, to the
     /// polish tolerance ([`crate::ocp::continuation::ContinuationOptions::start_handover`]).
     /// A value ≥ `max_iter` keeps L-BFGS to convergence (solve versions ≤ 8). Issue 15:
-    /// 100 halves the chain starts' time at the same minima (README, Levers tried).
+    /// with 100 the default study's chain starts took ×0.70 the time, 58 of 60 at
+    /// version 8's J (README, Solve version 9).
     pub start_lbfgs_max_iter: i32,
     /// Polish every solution with a short exact-Hessian solve at tol 1e-10 (MODEL.md 8.9–8.10).
     pub polish: bool,
