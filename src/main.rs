@@ -216,6 +216,8 @@ enum DesignCmd {
 }
 
 fn main() {
+    // First: one set of BLAS kernels whatever the CPU (may re-execute this binary).
+    midsole::ocp::numenv::pin_blas_core();
     // Before any thread exists; worker processes inherit it.
     midsole::ocp::solver::pin_ordering_threads();
     // BLAS/LAPACK on one thread in this process and every worker (issue 17).

@@ -445,3 +445,59 @@ fn a_worker_solve_prints_no_debug_lines() {
     assert!(ok, "{err}");
     assert!(!err.contains("num_dual_vars") && !err.contains("mult_g"), "the ipopt crate's dbg! output:\n{err}");
 }
+
+/// Whether this CPU runs OpenBLAS's Haswell kernels (AVX2 and FMA), from /proc/cpuinfo.
+fn cpu_has_avx2_fma() -> bool {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    info.lines()
+        .find(|l| l.starts_with("flags"))
+        .is_some_and(|l| l.split_whitespace().any(|f| f == "avx2") && l.split_whitespace().any(|f| f == "fma"))
+}
+
+#[test]
+fn every_cpu_runs_the_same_blas_kernels_unless_the_caller_chooses_others() {
+    if !cpu_has_avx2_fma() {
+        eprintln!("skipped: this CPU cannot run OpenBLAS's Haswell kernels, so nothing is pinned");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let study = tiny_study(tmp.path(), 40);
+    let s = study.to_str().unwrap();
+    let solve_in = |store: &Path, core: Option<&str>| {
+        let mut c = command(tmp.path(), &["run", "--study", s, "--stage", "solve"]);
+        c.env("MIDSOLE_ARTIFACTS", store);
+        match core {
+            Some(k) => c.env("OPENBLAS_CORETYPE", k),
+            None => c.env_remove("OPENBLAS_CORETYPE"),
+        };
+        let out = run_bounded(c, 600);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    };
+    let kernels = |d: &Path| -> String {
+        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
+        m["notes"]["numerical_environment"]["openblas"].as_str().unwrap_or_default().to_string()
+    };
+    // Left to itself OpenBLAS picks the kernels of the CPU it finds (Cooperlake on an
+    // AVX-512 EPYC, Zen or Haswell elsewhere): the run must not leave it that choice.
+    let (own, haswell, chosen) = (tmp.path().join("own"), tmp.path().join("haswell"), tmp.path().join("chosen"));
+    solve_in(&own, None);
+    solve_in(&haswell, Some("Haswell"));
+    solve_in(&chosen, Some("Sandybridge"));
+    let a = items(&own);
+    assert_eq!(a.len(), 2, "guess and one chain item");
+    for d in &a {
+        let k = kernels(d);
+        if k.is_empty() {
+            eprintln!("the BLAS is not OpenBLAS ({}): nothing to pin", d.display());
+            return;
+        }
+        assert!(k.split_whitespace().any(|w| w == "Haswell"), "{k}");
+        let other = haswell.join("solve/items").join(d.file_name().unwrap());
+        for f in ["solution.parquet", "outputs.parquet", "multipliers_g.parquet", "multipliers_x.parquet"] {
+            assert!(std::fs::read(d.join(f)).unwrap() == std::fs::read(other.join(f)).unwrap(), "{f} differs");
+        }
+        // The caller's own choice wins, and the manifest says which kernels made the item.
+        let k = kernels(&chosen.join("solve/items").join(d.file_name().unwrap()));
+        assert!(k.split_whitespace().any(|w| w == "Sandybridge"), "{k}");
+    }
+}

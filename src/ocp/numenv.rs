@@ -84,13 +84,7 @@ impl NumericalEnvironment {
     /// This process's environment (from `/proc/self/maps` and OpenBLAS's own report).
     pub fn current() -> NumericalEnvironment {
         let maps = std::fs::read_to_string("/proc/self/maps").unwrap_or_default();
-        let openblas = symbol(c"openblas_get_config").map(|p| {
-            // SAFETY: OpenBLAS's `char* openblas_get_config(void)` returns a static string.
-            let f: extern "C" fn() -> *const c_char = unsafe { std::mem::transmute(p) };
-            // SAFETY: a NUL-terminated static string (checked non-null).
-            let s = f();
-            if s.is_null() { String::new() } else { unsafe { CStr::from_ptr(s) }.to_string_lossy().trim().to_string() }
-        });
+        let openblas = openblas_config();
         let blas_threads = symbol(c"openblas_get_num_threads").map(|p| {
             // SAFETY: OpenBLAS's `int openblas_get_num_threads(void)`.
             let f: extern "C" fn() -> c_int = unsafe { std::mem::transmute(p) };
@@ -128,6 +122,79 @@ pub fn limit_blas_threads() {
             // SAFETY: `void MKL_Set_Num_Threads(int)`, `void omp_set_num_threads(int)`.
             let f: extern "C" fn(c_int) = unsafe { std::mem::transmute(p) };
             f(1);
+        }
+    }
+}
+
+/// Variable that selects the kernels of a DYNAMIC_ARCH OpenBLAS (Debian's), read once
+/// when the library is loaded.
+pub const BLAS_CORE_ENV: &str = "OPENBLAS_CORETYPE";
+
+/// The OpenBLAS kernels every process of a run uses: those for Haswell (AVX2 and FMA),
+/// which every x86-64 machine of this project's kind runs.
+///
+/// Why: a DYNAMIC_ARCH OpenBLAS picks its kernels from the CPU it finds, and the
+/// kernels block and vectorise MUMPS's dense updates differently, so the same binary
+/// and inputs gave other bits on another CPU (measured in session 13: on an AMD EPYC
+/// with AVX-512, OpenBLAS chose its Cooperlake kernels and the quick study's J moved
+/// in the 14th digit; over the default study such differences carried single chains
+/// into neighbouring minima and the W = 1 mean ΔE_met moved from −0.935 % to
+/// −1.04 %). With one kernel for all, the bits depend on the inputs and the code only.
+pub const BLAS_CORE: &str = "Haswell";
+
+/// Whether this CPU runs the [`BLAS_CORE`] kernels.
+fn cpu_runs_blas_core() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// OpenBLAS's `openblas_get_config()`, if OpenBLAS is loaded.
+fn openblas_config() -> Option<String> {
+    symbol(c"openblas_get_config").map(|p| {
+        // SAFETY: OpenBLAS's `char* openblas_get_config(void)` returns a static string.
+        let f: extern "C" fn() -> *const c_char = unsafe { std::mem::transmute(p) };
+        let s = f();
+        // SAFETY: a NUL-terminated static string (checked non-null).
+        if s.is_null() { String::new() } else { unsafe { CStr::from_ptr(s) }.to_string_lossy().trim().to_string() }
+    })
+}
+
+/// Run this process and every process it starts on the [`BLAS_CORE`] kernels, unless
+/// [`BLAS_CORE_ENV`] is already set (the caller's choice wins; every solve item
+/// records the kernels in its manifest) or the CPU cannot run them. OpenBLAS chose its
+/// kernels when it was loaded, before `main`; if it chose others, this re-executes the
+/// binary with the variable set (the same arguments, standard streams and process id).
+/// Call first thing in `main`, before any thread exists.
+pub fn pin_blas_core() {
+    if std::env::var_os(BLAS_CORE_ENV).is_some() || !cpu_runs_blas_core() {
+        return;
+    }
+    let Some(config) = openblas_config() else { return };
+    // SAFETY: called in main before any other thread runs.
+    unsafe { std::env::set_var(BLAS_CORE_ENV, BLAS_CORE) };
+    if config.split_whitespace().any(|w| w == BLAS_CORE) {
+        return;
+    }
+    use std::os::unix::process::CommandExt;
+    let mut args = std::env::args_os();
+    let arg0 = args.next();
+    match std::env::current_exe() {
+        Ok(exe) => {
+            let mut cmd = std::process::Command::new(exe);
+            if let Some(a) = arg0 {
+                cmd.arg0(a);
+            }
+            let err = cmd.args(args).exec();
+            eprintln!("warning: could not re-execute with {BLAS_CORE_ENV}={BLAS_CORE} ({err}); BLAS kernels: {config}");
+        }
+        Err(e) => {
+            eprintln!("warning: could not re-execute with {BLAS_CORE_ENV}={BLAS_CORE} ({e}); BLAS kernels: {config}")
         }
     }
 }

@@ -57,9 +57,12 @@ use serde::{Deserialize, Serialize};
 // system extended by the low-rank vectors (`ocp::solver::LowRankSystem::Extended`).
 // 9: a chain start hands over from L-BFGS to exact-Hessian iterations after
 // `start_lbfgs_max_iter` (100) iterations (`ContinuationOptions::start_handover`).
-pub const VERSION: &str = "9";
+// 10: every process runs OpenBLAS's Haswell kernels whatever the CPU
+// (`ocp::numenv::pin_blas_core`): items solved before on a CPU for which OpenBLAS
+// chose other kernels had other bits.
+pub const VERSION: &str = "10";
 /// Version of the stage artifact (the solves, timings and jobs tables).
-pub const STAGE_VERSION: &str = "9";
+pub const STAGE_VERSION: &str = "10";
 
 /// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
