@@ -446,17 +446,10 @@ fn a_worker_solve_prints_no_debug_lines() {
     assert!(!err.contains("num_dual_vars") && !err.contains("mult_g"), "the ipopt crate's dbg! output:\n{err}");
 }
 
-/// Whether this CPU runs OpenBLAS's Haswell kernels (AVX2 and FMA), from /proc/cpuinfo.
-fn cpu_has_avx2_fma() -> bool {
-    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    info.lines()
-        .find(|l| l.starts_with("flags"))
-        .is_some_and(|l| l.split_whitespace().any(|f| f == "avx2") && l.split_whitespace().any(|f| f == "fma"))
-}
-
 #[test]
 fn every_cpu_runs_the_same_blas_kernels_unless_the_caller_chooses_others() {
-    if !cpu_has_avx2_fma() {
+    use midsole::ocp::numenv::{BLAS_CORE, BLAS_CORE_ENV, cpu_runs_blas_core};
+    if !cpu_runs_blas_core() {
         eprintln!("skipped: this CPU cannot run OpenBLAS's Haswell kernels, so nothing is pinned");
         return;
     }
@@ -467,8 +460,8 @@ fn every_cpu_runs_the_same_blas_kernels_unless_the_caller_chooses_others() {
         let mut c = command(tmp.path(), &["run", "--study", s, "--stage", "solve"]);
         c.env("MIDSOLE_ARTIFACTS", store);
         match core {
-            Some(k) => c.env("OPENBLAS_CORETYPE", k),
-            None => c.env_remove("OPENBLAS_CORETYPE"),
+            Some(k) => c.env(BLAS_CORE_ENV, k),
+            None => c.env_remove(BLAS_CORE_ENV),
         };
         let out = run_bounded(c, 600);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -481,7 +474,7 @@ fn every_cpu_runs_the_same_blas_kernels_unless_the_caller_chooses_others() {
     // AVX-512 EPYC, Zen or Haswell elsewhere): the run must not leave it that choice.
     let (own, haswell, chosen) = (tmp.path().join("own"), tmp.path().join("haswell"), tmp.path().join("chosen"));
     solve_in(&own, None);
-    solve_in(&haswell, Some("Haswell"));
+    solve_in(&haswell, Some(BLAS_CORE));
     solve_in(&chosen, Some("Sandybridge"));
     let a = items(&own);
     assert_eq!(a.len(), 2, "guess and one chain item");
@@ -491,7 +484,7 @@ fn every_cpu_runs_the_same_blas_kernels_unless_the_caller_chooses_others() {
             eprintln!("the BLAS is not OpenBLAS ({}): nothing to pin", d.display());
             return;
         }
-        assert!(k.split_whitespace().any(|w| w == "Haswell"), "{k}");
+        assert!(k.split_whitespace().any(|w| w == BLAS_CORE), "{k}");
         let other = haswell.join("solve/items").join(d.file_name().unwrap());
         for f in ["solution.parquet", "outputs.parquet", "multipliers_g.parquet", "multipliers_x.parquet"] {
             assert!(std::fs::read(d.join(f)).unwrap() == std::fs::read(other.join(f)).unwrap(), "{f} differs");

@@ -143,7 +143,7 @@ pub const BLAS_CORE_ENV: &str = "OPENBLAS_CORETYPE";
 pub const BLAS_CORE: &str = "Haswell";
 
 /// Whether this CPU runs the [`BLAS_CORE`] kernels.
-fn cpu_runs_blas_core() -> bool {
+pub fn cpu_runs_blas_core() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
@@ -184,19 +184,18 @@ pub fn pin_blas_core() {
     use std::os::unix::process::CommandExt;
     let mut args = std::env::args_os();
     let arg0 = args.next();
-    match std::env::current_exe() {
+    // `exec` returns only on failure.
+    let err = match std::env::current_exe() {
         Ok(exe) => {
             let mut cmd = std::process::Command::new(exe);
             if let Some(a) = arg0 {
                 cmd.arg0(a);
             }
-            let err = cmd.args(args).exec();
-            eprintln!("warning: could not re-execute with {BLAS_CORE_ENV}={BLAS_CORE} ({err}); BLAS kernels: {config}");
+            cmd.args(args).exec()
         }
-        Err(e) => {
-            eprintln!("warning: could not re-execute with {BLAS_CORE_ENV}={BLAS_CORE} ({e}); BLAS kernels: {config}")
-        }
-    }
+        Err(e) => e,
+    };
+    eprintln!("warning: could not re-execute with {BLAS_CORE_ENV}={BLAS_CORE} ({err}); BLAS kernels: {config}");
 }
 
 /// Put the single-thread variables into this process's environment so that
