@@ -7,7 +7,7 @@
 mod common;
 
 use midsole::model::params::{X_ACT, X_LCE};
-use midsole::model::{DynJacobian, ImplicitDynamics, Model, ModelDefaults, NQ, NU, NX, NZ};
+use midsole::model::{DynJacobian, ImplicitDynamics, Model, ModelDefaults, NQ, NU, NX, NZ, OutputHessian};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -234,4 +234,32 @@ fn hessian_is_linear_in_the_multipliers() {
     }
     m.residual_hessian(x, xd, u, &[0.0; NX], &mut one);
     assert!(one.iter().all(|&v| v == 0.0));
+}
+
+/// The residual and output Hessians from one shared multibody pass are, bit for bit,
+/// those of the two separate calls (the NLP's Hessian relies on it to stay the same
+/// solve for solve), also when the EoM multipliers vanish and the pass is skipped.
+#[test]
+fn shared_pass_gives_the_separate_hessians_bit_for_bit() {
+    let m = model("control");
+    let pat = m.hessian_pattern().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for case in 0..40 {
+        let z = random_z(&m, &mut rng);
+        let (x, xd, u) = (&z[..NX], &z[NX..2 * NX], &z[2 * NX..]);
+        let mut mu: Vec<f64> = (0..NX).map(|_| rng.random_range(-1.0..1.0)).collect();
+        if case % 10 == 9 {
+            mu[NQ..2 * NQ].fill(0.0);
+        }
+        let nu: Vec<f64> = (0..m.n_outputs()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (mut hz, mut hy) = (vec![0.0; pat.z.len()], vec![0.0; pat.y.len()]);
+        m.residual_hessian(x, xd, u, &mu, &mut hz);
+        m.output_hessian(x, &nu, &mut hy);
+        let (mut sz, mut sy) = (vec![f64::NAN; pat.z.len()], vec![f64::NAN; pat.y.len()]);
+        m.residual_and_output_hessian(x, xd, u, &mu, &mut sz, OutputHessian { nu: &nu, vals: &mut sy });
+        let bits = |v: &[f64]| v.iter().map(|a| a.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&hz), bits(&sz), "residual Hessian, case {case}");
+        assert_eq!(bits(&hy), bits(&sy), "output Hessian, case {case}");
+        assert!(hy.iter().any(|&v| v != 0.0), "case {case}: the output Hessian should not vanish");
+    }
 }

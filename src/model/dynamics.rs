@@ -20,7 +20,7 @@ use super::muscle::MuscleEval;
 use super::params::{
     CONTACT_NAMES, JOINT_NAMES, ModelParams, MuscleParams, NCONTACT, NJOINT, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE, X_QDOT,
 };
-use super::{DynHessianPattern, DynJacobian, DynPattern, ImplicitDynamics};
+use super::{DynHessianPattern, DynJacobian, DynPattern, ImplicitDynamics, OutputHessian};
 use serde_json::json;
 
 type D18 = Dual<18>;
@@ -553,7 +553,18 @@ impl ImplicitDynamics for Model {
         Some(&self.hess.pattern)
     }
     fn residual_hessian(&self, x: &[f64], xdot: &[f64], u: &[f64], mu: &[f64], vals: &mut [f64]) {
-        self.hess.residual_hessian(&self.hessian_inputs(), x, xdot, u, mu, vals);
+        self.hess.residual_hessian(&self.hessian_inputs(), x, xdot, u, mu, vals, None);
+    }
+    fn residual_and_output_hessian(
+        &self,
+        x: &[f64],
+        xdot: &[f64],
+        u: &[f64],
+        mu: &[f64],
+        vals: &mut [f64],
+        outputs: OutputHessian<'_>,
+    ) {
+        self.hess.residual_hessian(&self.hessian_inputs(), x, xdot, u, mu, vals, Some(outputs));
     }
     fn output_hessian(&self, x: &[f64], nu: &[f64], vals: &mut [f64]) {
         self.hess.output_hessian(&self.hessian_inputs(), x, nu, vals);

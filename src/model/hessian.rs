@@ -38,11 +38,11 @@
 // Index loops over fixed-size arrays are the clearest form here.
 #![allow(clippy::needless_range_loop)]
 
-use super::DynHessianPattern;
 use super::dual::{Dual, HDual, Real, packed};
 use super::layout::{EOM_SCALE, N_OUTPUTS, coord_leg};
-use super::multibody::{Effects, Multibody};
-use super::params::{JointParams, MuscleParams, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE};
+use super::multibody::{ContactState, Effects, Multibody};
+use super::params::{JointParams, MuscleParams, NCONTACT, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE};
+use super::{DynHessianPattern, OutputHessian};
 
 /// Number of Hessian variables z = (x, ẋ, u).
 pub const NZ: usize = 2 * NX + NU;
@@ -196,6 +196,16 @@ pub(super) struct HessianInputs<'a> {
 
 impl HessianTables {
     /// ∇²_z (μᵀf) in `hessian_pattern().z` order (see the module documentation).
+    ///
+    /// With `outputs`, also ∇²_x (νᵀy) at the same x, as [`Self::output_hessian`]
+    /// gives it, from the contact forces of this multibody pass: the residual's pass
+    /// already holds their exact Hessians (the contact forces depend on q and q̇
+    /// only, computed by the same operations as in `output_hessian`'s own pass, so
+    /// the values are bit-identical), and the separate pass cost as much again as
+    /// the multibody part of the residual's (`benches/model.rs`).
+    // The node's point (x, ẋ, u), its multipliers and the two value arrays: grouping
+    // them would only rename the arguments.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn residual_hessian(
         &self,
         model: &HessianInputs<'_>,
@@ -204,6 +214,7 @@ impl HessianTables {
         u: &[f64],
         mu: &[f64],
         vals: &mut [f64],
+        outputs: Option<OutputHessian<'_>>,
     ) {
         let t = self;
         assert!(
@@ -213,10 +224,14 @@ impl HessianTables {
         vals.fill(0.0);
         // multibody rows
         let w: [f64; NQ] = std::array::from_fn(|j| EOM_SCALE * mu[NQ + j]);
+        let mut outputs = outputs;
         if w.iter().any(|&v| v != 0.0) {
             let (q, qd) = seeded(x);
             let qdd: [H17; NQ] = std::array::from_fn(|k| H17::cst(xdot[NQ + k]));
-            let (r, _) = model.mb.residual(&q, &qd, &qdd, Effects::ALL);
+            let (r, contacts) = model.mb.residual(&q, &qd, &qdd, Effects::ALL);
+            if let Some(o) = outputs.take() {
+                t.contact_output_hessian(model, &contacts, o.nu, o.vals);
+            }
             for p in 0..NH {
                 let mut v = 0.0;
                 for j in 0..NQ {
@@ -280,6 +295,10 @@ impl HessianTables {
             vals[t.act[m][0]] += ma * uu;
             vals[t.act[m][1]] += ma * ua;
         }
+        // no multibody pass ran (all EoM multipliers zero): the outputs need their own
+        if let Some(o) = outputs {
+            t.output_hessian(model, x, o.nu, o.vals);
+        }
     }
 
     /// ∇²_x (νᵀy) of the GRF outputs (in BW) in `hessian_pattern().y` order.
@@ -289,12 +308,29 @@ impl HessianTables {
             x.len() == NX && nu.len() == N_OUTPUTS && vals.len() == t.pattern.y.len(),
             "output_hessian: wrong lengths"
         );
-        vals.fill(0.0);
         if nu.iter().all(|&v| v == 0.0) {
+            vals.fill(0.0);
             return;
         }
         let (q, qd) = seeded(x);
         let c = model.mb.contacts(&q, &qd);
+        t.contact_output_hessian(model, &c, nu, vals);
+    }
+
+    /// ∇²_x (νᵀy) from the contact states of a pass seeded by [`seeded`].
+    fn contact_output_hessian(
+        &self,
+        model: &HessianInputs<'_>,
+        c: &[ContactState<H17>; NCONTACT],
+        nu: &[f64],
+        vals: &mut [f64],
+    ) {
+        let t = self;
+        assert!(nu.len() == N_OUTPUTS && vals.len() == t.pattern.y.len(), "output_hessian: wrong lengths");
+        vals.fill(0.0);
+        if nu.iter().all(|&v| v == 0.0) {
+            return;
+        }
         let inv = 1.0 / model.body_weight;
         let wt: [f64; N_OUTPUTS] = std::array::from_fn(|k| nu[k] * inv);
         for p in 0..NH {

@@ -88,6 +88,31 @@ pub trait ImplicitDynamics: Send + Sync {
     fn output_hessian(&self, _x: &[f64], _nu: &[f64], _vals: &mut [f64]) {
         panic!("this dynamics has no exact Hessian")
     }
+    /// [`Self::residual_hessian`] at (x, ẋ, u) and [`Self::output_hessian`] at the same
+    /// x in one call, so that a system can share their work (the gait model: one
+    /// multibody pass for both). The values are those of the two calls.
+    ///
+    /// # Panics
+    /// If the system has no Hessian.
+    fn residual_and_output_hessian(
+        &self,
+        x: &[f64],
+        xdot: &[f64],
+        u: &[f64],
+        mu: &[f64],
+        vals: &mut [f64],
+        outputs: OutputHessian<'_>,
+    ) {
+        self.residual_hessian(x, xdot, u, mu, vals);
+        self.output_hessian(x, outputs.nu, outputs.vals);
+    }
+}
+
+/// Weights ν of the auxiliary outputs and the values ∇²_x (νᵀy) go to
+/// (`hessian_pattern().y` order), for [`ImplicitDynamics::residual_and_output_hessian`].
+pub struct OutputHessian<'a> {
+    pub nu: &'a [f64],
+    pub vals: &'a mut [f64],
 }
 
 /// Partial derivatives with respect to one parameter p_k at a state x, dense:

@@ -25,7 +25,7 @@ use std::collections::HashMap;
 
 use super::layout::Layout;
 use super::tracking::{SignalKind, TrackingData};
-use crate::model::{DynJacobian, ImplicitDynamics};
+use crate::model::{DynJacobian, ImplicitDynamics, OutputHessian};
 
 /// Role of a model variable in interval i: x_{i+1}, x_i (through ẋ) or u_{i+1}.
 #[derive(Clone, Copy)]
@@ -63,6 +63,7 @@ pub struct CollocationHessian {
     reg_slots: Vec<[usize; 3]>,
     // scratch
     hz: Vec<f64>,
+    /// Per node i < N: ∇²_x (νᵀy) in `hessian_pattern().y` order.
     hy: Vec<f64>,
     f: Vec<f64>,
     xdot: Vec<f64>,
@@ -72,9 +73,10 @@ pub struct CollocationHessian {
     s: Vec<f64>,
     gxd: Vec<f64>,
     y: Vec<f64>,
+    /// Per node i < N: ∂y/∂x (n_outputs × nx), the output weights ν and the
+    /// Gauss–Newton weights per output.
     dydx: Vec<f64>,
     nu: Vec<f64>,
-    /// Gauss–Newton weights per output.
     gn: Vec<f64>,
 }
 
@@ -199,7 +201,7 @@ impl CollocationHessian {
             out_slots,
             reg_slots,
             hz: vec![0.0; hp.z.len()],
-            hy: vec![0.0; hp.y.len()],
+            hy: vec![0.0; n * hp.y.len()],
             f: vec![0.0; nx],
             xdot: vec![0.0; nx],
             jx: vec![0.0; pat.x.len()],
@@ -208,9 +210,9 @@ impl CollocationHessian {
             s: vec![0.0; 2 * nx + nu],
             gxd: vec![0.0; nx],
             y: vec![0.0; n_out],
-            dydx: vec![0.0; n_out * nx],
-            nu: vec![0.0; n_out],
-            gn: vec![0.0; n_out],
+            dydx: vec![0.0; n * n_out * nx],
+            nu: vec![0.0; n * n_out],
+            gn: vec![0.0; n * n_out],
         })
     }
 
@@ -240,6 +242,34 @@ impl CollocationHessian {
         let tt = self.t_slot[layout.t()];
         vals.fill(0.0);
 
+        // The tracking term's output weights ν and Gauss–Newton weights per node i < N
+        // come first: the dynamics row of interval i, evaluated at node i + 1, gives
+        // that node's output Hessian from its own multibody pass (node 0 is in no
+        // dynamics row and gets its own below). The values are added to `vals` in the
+        // tracking loop, in the order they always were.
+        let ns = tracking.n_signals();
+        let tracks_outputs = ns > 0 && !self.out_slots.is_empty();
+        let ct = if ns > 0 { sigma * 2.0 / (ns as f64 * nf) } else { 0.0 };
+        let n_out = dynamics.n_outputs();
+        let nyp = hp.y.len();
+        if tracks_outputs {
+            for i in 0..n {
+                let x = &z[layout.x(i)..layout.x(i) + nx];
+                let dydx = &mut self.dydx[i * n_out * nx..(i + 1) * n_out * nx];
+                dynamics.outputs_at(x, &mut self.y, Some(dydx));
+                let (nu_i, gn_i) = (&mut self.nu[i * n_out..(i + 1) * n_out], &mut self.gn[i * n_out..(i + 1) * n_out]);
+                nu_i.fill(0.0);
+                gn_i.fill(0.0);
+                for s in &tracking.signals {
+                    if let SignalKind::Output(k) = s.kind {
+                        let c = ct / s.var[i];
+                        gn_i[k] += c;
+                        nu_i[k] += c * (self.y[k] - s.mean[i]);
+                    }
+                }
+            }
+        }
+
         // dynamics rows
         let hpow = [1.0, 1.0 / h, 1.0 / (h * h)];
         let nt = self.terms.len();
@@ -252,7 +282,16 @@ impl CollocationHessian {
             let un = &z[layout.u(i + 1)..layout.u(i + 1) + nu];
             let jac = DynJacobian { x: &mut self.jx[..], xdot: &mut self.jxd[..], u: &mut self.ju[..] };
             dynamics.eval(xn, &self.xdot, un, &mut self.f, Some(jac));
-            dynamics.residual_hessian(xn, &self.xdot, un, mu, &mut self.hz);
+            let node = i + 1;
+            if tracks_outputs && node < n {
+                let outputs = OutputHessian {
+                    nu: &self.nu[node * n_out..(node + 1) * n_out],
+                    vals: &mut self.hy[node * nyp..(node + 1) * nyp],
+                };
+                dynamics.residual_and_output_hessian(xn, &self.xdot, un, mu, &mut self.hz, outputs);
+            } else {
+                dynamics.residual_hessian(xn, &self.xdot, un, mu, &mut self.hz);
+            }
             let slots = &self.dyn_slots[i * nt..(i + 1) * nt];
             for (term, &sl) in self.terms.iter().zip(slots) {
                 vals[sl] += term.mult * hpow[term.pow] * self.hz[term.e];
@@ -294,41 +333,29 @@ impl CollocationHessian {
         }
 
         // tracking
-        let ns = tracking.n_signals();
         if ns > 0 {
-            let ct = sigma * 2.0 / (ns as f64 * nf);
             let n_state = tracking.signals.iter().filter(|s| matches!(s.kind, SignalKind::State(_))).count();
-            let uses_outputs = !self.out_slots.is_empty();
-            let nyp = hp.y.len();
             for i in 0..n {
-                let x = &z[layout.x(i)..layout.x(i) + nx];
-                if uses_outputs {
-                    dynamics.outputs_at(x, &mut self.y, Some(&mut self.dydx));
-                    self.nu.fill(0.0);
-                    self.gn.fill(0.0);
-                }
                 let mut js = 0;
                 for s in &tracking.signals {
-                    let c = ct / s.var[i];
-                    match s.kind {
-                        SignalKind::State(_) => {
-                            vals[self.state_slots[i * n_state + js]] += c;
-                            js += 1;
-                        }
-                        SignalKind::Output(k) => {
-                            self.gn[k] += c;
-                            self.nu[k] += c * (self.y[k] - s.mean[i]);
-                        }
+                    if let SignalKind::State(_) = s.kind {
+                        vals[self.state_slots[i * n_state + js]] += ct / s.var[i];
+                        js += 1;
                     }
                 }
-                if uses_outputs {
-                    dynamics.output_hessian(x, &self.nu, &mut self.hy);
+                if tracks_outputs {
+                    let (hy, nu_i) = (&mut self.hy[i * nyp..(i + 1) * nyp], &self.nu[i * n_out..(i + 1) * n_out]);
+                    if i == 0 {
+                        dynamics.output_hessian(&z[layout.x(0)..layout.x(0) + nx], nu_i, hy);
+                    }
+                    let gn_i = &self.gn[i * n_out..(i + 1) * n_out];
+                    let dydx = &self.dydx[i * n_out * nx..(i + 1) * n_out * nx];
                     let slots = &self.out_slots[i * nyp..(i + 1) * nyp];
                     for (e, (&(r, c), &sl)) in hp.y.iter().zip(slots).enumerate() {
-                        let mut v = self.hy[e];
-                        for (k, &w) in self.gn.iter().enumerate() {
+                        let mut v = hy[e];
+                        for (k, &w) in gn_i.iter().enumerate() {
                             if w != 0.0 {
-                                v += w * self.dydx[k * nx + r] * self.dydx[k * nx + c];
+                                v += w * dydx[k * nx + r] * dydx[k * nx + c];
                             }
                         }
                         vals[sl] += v;
