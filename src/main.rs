@@ -218,6 +218,9 @@ enum DesignCmd {
 fn main() {
     // First: one set of BLAS kernels whatever the CPU (may re-execute this binary).
     midsole::ocp::numenv::pin_blas_core();
+    // Freed memory stays in the process: MUMPS's workspace, allocated anew for every
+    // factorization, is then reused instead of faulted in again.
+    midsole::ocp::numenv::keep_freed_memory();
     // Before any thread exists; worker processes inherit it.
     midsole::ocp::solver::pin_ordering_threads();
     // BLAS/LAPACK on one thread in this process and every worker (issue 17).

@@ -142,6 +142,41 @@ pub const BLAS_CORE_ENV: &str = "OPENBLAS_CORETYPE";
 /// −1.04 %). With one kernel for all, the bits depend on the inputs and the code only.
 pub const BLAS_CORE: &str = "Haswell";
 
+/// Bytes of freed memory at the top of the heap that glibc's malloc keeps before
+/// returning any to the system: more than a solve process ever holds.
+pub const MALLOC_TRIM_THRESHOLD: c_int = 1 << 30;
+
+/// Keep freed memory in the process for the next allocation, instead of returning
+/// it to the system (glibc's `mallopt`: no `mmap` for large blocks, a trim threshold
+/// of [`MALLOC_TRIM_THRESHOLD`], and one arena, because the heaps of further arenas
+/// are mappings of at most 64 MB that a large block does not fit, so it would be
+/// mapped afresh on any thread but the first). Returns whether glibc took the settings.
+///
+/// MUMPS allocates its factorization workspace anew for every factorization (92 MB
+/// for the N = 100 primal-dual matrix: IPOPT's `mumps_mem_percent` of 1000 makes it
+/// 11 times MUMPS's estimate), above glibc's largest mmap threshold (32 MB), so each
+/// one was a fresh mapping whose pages the kernel faulted in and zeroed again,
+/// only to be unmapped when MUMPS freed it. Measured on one warm W = 100 step of
+/// S001-M01 SOFT (README, session 14): 449,899 minor page faults and 1.51 s of system
+/// time in 12.3 s become 12,256 and 0.14 s in 10.7 s, the item files byte-identical.
+/// Where memory comes from does not change any arithmetic. Call first thing in
+/// `main`, before any thread exists (mallopt is not meant to race allocations).
+pub fn keep_freed_memory() -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        // SAFETY: mallopt only sets allocator parameters; called before any other thread.
+        unsafe {
+            libc::mallopt(libc::M_ARENA_MAX, 1) == 1
+                && libc::mallopt(libc::M_MMAP_MAX, 0) == 1
+                && libc::mallopt(libc::M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD) == 1
+        }
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        false
+    }
+}
+
 /// Whether this CPU runs the [`BLAS_CORE`] kernels.
 pub fn cpu_runs_blas_core() -> bool {
     #[cfg(target_arch = "x86_64")]
