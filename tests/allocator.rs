@@ -15,9 +15,14 @@ fn minor_faults() -> i64 {
     u.ru_minflt
 }
 
+/// The size of MUMPS's workspace at N = 100 (IPOPT's `mumps_mem_percent` 1000), as
+/// `strace` showed it mapped for every factorization of a warm W = 100 step.
+const BYTES: usize = 96_653_312;
+/// Bytes per page, in which the kernel faults memory in.
+const PAGE: usize = 4096;
+
 /// Faults of allocating a block of MUMPS's size (92 MB), writing every page and freeing it.
 fn faults_of_one_workspace() -> i64 {
-    const BYTES: usize = 96_653_312;
     let before = minor_faults();
     let layout = std::alloc::Layout::from_size_align(BYTES, 8).expect("layout");
     // SAFETY: a non-zero size; every page is written through the pointer within the
@@ -25,7 +30,7 @@ fn faults_of_one_workspace() -> i64 {
     unsafe {
         let p = std::alloc::alloc(layout);
         assert!(!p.is_null(), "out of memory");
-        for k in (0..BYTES).step_by(4096) {
+        for k in (0..BYTES).step_by(PAGE) {
             p.add(k).write_volatile(1);
         }
         std::alloc::dealloc(p, layout);
@@ -35,7 +40,7 @@ fn faults_of_one_workspace() -> i64 {
 
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn main() {
-    let pages = 96_653_312 / 4096;
+    let pages = (BYTES / PAGE) as i64;
     // glibc's default: a fresh mapping each time, every page faulted in
     let fresh = faults_of_one_workspace();
     assert!(fresh > pages / 2, "expected the default allocator to fault the block in: {fresh} faults");

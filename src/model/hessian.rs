@@ -214,7 +214,7 @@ impl HessianTables {
         u: &[f64],
         mu: &[f64],
         vals: &mut [f64],
-        outputs: Option<OutputHessian<'_>>,
+        mut outputs: Option<OutputHessian<'_>>,
     ) {
         let t = self;
         assert!(
@@ -224,7 +224,6 @@ impl HessianTables {
         vals.fill(0.0);
         // multibody rows
         let w: [f64; NQ] = std::array::from_fn(|j| EOM_SCALE * mu[NQ + j]);
-        let mut outputs = outputs;
         if w.iter().any(|&v| v != 0.0) {
             let (q, qd) = seeded(x);
             let qdd: [H17; NQ] = std::array::from_fn(|k| H17::cst(xdot[NQ + k]));
