@@ -123,7 +123,7 @@ struct MuscleBlock {
 
 impl Model {
     /// The parts of the model its second derivatives are built from (`hessian.rs`).
-    fn hessian_inputs(&self) -> HessianInputs<'_> {
+    pub(super) fn hessian_inputs(&self) -> HessianInputs<'_> {
         HessianInputs {
             mb: &self.mb,
             joints: &self.params.joints,

@@ -15,7 +15,13 @@
 //! * multibody rows (9–17): the Newton–Euler residual evaluated once with the
 //!   second-order dual [`HDual`] seeded in q1..q8 and q̇0..q̇8 (17 directions; no row
 //!   depends on q0) with q̈ as constants; the weighted sum Σ_j μ_j r_j/100 of the row
-//!   Hessians gives the (q, q̇) block. The rows are linear in q̈ with coefficient M(q),
+//!   Hessians gives the (q, q̇) block. Each leg's part (its three rows, its load on
+//!   the hip, its contacts) depends on the trunk's and its own coordinates only, so
+//!   it is evaluated over those 11 directions ([`Multibody::leg_residual`]; 66
+//!   second-order entries instead of 153), and only the trunk rows over all 17, from
+//!   the legs' loads embedded into the 17 directions. Every entry is computed by the
+//!   same operations as in one pass over all 17 directions; the entries that pass
+//!   adds for the other leg are exact zeros, so the values are bit-identical (tested). The rows are linear in q̈ with coefficient M(q),
 //!   so ∂²/∂q̈_k∂q_l = ∂(M w)_k/∂q_l with w = μ_{9..17}/100; M w is the same residual
 //!   with q̇ = 0, q̈ = w and no external effects, differentiated with `Dual<9>`
 //!   (M is symmetric). ∂²/∂q̈² = ∂²/∂q̈∂q̇ = 0.
@@ -40,8 +46,8 @@
 
 use super::dual::{Dual, HDual, Real, packed};
 use super::layout::{EOM_SCALE, N_OUTPUTS, coord_leg};
-use super::multibody::{ContactState, Effects, Multibody};
-use super::params::{JointParams, MuscleParams, NCONTACT, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE};
+use super::multibody::{ContactState, Effects, LegLoad, LegResidual, Multibody};
+use super::params::{JointParams, MuscleParams, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE};
 use super::{DynHessianPattern, OutputHessian};
 
 /// Number of Hessian variables z = (x, ẋ, u).
@@ -50,12 +56,26 @@ pub const NZ: usize = 2 * NX + NU;
 const ND: usize = 17;
 const NH: usize = ND * (ND + 1) / 2;
 type H17 = HDual<ND, NH>;
+/// Seeded directions of one leg's pass: the trunk's q1, q2, q̇0, q̇1, q̇2 and the
+/// leg's three angles and their rates ([`leg_dirs`]).
+const NL: usize = 11;
+const NLH: usize = NL * (NL + 1) / 2;
+type H11 = HDual<NL, NLH>;
 /// Marker for "not in the pattern" (structurally zero).
 const NONE: usize = usize::MAX;
 
 /// Leg of state index k ∈ 0..18 (q or q̇): 0 trunk, 1 right, 2 left.
 fn state_leg(k: usize) -> usize {
     coord_leg(k % NQ)
+}
+
+/// x indices of leg s's directions (0 right, 1 left), in the order of its pass.
+/// Ascending, as in the pass over all 17: the second-order rules are symmetric in
+/// a pair (i, j) only up to rounding (`lift_c2` forms (f″ x_i) x_j with i ≥ j), so
+/// the two passes give the same bits only if every pair keeps its orientation.
+const fn leg_dirs(s: usize) -> [usize; NL] {
+    let o = 3 + 3 * s;
+    [1, 2, o, o + 1, o + 2, NQ, NQ + 1, NQ + 2, NQ + o, NQ + o + 1, NQ + o + 2]
 }
 
 /// Whether two q/q̇ state indices can interact (not one in each leg).
@@ -80,6 +100,9 @@ pub(super) struct HessianTables {
     ce: [[usize; 5]; NU],
     /// Per muscle: (u, u), (u, a).
     act: [[usize; 2]; NU],
+    /// Per leg, packed multibody direction pair → packed pair of the leg's pass
+    /// ([`leg_dirs`]), or `NONE` when one of the two is not among its directions.
+    leg_pair: [[usize; NH]; 2],
 }
 
 /// z index of ẋ_k and u_k.
@@ -170,7 +193,16 @@ impl HessianTables {
                 *c = find(&z, e);
             }
         }
-        HessianTables { pattern: DynHessianPattern { z, y }, mb, out, mq, see, ce, act }
+        let mut leg_pair = [[NONE; NH]; 2];
+        for (s, pairs) in leg_pair.iter_mut().enumerate() {
+            let dirs = leg_dirs(s);
+            for a in 0..NL {
+                for b in 0..=a {
+                    pairs[packed(dirs[a] - 1, dirs[b] - 1)] = packed(a, b);
+                }
+            }
+        }
+        HessianTables { pattern: DynHessianPattern { z, y }, mb, out, mq, see, ce, act, leg_pair }
     }
 }
 
@@ -180,6 +212,17 @@ fn seeded(x: &[f64]) -> ([H17; NQ], [H17; NQ]) {
     let q = std::array::from_fn(|k| if k == 0 { H17::cst(x[0]) } else { H17::var(x[k], k - 1) });
     let qd = std::array::from_fn(|k| H17::var(x[NQ + k], NQ - 1 + k));
     (q, qd)
+}
+
+/// Seeded (q, q̇) of leg s's pass ([`leg_dirs`]); the other coordinates are constants.
+#[inline]
+fn seeded_leg(x: &[f64], s: usize) -> ([H11; NQ], [H11; NQ]) {
+    let dirs = leg_dirs(s);
+    let at = |k: usize| match dirs.iter().position(|&d| d == k) {
+        Some(i) => H11::var(x[k], i),
+        None => H11::cst(x[k]),
+    };
+    (std::array::from_fn(at), std::array::from_fn(|k| at(NQ + k)))
 }
 
 /// What the second derivatives read from the model (borrowed from
@@ -225,17 +268,11 @@ impl HessianTables {
         // multibody rows
         let w: [f64; NQ] = std::array::from_fn(|j| EOM_SCALE * mu[NQ + j]);
         if w.iter().any(|&v| v != 0.0) {
-            let (q, qd) = seeded(x);
-            let qdd: [H17; NQ] = std::array::from_fn(|k| H17::cst(xdot[NQ + k]));
-            let (r, contacts) = model.mb.residual(&q, &qd, &qdd, Effects::ALL);
+            let (block, contacts) = t.multibody_pass(model, x, xdot, &w);
             if let Some(o) = outputs.take() {
                 t.contact_output_hessian(model, &contacts, o.nu, o.vals);
             }
-            for p in 0..NH {
-                let mut v = 0.0;
-                for j in 0..NQ {
-                    v += w[j] * r[j].h[p];
-                }
+            for (p, &v) in block.iter().enumerate() {
                 let pos = t.mb[p];
                 if pos != NONE {
                     vals[pos] += v;
@@ -311,16 +348,75 @@ impl HessianTables {
             vals.fill(0.0);
             return;
         }
-        let (q, qd) = seeded(x);
-        let c = model.mb.contacts(&q, &qd);
+        let c = std::array::from_fn(|s| {
+            let (q, qd) = seeded_leg(x, s);
+            model.mb.leg_contacts(&q, &qd, s)
+        });
         t.contact_output_hessian(model, &c, nu, vals);
     }
 
-    /// ∇²_x (νᵀy) from the contact states of a pass seeded by [`seeded`].
+    /// Σ_j w_j ∇²r_j of the multibody rows over the 17 directions (packed), and the
+    /// contact states of each leg's pass: the legs over their own directions, the
+    /// trunk rows over all 17 from the legs' loads (module documentation).
+    fn multibody_pass(
+        &self,
+        model: &HessianInputs<'_>,
+        x: &[f64],
+        xdot: &[f64],
+        w: &[f64; NQ],
+    ) -> ([f64; NH], [[ContactState<H11>; 2]; 2]) {
+        let t = self;
+        let legs: [LegResidual<H11>; 2] = std::array::from_fn(|s| {
+            let (q, qd) = seeded_leg(x, s);
+            let qdd: [H11; NQ] = std::array::from_fn(|k| H11::cst(xdot[NQ + k]));
+            model.mb.leg_residual(&q, &qd, &qdd, s, Effects::ALL)
+        });
+        let (q, qd) = seeded(x);
+        let qdd: [H17; NQ] = std::array::from_fn(|k| H17::cst(xdot[NQ + k]));
+        let loads = std::array::from_fn(|s| {
+            let l = &legs[s];
+            LegLoad { force: l.force.map(|f| t.embed(s, &f)), moment: t.embed(s, &l.moment) }
+        });
+        let trunk = model.mb.trunk_rows(&q, &qd, &qdd, loads, Effects::ALL);
+        let mut block = [0.0; NH];
+        for (p, v) in block.iter_mut().enumerate() {
+            // Σ_j w_j r_j″ in row order; a leg's rows have no entry outside its
+            // directions (exact zeros in a pass over all 17, which change no sum)
+            for j in 0..3 {
+                *v += w[j] * trunk[j].h[p];
+            }
+            for (s, l) in legs.iter().enumerate() {
+                let e = t.leg_pair[s][p];
+                if e != NONE {
+                    for k in 0..3 {
+                        *v += w[3 + 3 * s + k] * l.rows[k].h[e];
+                    }
+                }
+            }
+        }
+        (block, legs.map(|l| l.contacts))
+    }
+
+    /// A value of leg s's pass in the 17 multibody directions (the others zero).
+    fn embed(&self, s: usize, y: &H11) -> H17 {
+        let mut z = H17::cst(y.v);
+        for (i, &k) in leg_dirs(s).iter().enumerate() {
+            z.d[k - 1] = y.d[i];
+        }
+        for (h, &e) in z.h.iter_mut().zip(&self.leg_pair[s]) {
+            if e != NONE {
+                *h = y.h[e];
+            }
+        }
+        z
+    }
+
+    /// ∇²_x (νᵀy) from the contact states (heel, ball) of each leg's pass, seeded
+    /// by [`seeded_leg`].
     fn contact_output_hessian(
         &self,
         model: &HessianInputs<'_>,
-        c: &[ContactState<H17>; NCONTACT],
+        c: &[[ContactState<H11>; 2]; 2],
         nu: &[f64],
         vals: &mut [f64],
     ) {
@@ -335,8 +431,12 @@ impl HessianTables {
         for p in 0..NH {
             let mut v = 0.0;
             for s in 0..2 {
+                let e = self.leg_pair[s][p];
+                if e == NONE {
+                    continue;
+                }
                 for a in 0..2 {
-                    v += wt[2 * s + a] * (c[2 * s].f[a].h[p] + c[2 * s + 1].f[a].h[p]);
+                    v += wt[2 * s + a] * (c[s][0].f[a].h[e] + c[s][1].f[a].h[e]);
                 }
             }
             let pos = t.out[p];
@@ -352,6 +452,88 @@ impl HessianTables {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::{Model, ModelDefaults};
+
+    /// A node's state, its rate, the EoM rows' weights and the GRF outputs' weights.
+    struct Probe {
+        x: [f64; NX],
+        xd: [f64; NX],
+        w: [f64; NQ],
+        nu: [f64; 4],
+    }
+
+    /// Random states near the running motion's (seeded), with nonzero multipliers.
+    fn states(n: usize) -> Vec<Probe> {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut r = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        (0..n)
+            .map(|_| {
+                let mut x = [0.0; NX];
+                let mut xd = [0.0; NX];
+                for k in 0..NX {
+                    x[k] = 0.3 * r();
+                    xd[k] = 2.0 * r();
+                }
+                // hip 0.9–1.0 m high: the feet reach the ground in some states
+                x[1] = 0.95 + 0.05 * r();
+                let w = std::array::from_fn(|_| r());
+                let nu = std::array::from_fn(|_| r());
+                Probe { x, xd, w, nu }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn leg_passes_give_the_full_pass_bit_for_bit() {
+        let m = Model::new(ModelDefaults::builtin().default_model(
+            1.81,
+            62.0,
+            crate::contact::law::paper_tab2("soft").unwrap(),
+        ));
+        let inputs = m.hessian_inputs();
+        let t = HessianTables::new();
+        let mut contact_seen = 0;
+        for Probe { x, xd, w, nu } in states(40) {
+            let (block, legs) = t.multibody_pass(&inputs, &x, &xd, &w);
+            // the reference: one pass over all 17 directions
+            let (q, qd) = seeded(&x);
+            let qdd: [H17; NQ] = std::array::from_fn(|k| H17::cst(xd[NQ + k]));
+            let (r, c) = inputs.mb.residual(&q, &qd, &qdd, Effects::ALL);
+            for p in 0..NH {
+                let mut v = 0.0;
+                for j in 0..NQ {
+                    v += w[j] * r[j].h[p];
+                }
+                assert_eq!(v.to_bits(), block[p].to_bits(), "multibody pair {p}: {v} vs {}", block[p]);
+            }
+            let inv = 1.0 / inputs.body_weight;
+            let wt: [f64; 4] = std::array::from_fn(|k| nu[k] * inv);
+            let mut got = vec![0.0; t.pattern.y.len()];
+            t.contact_output_hessian(&inputs, &legs, &nu, &mut got);
+            let mut want = vec![0.0; t.pattern.y.len()];
+            for p in 0..NH {
+                let mut v = 0.0;
+                for s in 0..2 {
+                    for a in 0..2 {
+                        v += wt[2 * s + a] * (c[2 * s].f[a].h[p] + c[2 * s + 1].f[a].h[p]);
+                    }
+                }
+                if t.out[p] != NONE {
+                    want[t.out[p]] += v;
+                }
+            }
+            for (g, e) in got.iter().zip(&want) {
+                assert_eq!(g.to_bits(), e.to_bits(), "GRF output Hessian: {g} vs {e}");
+            }
+            contact_seen += usize::from(c.iter().any(|k| k.f[1].v != 0.0));
+        }
+        assert!(contact_seen > 5, "too few states with ground contact ({contact_seen})");
+    }
 
     #[test]
     fn pattern_is_sorted_lower_and_consistent() {

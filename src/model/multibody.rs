@@ -90,6 +90,43 @@ struct LegKin<T> {
     contact: [PointKin<T>; 2],
 }
 
+/// One leg's part of the multibody residual ([`Multibody::leg_residual`]).
+#[derive(Clone, Copy)]
+pub struct LegResidual<T> {
+    /// Residual rows 3 + 3s … 5 + 3s: the moments about the hip, knee and ankle.
+    pub rows: [T; 3],
+    /// Net force of the leg on the hip (inertial, gravity and contact) [N].
+    pub force: V2<T>,
+    /// Its moment about the hip (equal to `rows[0]`) [N m].
+    pub moment: T,
+    /// Heel and ball contact states.
+    pub contacts: [ContactState<T>; 2],
+}
+
+/// What the trunk rows need of a leg: its force on the hip and moment about it.
+pub struct LegLoad<T> {
+    pub force: V2<T>,
+    pub moment: T,
+}
+
+impl<T: Real> LegResidual<T> {
+    pub fn load(&self) -> LegLoad<T> {
+        LegLoad { force: self.force, moment: self.moment }
+    }
+}
+
+/// The hip's kinematics: the coordinates q0, q1 and their rates and accelerations.
+#[inline]
+fn hip_of<T: Real>(q: &[T; NQ], qd: &[T; NQ], qdd: &[T; NQ]) -> PointKin<T> {
+    PointKin { p: [q[0], q[1]], v: [qd[0], qd[1]], a: [qdd[0], qdd[1]] }
+}
+
+/// Inertial-plus-gravity force m (p̈ + g ŷ) of a body.
+#[inline]
+fn inertial<T: Real>(m: f64, k: &PointKin<T>, g: f64) -> V2<T> {
+    [k.a[0] * m, (k.a[1] + T::cst(g)) * m]
+}
+
 /// State and force of one contact point (MODEL.md 6.2-6.5).
 #[derive(Clone, Copy, Debug)]
 pub struct ContactState<T> {
@@ -243,18 +280,21 @@ impl Multibody {
 
     /// Kinematics of both legs and the trunk frame.
     fn kinematics<T: Real>(&self, q: &[T; NQ], qd: &[T; NQ], qdd: &[T; NQ]) -> (PointKin<T>, Frame<T>, [LegKin<T>; 2]) {
-        let hip = PointKin { p: [q[0], q[1]], v: [qd[0], qd[1]], a: [qdd[0], qdd[1]] };
         let trunk = Frame::new(q[2], qd[2], qdd[2]);
-        let leg = |o: usize| {
-            self.leg(
-                &hip,
-                (q[2], qd[2], qdd[2]),
-                [q[o], q[o + 1], q[o + 2]],
-                [qd[o], qd[o + 1], qd[o + 2]],
-                [qdd[o], qdd[o + 1], qdd[o + 2]],
-            )
-        };
-        (hip, trunk, [leg(3), leg(6)])
+        (hip_of(q, qd, qdd), trunk, [self.leg_of(q, qd, qdd, 0), self.leg_of(q, qd, qdd, 1)])
+    }
+
+    /// Kinematics of leg s (0 right, 1 left): reads q0…q2, the leg's own coordinates
+    /// and their rates and accelerations, not the other leg's.
+    fn leg_of<T: Real>(&self, q: &[T; NQ], qd: &[T; NQ], qdd: &[T; NQ], s: usize) -> LegKin<T> {
+        let o = 3 + 3 * s;
+        self.leg(
+            &hip_of(q, qd, qdd),
+            (q[2], qd[2], qdd[2]),
+            [q[o], q[o + 1], q[o + 2]],
+            [qd[o], qd[o + 1], qd[o + 2]],
+            [qdd[o], qdd[o + 1], qdd[o + 2]],
+        )
     }
 
     /// Joint and segment end positions at q (MODEL.md 3.2-3.3, 4.3), for drawing.
@@ -283,8 +323,19 @@ impl Multibody {
         ]
     }
 
+    /// Heel and ball contact states of leg s (0 right, 1 left) from q, q̇: those of
+    /// [`Self::contacts`], reading only the trunk's and this leg's coordinates.
+    pub fn leg_contacts<T: Real>(&self, q: &[T; NQ], qd: &[T; NQ], s: usize) -> [ContactState<T>; 2] {
+        let l = self.leg_of(q, qd, &[T::cst(0.0); NQ], s);
+        [self.contact_force(&l.contact[0], true), self.contact_force(&l.contact[1], false)]
+    }
+
     /// Multibody residual without joint moments, r_EoM + Bτ (MODEL.md 4.4), and the
     /// contact states. With `Effects::ALL` this is M q̈ + C + G − J_cᵀF_c − J_Tᵀ F_drag.
+    ///
+    /// Composed of [`Self::leg_residual`] for each leg and [`Self::trunk_rows`], which
+    /// the exact Hessian also calls apart, each leg in a second-order type over its own
+    /// directions only ([`super::hessian`]).
     pub fn residual<T: Real>(
         &self,
         q: &[T; NQ],
@@ -292,52 +343,80 @@ impl Multibody {
         qdd: &[T; NQ],
         fx: Effects,
     ) -> ([T; NQ], [ContactState<T>; NCONTACT]) {
-        let (hip, trunk, legs) = self.kinematics(q, qd, qdd);
+        let legs = [self.leg_residual(q, qd, qdd, 0, fx), self.leg_residual(q, qd, qdd, 1, fx)];
+        let trunk = self.trunk_rows(q, qd, qdd, [legs[0].load(), legs[1].load()], fx);
+        let mut r = [T::cst(0.0); NQ];
+        r[..3].copy_from_slice(&trunk);
+        for (s, l) in legs.iter().enumerate() {
+            r[3 + 3 * s..6 + 3 * s].copy_from_slice(&l.rows);
+        }
+        let [l0, l1] = legs;
+        (r, [l0.contacts[0], l0.contacts[1], l1.contacts[0], l1.contacts[1]])
+    }
+
+    /// Leg `s`'s part of the residual (0 right, 1 left): its rows 3 + 3s … 5 + 3s (the
+    /// moments about hip, knee and ankle, accumulated from the foot up), its load on
+    /// the hip and its two contact states. It reads the trunk coordinates (q0…q2 and
+    /// their rates) and the leg's own; the other leg's entries are not read.
+    pub fn leg_residual<T: Real>(
+        &self,
+        q: &[T; NQ],
+        qd: &[T; NQ],
+        qdd: &[T; NQ],
+        s: usize,
+        fx: Effects,
+    ) -> LegResidual<T> {
+        let hip = hip_of(q, qd, qdd);
+        let l = self.leg_of(q, qd, qdd, s);
         let g = if fx.gravity { self.gravity } else { 0.0 };
         let zero = T::cst(0.0);
-        let mut contacts = [ContactState { p: [zero; 2], v: [zero; 2], f: [zero; 2], d: 0.0, d_dot: 0.0 }; NCONTACT];
+        let mut contacts = [ContactState { p: [zero; 2], v: [zero; 2], f: [zero; 2], d: 0.0, d_dot: 0.0 }; 2];
         if fx.contact {
-            for s in 0..2 {
-                contacts[2 * s] = self.contact_force(&legs[s].contact[0], true);
-                contacts[2 * s + 1] = self.contact_force(&legs[s].contact[1], false);
-            }
+            contacts = [self.contact_force(&l.contact[0], true), self.contact_force(&l.contact[1], false)];
         }
-        // inertial-plus-gravity force m (p̈ + g ŷ) of a body
-        let inertial = |m: f64, k: &PointKin<T>| [k.a[0] * m, (k.a[1] + T::cst(g)) * m];
-        let mut r = [zero; NQ];
-        let mut leg_force = [[zero; 2]; 2];
-        let mut leg_moment = [zero; 2];
-        for s in 0..2 {
-            let l = &legs[s];
-            let o = 3 + 3 * s;
-            let segs = [&self.thigh, &self.shank, &self.foot];
-            let f_seg: [V2<T>; 3] = std::array::from_fn(|k| inertial(segs[k].mass, &l.com[k]));
-            // foot: moment about the ankle
-            let mut net = f_seg[2];
-            let mut mom = cross(sub(l.com[2].p, l.ankle.p), f_seg[2]) + l.frames[2].alpha * self.foot.inertia;
-            for c in &contacts[2 * s..2 * s + 2] {
-                net = sub(net, c.f);
-                mom -= cross(sub(c.p, l.ankle.p), c.f);
-            }
-            r[o + 2] = mom;
-            // shank: moment about the knee
-            mom += cross(sub(l.ankle.p, l.knee.p), net)
-                + cross(sub(l.com[1].p, l.knee.p), f_seg[1])
-                + l.frames[1].alpha * self.shank.inertia;
-            net = [net[0] + f_seg[1][0], net[1] + f_seg[1][1]];
-            r[o + 1] = mom;
-            // thigh: moment about the hip
-            mom += cross(sub(l.knee.p, hip.p), net)
-                + cross(sub(l.com[0].p, hip.p), f_seg[0])
-                + l.frames[0].alpha * self.thigh.inertia;
-            net = [net[0] + f_seg[0][0], net[1] + f_seg[0][1]];
-            r[o] = mom;
-            leg_force[s] = net;
-            leg_moment[s] = mom;
+        let segs = [&self.thigh, &self.shank, &self.foot];
+        let f_seg: [V2<T>; 3] = std::array::from_fn(|k| inertial(segs[k].mass, &l.com[k], g));
+        let mut rows = [zero; 3];
+        // foot: moment about the ankle
+        let mut net = f_seg[2];
+        let mut mom = cross(sub(l.com[2].p, l.ankle.p), f_seg[2]) + l.frames[2].alpha * self.foot.inertia;
+        for c in &contacts {
+            net = sub(net, c.f);
+            mom -= cross(sub(c.p, l.ankle.p), c.f);
         }
+        rows[2] = mom;
+        // shank: moment about the knee
+        mom += cross(sub(l.ankle.p, l.knee.p), net)
+            + cross(sub(l.com[1].p, l.knee.p), f_seg[1])
+            + l.frames[1].alpha * self.shank.inertia;
+        net = [net[0] + f_seg[1][0], net[1] + f_seg[1][1]];
+        rows[1] = mom;
+        // thigh: moment about the hip
+        mom += cross(sub(l.knee.p, hip.p), net)
+            + cross(sub(l.com[0].p, hip.p), f_seg[0])
+            + l.frames[0].alpha * self.thigh.inertia;
+        net = [net[0] + f_seg[0][0], net[1] + f_seg[0][1]];
+        rows[0] = mom;
+        LegResidual { rows, force: net, moment: mom, contacts }
+    }
+
+    /// Rows 0–2 of the residual (the force balance and the moment about the hip of
+    /// the whole body) from the legs' loads ([`LegResidual::load`], right then left)
+    /// and the HAT with its air drag.
+    pub fn trunk_rows<T: Real>(
+        &self,
+        q: &[T; NQ],
+        qd: &[T; NQ],
+        qdd: &[T; NQ],
+        legs: [LegLoad<T>; 2],
+        fx: Effects,
+    ) -> [T; 3] {
+        let hip = hip_of(q, qd, qdd);
+        let trunk = Frame::new(q[2], qd[2], qdd[2]);
+        let g = if fx.gravity { self.gravity } else { 0.0 };
         // HAT, with the air drag at its CoM (MODEL.md 4.6)
         let hat = trunk.point(&hip, self.hat.com);
-        let mut f_hat = inertial(self.hat.mass, &hat);
+        let mut f_hat = inertial(self.hat.mass, &hat, g);
         if fx.drag && self.air_drag != 0.0 {
             let v = hat.v;
             let speed2 = (v[0] * v[0] + v[1] * v[1]).val();
@@ -354,12 +433,14 @@ impl Multibody {
             // F_drag = −c_d |v| v enters the residual as −F_drag
             f_hat = [f_hat[0] + norm * v[0] * self.air_drag, f_hat[1] + norm * v[1] * self.air_drag];
         }
+        let [(f0, m0), (f1, m1)] = legs.map(|l| (l.force, l.moment));
         // both legs first, in the same order for every row, so mirrored states give
         // bitwise mirrored residuals
-        r[0] = (leg_force[0][0] + leg_force[1][0]) + f_hat[0];
-        r[1] = (leg_force[0][1] + leg_force[1][1]) + f_hat[1];
-        r[2] = (leg_moment[0] + leg_moment[1]) + cross(sub(hat.p, hip.p), f_hat) + trunk.alpha * self.hat.inertia;
-        (r, contacts)
+        [
+            (f0[0] + f1[0]) + f_hat[0],
+            (f0[1] + f1[1]) + f_hat[1],
+            (m0 + m1) + cross(sub(hat.p, hip.p), f_hat) + trunk.alpha * self.hat.inertia,
+        ]
     }
 
     /// Positions of the seven CoMs (HAT, thigh_r, shank_r, foot_r, thigh_l, shank_l,
