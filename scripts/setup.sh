@@ -6,7 +6,8 @@ set -euo pipefail
 
 # Debian packages: IPOPT 3.11.9 with MUMPS (and the tools to build ipopt-sys);
 # chromium for the test that opens the report in a real browser (tests/report_browser.rs).
-PKGS=(coinor-libipopt-dev libmumps-seq-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran chromium)
+# libscotch-dev: SCOTCH's Fortran header, to build MUMPS for this CPU (scripts/build-mumps.sh).
+PKGS=(coinor-libipopt-dev libmumps-seq-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran libscotch-dev chromium)
 
 # Debian's threaded OpenBLAS, unpacked (not installed: installing it would make it the
 # system's BLAS through the alternatives) for tests/hardening.rs, which checks that a
@@ -40,6 +41,11 @@ if [ ${#missing[@]} -gt 0 ]; then
   $SUDO apt-get update -qq
   $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
+
+# Debian's MUMPS compiled for x86-64-v3 (same source and patches, bit-identical
+# factors, about 9 % faster factorizations), loaded by midsole in place of the
+# installed one; not fatal when it cannot be built (the installed one gives the same bits).
+bash "$(dirname "$0")/build-mumps.sh"
 
 # Python virtual environment with OpenSim (PyPI wheel), used by tests/opensim_export.rs
 # to check the OpenSim export with OpenSim itself. Lives in .venv (git-ignored; override

@@ -216,8 +216,9 @@ enum DesignCmd {
 }
 
 fn main() {
-    // First: one set of BLAS kernels whatever the CPU (may re-execute this binary).
-    midsole::ocp::numenv::pin_blas_core();
+    // First: one set of BLAS kernels whatever the CPU, and the MUMPS built for it if
+    // there is one (may re-execute this binary).
+    midsole::ocp::numenv::pin_numerical_libraries();
     // Freed memory stays in the process: MUMPS's workspace, allocated anew for every
     // factorization, is then reused instead of faulted in again.
     midsole::ocp::numenv::keep_freed_memory();

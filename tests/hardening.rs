@@ -494,3 +494,47 @@ fn every_cpu_runs_the_same_blas_kernels_unless_the_caller_chooses_others() {
         assert!(k.split_whitespace().any(|w| w == "Sandybridge"), "{k}");
     }
 }
+
+#[test]
+fn the_mumps_built_for_this_cpu_gives_the_installed_ones_bits() {
+    use midsole::ocp::numenv::{TUNED_MUMPS_DIR, TUNED_MUMPS_ENV, cpu_runs_blas_core};
+    if !cpu_runs_blas_core() {
+        eprintln!("skipped: this CPU is not x86-64-v3, so scripts/build-mumps.sh builds nothing");
+        return;
+    }
+    let dir = std::env::var_os(TUNED_MUMPS_ENV).map(PathBuf::from).unwrap_or_else(|| PathBuf::from(TUNED_MUMPS_DIR));
+    assert!(
+        dir.join("libdmumps_seq-5.5.so").exists(),
+        "{} missing: run `make setup` (scripts/build-mumps.sh)",
+        dir.display()
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let study = tiny_study(tmp.path(), 40);
+    let s = study.to_str().unwrap();
+    let solve_in = |store: &Path, mumps: &std::ffi::OsStr| {
+        let mut c = command(tmp.path(), &["run", "--study", s, "--stage", "solve"]);
+        c.env("MIDSOLE_ARTIFACTS", store).env(TUNED_MUMPS_ENV, mumps);
+        let out = run_bounded(c, 600);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    };
+    let (installed, tuned) = (tmp.path().join("installed"), tmp.path().join("tuned"));
+    solve_in(&installed, "system".as_ref());
+    solve_in(&tuned, dir.as_os_str());
+    let mumps_of = |d: &Path| -> String {
+        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
+        let libs = m["notes"]["numerical_environment"]["libraries"].as_array().unwrap().clone();
+        let path = |l: &serde_json::Value| l["path"].as_str().unwrap().to_string();
+        libs.iter().map(path).find(|p| p.contains("libdmumps_seq")).unwrap_or_default()
+    };
+    let a = items(&installed);
+    assert_eq!(a.len(), 2, "guess and one chain item");
+    for d in &a {
+        let other = tuned.join("solve/items").join(d.file_name().unwrap());
+        for f in ["solution.parquet", "outputs.parquet", "multipliers_g.parquet", "multipliers_x.parquet"] {
+            assert!(std::fs::read(d.join(f)).unwrap() == std::fs::read(other.join(f)).unwrap(), "{f} differs");
+        }
+        // Each manifest says which library made the item.
+        assert!(!Path::new(&mumps_of(d)).starts_with(&dir), "{}", mumps_of(d));
+        assert!(Path::new(&mumps_of(&other)).starts_with(&dir), "{}", mumps_of(&other));
+    }
+}

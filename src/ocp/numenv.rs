@@ -200,20 +200,70 @@ fn openblas_config() -> Option<String> {
     })
 }
 
-/// Run this process and every process it starts on the [`BLAS_CORE`] kernels, unless
-/// [`BLAS_CORE_ENV`] is already set (the caller's choice wins; every solve item
-/// records the kernels in its manifest) or the CPU cannot run them. OpenBLAS chose its
-/// kernels when it was loaded, before `main`; if it chose others, this re-executes the
-/// binary with the variable set (the same arguments, standard streams and process id).
-/// Call first thing in `main`, before any thread exists.
-pub fn pin_blas_core() {
-    if std::env::var_os(BLAS_CORE_ENV).is_some() || !cpu_runs_blas_core() {
-        return;
+/// Variable naming the folder of the MUMPS libraries built for this CPU by
+/// `scripts/build-mumps.sh` (default [`TUNED_MUMPS_DIR`]); `system` keeps the
+/// installed ones.
+pub const TUNED_MUMPS_ENV: &str = "MIDSOLE_MUMPS_LIB";
+
+/// Where `scripts/build-mumps.sh` installs Debian's sequential MUMPS compiled for
+/// x86-64-v3 (the same source, patches and configuration as the installed package;
+/// -O3, AVX2, floating-point contraction off). Its factors are bit-identical to the
+/// installed library's (tests/hardening.rs), and its factorizations about 9 % faster
+/// (README, session 15: the N = 100 primal-dual matrix 23.1–23.5 → 21.1–21.5 ms).
+pub const TUNED_MUMPS_DIR: &str = "/var/cache/midsole/mumps-x86-64-v3/lib";
+
+/// The MUMPS library every solve process loads from the tuned folder.
+const TUNED_MUMPS_LIB: &str = "libdmumps_seq-5.5.so";
+
+/// The folder of the tuned MUMPS to load, if it is there and this CPU runs it
+/// ([`TUNED_MUMPS_ENV`], [`TUNED_MUMPS_DIR`]).
+pub fn tuned_mumps_dir() -> Option<std::path::PathBuf> {
+    let dir = match std::env::var_os(TUNED_MUMPS_ENV) {
+        Some(v) if v == "system" || v.is_empty() => return None,
+        Some(v) => std::path::PathBuf::from(v),
+        None => std::path::PathBuf::from(TUNED_MUMPS_DIR),
+    };
+    (cpu_runs_blas_core() && dir.join(TUNED_MUMPS_LIB).is_file()).then_some(dir)
+}
+
+/// `LD_LIBRARY_PATH` with `dir` first, unless it is first already.
+fn library_path_with(dir: &std::path::Path, current: Option<&std::ffi::OsStr>) -> Option<std::ffi::OsString> {
+    let mut parts: Vec<std::path::PathBuf> = current.map(|c| std::env::split_paths(c).collect()).unwrap_or_default();
+    if parts.first().map(|p| p.as_path()) == Some(dir) {
+        return None;
     }
-    let Some(config) = openblas_config() else { return };
-    // SAFETY: called in main before any other thread runs.
-    unsafe { std::env::set_var(BLAS_CORE_ENV, BLAS_CORE) };
-    if config.split_whitespace().any(|w| w == BLAS_CORE) {
+    parts.insert(0, dir.to_path_buf());
+    std::env::join_paths(parts).ok()
+}
+
+/// Pin the numerical libraries of this process and every process it starts: the
+/// [`BLAS_CORE`] kernels, unless [`BLAS_CORE_ENV`] is already set (the caller's
+/// choice wins) or the CPU cannot run them, and the tuned MUMPS when
+/// [`tuned_mumps_dir`] names one. Both are chosen when the libraries are loaded,
+/// before `main`; if either differs, this re-executes the binary once with the
+/// variables set (the same arguments, standard streams and process id). Every solve
+/// item records the libraries and kernels in its manifest. Call first thing in
+/// `main`, before any thread exists.
+pub fn pin_numerical_libraries() {
+    let mut reexec = false;
+    if std::env::var_os(BLAS_CORE_ENV).is_none()
+        && cpu_runs_blas_core()
+        && let Some(config) = openblas_config()
+    {
+        // SAFETY: called in main before any other thread runs.
+        unsafe { std::env::set_var(BLAS_CORE_ENV, BLAS_CORE) };
+        reexec |= !config.split_whitespace().any(|w| w == BLAS_CORE);
+    }
+    if let Some(dir) = tuned_mumps_dir() {
+        // Only when the path does not lead there yet: never a second re-execution.
+        if let Some(path) = library_path_with(&dir, std::env::var_os("LD_LIBRARY_PATH").as_deref()) {
+            // SAFETY: as above.
+            unsafe { std::env::set_var("LD_LIBRARY_PATH", path) };
+            let maps = std::fs::read_to_string("/proc/self/maps").unwrap_or_default();
+            reexec |= !numerical_libraries(&maps).iter().any(|l| std::path::Path::new(&l.path).starts_with(&dir));
+        }
+    }
+    if !reexec {
         return;
     }
     use std::os::unix::process::CommandExt;
@@ -230,7 +280,7 @@ pub fn pin_blas_core() {
         }
         Err(e) => e,
     };
-    eprintln!("warning: could not re-execute with {BLAS_CORE_ENV}={BLAS_CORE} ({err}); BLAS kernels: {config}");
+    eprintln!("warning: could not re-execute with the pinned numerical libraries ({err})");
 }
 
 /// Put the single-thread variables into this process's environment so that
@@ -269,6 +319,22 @@ mod tests {
                 ("/usr/lib/x86_64-linux-gnu/liblapack.so.3", Some("3")),
                 ("/usr/lib/x86_64-linux-gnu/openblas-pthread/libopenblasp-r0.3.21.so", Some("r0.3.21")),
             ]
+        );
+    }
+
+    #[test]
+    fn the_tuned_mumps_goes_first_on_the_library_path_once() {
+        use std::ffi::OsStr;
+        use std::path::Path;
+        let d = Path::new("/opt/mumps/lib");
+        assert_eq!(library_path_with(d, None).unwrap(), OsStr::new("/opt/mumps/lib"));
+        assert_eq!(library_path_with(d, Some(OsStr::new("/x:/y"))).unwrap(), OsStr::new("/opt/mumps/lib:/x:/y"));
+        // already first: nothing to change, so no second re-execution
+        assert!(library_path_with(d, Some(OsStr::new("/opt/mumps/lib:/x"))).is_none());
+        // elsewhere on the path it is moved in front (the loader takes the first match)
+        assert_eq!(
+            library_path_with(d, Some(OsStr::new("/x:/opt/mumps/lib"))).unwrap(),
+            OsStr::new("/opt/mumps/lib:/x:/opt/mumps/lib")
         );
     }
 

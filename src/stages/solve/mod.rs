@@ -58,7 +58,7 @@ use serde::{Deserialize, Serialize};
 // 9: a chain start hands over from L-BFGS to exact-Hessian iterations after
 // `start_lbfgs_max_iter` (100) iterations (`ContinuationOptions::start_handover`).
 // 10: every process runs OpenBLAS's Haswell kernels whatever the CPU
-// (`ocp::numenv::pin_blas_core`): items solved before on a CPU for which OpenBLAS
+// (`ocp::numenv::pin_numerical_libraries`): items solved before on a CPU for which OpenBLAS
 // chose other kernels had other bits.
 pub const VERSION: &str = "10";
 /// Version of the stage artifact (the solves, timings and jobs tables).
