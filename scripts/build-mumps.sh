@@ -20,8 +20,11 @@ set -uo pipefail
 ROOT="${MIDSOLE_MUMPS_ROOT:-/var/cache/midsole/mumps-x86-64-v3}"
 say() { echo "build-mumps: $*" >&2; }
 
-grep -qw avx2 /proc/cpuinfo && grep -qw fma /proc/cpuinfo && grep -qw bmi2 /proc/cpuinfo \
-  || { say "this CPU is not x86-64-v3; the installed MUMPS is used"; exit 0; }
+# The instruction sets of x86-64-v3 (the same list as ocp::numenv::cpu_runs_x86_64_v3;
+# /proc/cpuinfo calls lzcnt "abm").
+for f in avx2 fma bmi1 bmi2 abm movbe f16c; do
+  grep -qw "$f" /proc/cpuinfo || { say "this CPU lacks $f (not x86-64-v3); the installed MUMPS is used"; exit 0; }
+done
 # The source package of the installed library, so that only the compiler flags differ.
 VERSION="$(dpkg-query -W -f='${source:Version}' libmumps-seq-5.5 2>/dev/null)" \
   || { say "libmumps-seq-5.5 is not installed"; exit 0; }

@@ -497,8 +497,8 @@ fn every_cpu_runs_the_same_blas_kernels_unless_the_caller_chooses_others() {
 
 #[test]
 fn the_mumps_built_for_this_cpu_gives_the_installed_ones_bits() {
-    use midsole::ocp::numenv::{TUNED_MUMPS_DIR, TUNED_MUMPS_ENV, cpu_runs_blas_core};
-    if !cpu_runs_blas_core() {
+    use midsole::ocp::numenv::{TUNED_MUMPS_DIR, TUNED_MUMPS_ENV, cpu_runs_x86_64_v3};
+    if !cpu_runs_x86_64_v3() {
         eprintln!("skipped: this CPU is not x86-64-v3, so scripts/build-mumps.sh builds nothing");
         return;
     }

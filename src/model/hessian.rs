@@ -21,8 +21,9 @@
 //!   second-order entries instead of 153), and only the trunk rows over all 17, from
 //!   the legs' loads embedded into the 17 directions. Every entry is computed by the
 //!   same operations as in one pass over all 17 directions; the entries that pass
-//!   adds for the other leg are exact zeros, so the values are bit-identical (tested). The rows are linear in q̈ with coefficient M(q),
-//!   so ∂²/∂q̈_k∂q_l = ∂(M w)_k/∂q_l with w = μ_{9..17}/100; M w is the same residual
+//!   adds for the other leg are exact zeros, so the values are bit-identical
+//!   (tested). The rows are linear in q̈ with coefficient M(q), so
+//!   ∂²/∂q̈_k∂q_l = ∂(M w)_k/∂q_l with w = μ_{9..17}/100; M w is the same residual
 //!   with q̇ = 0, q̈ = w and no external effects, differentiated with `Dual<9>`
 //!   (M is symmetric). ∂²/∂q̈² = ∂²/∂q̈∂q̇ = 0.
 //! * joint moments in the EoM rows and the contraction rows: the SEE force depends on

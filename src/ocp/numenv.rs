@@ -215,6 +215,20 @@ pub const TUNED_MUMPS_DIR: &str = "/var/cache/midsole/mumps-x86-64-v3/lib";
 /// The MUMPS library every solve process loads from the tuned folder.
 const TUNED_MUMPS_LIB: &str = "libdmumps_seq-5.5.so";
 
+/// Whether this CPU runs code compiled for x86-64-v3 (GCC's `-march=x86-64-v3`
+/// may use every one of these), as the tuned MUMPS is.
+pub fn cpu_runs_x86_64_v3() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::is_x86_feature_detected as has;
+        has!("avx2") && has!("fma") && has!("bmi1") && has!("bmi2") && has!("lzcnt") && has!("movbe") && has!("f16c")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// The folder of the tuned MUMPS to load, if it is there and this CPU runs it
 /// ([`TUNED_MUMPS_ENV`], [`TUNED_MUMPS_DIR`]).
 pub fn tuned_mumps_dir() -> Option<std::path::PathBuf> {
@@ -223,7 +237,7 @@ pub fn tuned_mumps_dir() -> Option<std::path::PathBuf> {
         Some(v) => std::path::PathBuf::from(v),
         None => std::path::PathBuf::from(TUNED_MUMPS_DIR),
     };
-    (cpu_runs_blas_core() && dir.join(TUNED_MUMPS_LIB).is_file()).then_some(dir)
+    (cpu_runs_x86_64_v3() && dir.join(TUNED_MUMPS_LIB).is_file()).then_some(dir)
 }
 
 /// `LD_LIBRARY_PATH` with `dir` first, unless it is first already.
