@@ -6,8 +6,9 @@ set -euo pipefail
 
 # Debian packages: IPOPT 3.11.9 with MUMPS (and the tools to build ipopt-sys);
 # chromium for the test that opens the report in a real browser (tests/report_browser.rs).
-# libscotch-dev: SCOTCH's Fortran header, to build MUMPS for this CPU (scripts/build-mumps.sh).
-PKGS=(coinor-libipopt-dev libmumps-seq-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran libscotch-dev chromium)
+# libscotch-dev (SCOTCH's Fortran header), patch and xz-utils: to build MUMPS for this CPU
+# from Debian's source package (scripts/build-mumps.sh).
+PKGS=(coinor-libipopt-dev libmumps-seq-dev libblas-dev liblapack-dev libopenblas0-serial cmake pkg-config libclang-dev gfortran libscotch-dev patch xz-utils chromium)
 
 # Debian's threaded OpenBLAS, unpacked (not installed: installing it would make it the
 # system's BLAS through the alternatives) for tests/hardening.rs, which checks that a
