@@ -240,9 +240,11 @@ pub fn tuned_mumps_dir() -> Option<std::path::PathBuf> {
     (cpu_runs_x86_64_v3() && dir.join(TUNED_MUMPS_LIB).is_file()).then_some(dir)
 }
 
-/// `LD_LIBRARY_PATH` with `dir` first, unless it is first already.
+/// `LD_LIBRARY_PATH` with `dir` first, unless it is first already. Empty entries
+/// are dropped: the loader reads one as the current directory.
 fn library_path_with(dir: &std::path::Path, current: Option<&std::ffi::OsStr>) -> Option<std::ffi::OsString> {
-    let mut parts: Vec<std::path::PathBuf> = current.map(|c| std::env::split_paths(c).collect()).unwrap_or_default();
+    let mut parts: Vec<std::path::PathBuf> =
+        current.map(|c| std::env::split_paths(c).filter(|p| !p.as_os_str().is_empty()).collect()).unwrap_or_default();
     if parts.first().map(|p| p.as_path()) == Some(dir) {
         return None;
     }
@@ -343,6 +345,9 @@ mod tests {
         let d = Path::new("/opt/mumps/lib");
         assert_eq!(library_path_with(d, None).unwrap(), OsStr::new("/opt/mumps/lib"));
         assert_eq!(library_path_with(d, Some(OsStr::new("/x:/y"))).unwrap(), OsStr::new("/opt/mumps/lib:/x:/y"));
+        // an empty variable or empty entries would add the current directory
+        assert_eq!(library_path_with(d, Some(OsStr::new(""))).unwrap(), OsStr::new("/opt/mumps/lib"));
+        assert_eq!(library_path_with(d, Some(OsStr::new("/x::/y"))).unwrap(), OsStr::new("/opt/mumps/lib:/x:/y"));
         // already first: nothing to change, so no second re-execution
         assert!(library_path_with(d, Some(OsStr::new("/opt/mumps/lib:/x"))).is_none());
         // elsewhere on the path it is moved in front (the loader takes the first match)
