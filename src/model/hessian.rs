@@ -376,7 +376,7 @@ impl HessianTables {
         let qdd: [H17; NQ] = std::array::from_fn(|k| H17::cst(xdot[NQ + k]));
         let loads = std::array::from_fn(|s| {
             let l = &legs[s];
-            LegLoad { force: l.force.map(|f| t.embed(s, &f)), moment: t.embed(s, &l.moment) }
+            LegLoad { force: l.force.map(|f| t.embed(s, &f)), moment: t.embed(s, &l.rows[0]) }
         });
         let trunk = model.mb.trunk_rows(&q, &qd, &qdd, loads, Effects::ALL);
         let mut block = [0.0; NH];
@@ -465,25 +465,16 @@ mod tests {
 
     /// Random states near the running motion's (seeded), with nonzero multipliers.
     fn states(n: usize) -> Vec<Probe> {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut r = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2545);
         (0..n)
             .map(|_| {
-                let mut x = [0.0; NX];
-                let mut xd = [0.0; NX];
-                for k in 0..NX {
-                    x[k] = 0.3 * r();
-                    xd[k] = 2.0 * r();
-                }
+                let mut x: [f64; NX] = std::array::from_fn(|_| rng.random_range(-0.3..0.3));
+                let xd = std::array::from_fn(|_| rng.random_range(-2.0..2.0));
                 // hip 0.9–1.0 m high: the feet reach the ground in some states
-                x[1] = 0.95 + 0.05 * r();
-                let w = std::array::from_fn(|_| r());
-                let nu = std::array::from_fn(|_| r());
+                x[1] = rng.random_range(0.9..1.0);
+                let w = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+                let nu = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
                 Probe { x, xd, w, nu }
             })
             .collect()

@@ -95,10 +95,9 @@ struct LegKin<T> {
 pub struct LegResidual<T> {
     /// Residual rows 3 + 3s … 5 + 3s: the moments about the hip, knee and ankle.
     pub rows: [T; 3],
-    /// Net force of the leg on the hip (inertial, gravity and contact) [N].
+    /// Net force of the leg on the hip (inertial, gravity and contact) [N]; its
+    /// moment about the hip is `rows[0]`.
     pub force: V2<T>,
-    /// Its moment about the hip (equal to `rows[0]`) [N m].
-    pub moment: T,
     /// Heel and ball contact states.
     pub contacts: [ContactState<T>; 2],
 }
@@ -111,7 +110,7 @@ pub struct LegLoad<T> {
 
 impl<T: Real> LegResidual<T> {
     pub fn load(&self) -> LegLoad<T> {
-        LegLoad { force: self.force, moment: self.moment }
+        LegLoad { force: self.force, moment: self.rows[0] }
     }
 }
 
@@ -313,18 +312,12 @@ impl Multibody {
 
     /// Contact states of heel_r, ball_r, heel_l, ball_l (MODEL.md 6.2) from q, q̇.
     pub fn contacts<T: Real>(&self, q: &[T; NQ], qd: &[T; NQ]) -> [ContactState<T>; NCONTACT] {
-        let zero = [T::cst(0.0); NQ];
-        let (_, _, legs) = self.kinematics(q, qd, &zero);
-        [
-            self.contact_force(&legs[0].contact[0], true),
-            self.contact_force(&legs[0].contact[1], false),
-            self.contact_force(&legs[1].contact[0], true),
-            self.contact_force(&legs[1].contact[1], false),
-        ]
+        let [[h0, b0], [h1, b1]] = [self.leg_contacts(q, qd, 0), self.leg_contacts(q, qd, 1)];
+        [h0, b0, h1, b1]
     }
 
-    /// Heel and ball contact states of leg s (0 right, 1 left) from q, q̇: those of
-    /// [`Self::contacts`], reading only the trunk's and this leg's coordinates.
+    /// Heel and ball contact states of leg s (0 right, 1 left) from q, q̇, reading
+    /// only the trunk's and this leg's coordinates.
     pub fn leg_contacts<T: Real>(&self, q: &[T; NQ], qd: &[T; NQ], s: usize) -> [ContactState<T>; 2] {
         let l = self.leg_of(q, qd, &[T::cst(0.0); NQ], s);
         [self.contact_force(&l.contact[0], true), self.contact_force(&l.contact[1], false)]
@@ -397,7 +390,7 @@ impl Multibody {
             + l.frames[0].alpha * self.thigh.inertia;
         net = [net[0] + f_seg[0][0], net[1] + f_seg[0][1]];
         rows[0] = mom;
-        LegResidual { rows, force: net, moment: mom, contacts }
+        LegResidual { rows, force: net, contacts }
     }
 
     /// Rows 0–2 of the residual (the force balance and the moment about the hip of
