@@ -12,4 +12,9 @@ fn main() {
         .warnings(true)
         .compile("mumps_kkt");
     println!("cargo:rustc-link-lib=dylib=dmumps_seq");
+    // The binary's own `dgemm_` and `dtrsm_` (ocp::blas) go into its dynamic symbol
+    // table, so that MUMPS's calls bind to them before OpenBLAS's.
+    for symbol in ["dgemm_", "dtrsm_"] {
+        println!("cargo:rustc-link-arg-bins=-Wl,--export-dynamic-symbol={symbol}");
+    }
 }

@@ -538,3 +538,35 @@ fn the_mumps_built_for_this_cpu_gives_the_installed_ones_bits() {
         assert!(Path::new(&mumps_of(&other)).starts_with(&dir), "{}", mumps_of(&other));
     }
 }
+
+#[test]
+fn midsoles_one_rhs_blas_gives_openblass_bits() {
+    use midsole::ocp::blas::SWITCH_ENV;
+    let tmp = tempfile::tempdir().unwrap();
+    let study = tiny_study(tmp.path(), 40);
+    let s = study.to_str().unwrap();
+    let solve_in = |store: &Path, switch: &str| {
+        let mut c = command(tmp.path(), &["run", "--study", s, "--stage", "solve"]);
+        c.env("MIDSOLE_ARTIFACTS", store).env(SWITCH_ENV, switch);
+        let out = run_bounded(c, 600);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    };
+    let (openblas, ours) = (tmp.path().join("openblas"), tmp.path().join("ours"));
+    solve_in(&openblas, "off");
+    solve_in(&ours, "on");
+    let served = |d: &Path| -> Option<String> {
+        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
+        m["notes"]["numerical_environment"]["one_rhs_blas"].as_str().map(str::to_string)
+    };
+    let a = items(&openblas);
+    assert_eq!(a.len(), 2, "guess and one chain item");
+    for d in &a {
+        let other = ours.join("solve/items").join(d.file_name().unwrap());
+        for f in ["solution.parquet", "outputs.parquet", "multipliers_g.parquet", "multipliers_x.parquet"] {
+            assert!(std::fs::read(d.join(f)).unwrap() == std::fs::read(other.join(f)).unwrap(), "{f} differs");
+        }
+        // Each manifest says who served MUMPS's one-right-hand-side calls.
+        assert_eq!(served(d), None);
+        assert_eq!(served(&other).as_deref(), Some("dgemm, dtrsm"));
+    }
+}

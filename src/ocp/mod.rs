@@ -8,6 +8,7 @@
 //! * [`guess`] — standing problem and running guess (MODEL.md 8.9).
 //! * [`hessian`] — exact Hessian of the Lagrangian of the collocation problem.
 //! * [`multistart`] — the seeded perturbations of a chain's start (issue 18).
+//! * [`blas`] — MUMPS's one-right-hand-side products without OpenBLAS's packing.
 //! * [`numenv`] — the loaded BLAS/LAPACK/MUMPS/IPOPT libraries, BLAS on one thread.
 //! * [`profile`] — where a study's solver time went (issue 15).
 //! * [`continuation`] — the W continuation with its warm-start, retry and polish
@@ -16,6 +17,7 @@
 //! The API is single-threaded per solve; MUMPS is not thread-safe, so parallel
 //! solves must run in separate processes.
 
+pub mod blas;
 pub mod collocation;
 pub mod continuation;
 pub mod guess;

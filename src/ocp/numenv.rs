@@ -37,6 +37,10 @@ pub struct NumericalEnvironment {
     /// Threads the BLAS uses (`openblas_get_num_threads()`), when it says.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub blas_threads: Option<i32>,
+    /// BLAS routines whose one-right-hand-side calls [`super::blas`] serves with
+    /// OpenBLAS's bits (`"dgemm, dtrsm"`); absent when OpenBLAS serves them all.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub one_rhs_blas: Option<String>,
 }
 
 /// File-name fragments of the libraries that change a solve's arithmetic.
@@ -90,7 +94,9 @@ impl NumericalEnvironment {
             let f: extern "C" fn() -> c_int = unsafe { std::mem::transmute(p) };
             f()
         });
-        NumericalEnvironment { libraries: numerical_libraries(&maps), openblas, blas_threads }
+        let served = super::blas::served_here();
+        let one_rhs_blas = (!served.is_empty()).then(|| served.join(", "));
+        NumericalEnvironment { libraries: numerical_libraries(&maps), openblas, blas_threads, one_rhs_blas }
     }
 
     /// One line naming the libraries (for warnings).
@@ -98,6 +104,9 @@ impl NumericalEnvironment {
         let mut parts: Vec<String> = self.libraries.iter().map(|l| l.path.clone()).collect();
         if let Some(t) = self.blas_threads {
             parts.push(format!("{t} BLAS thread(s)"));
+        }
+        if let Some(r) = &self.one_rhs_blas {
+            parts.push(format!("one-right-hand-side {r} by midsole"));
         }
         parts.join(", ")
     }
