@@ -14,7 +14,8 @@ fn main() {
     println!("cargo:rustc-link-lib=dylib=dmumps_seq");
     // The binary's own `dgemm_` and `dtrsm_` (ocp::blas) go into its dynamic symbol
     // table, so that MUMPS's calls bind to them before OpenBLAS's.
-    for symbol in ["dgemm_", "dtrsm_"] {
+    let x86_64 = std::env::var("CARGO_CFG_TARGET_ARCH").as_deref() == Ok("x86_64");
+    for symbol in ["dgemm_", "dtrsm_"].into_iter().filter(|_| x86_64) {
         println!("cargo:rustc-link-arg-bins=-Wl,--export-dynamic-symbol={symbol}");
     }
 }

@@ -542,6 +542,10 @@ fn the_mumps_built_for_this_cpu_gives_the_installed_ones_bits() {
 #[test]
 fn midsoles_one_rhs_blas_gives_openblass_bits() {
     use midsole::ocp::blas::SWITCH_ENV;
+    if !(std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")) {
+        eprintln!("skipped: without AVX2 and FMA every BLAS call goes to OpenBLAS");
+        return;
+    }
     let tmp = tempfile::tempdir().unwrap();
     let study = tiny_study(tmp.path(), 40);
     let s = study.to_str().unwrap();

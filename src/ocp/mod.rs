@@ -17,6 +17,7 @@
 //! The API is single-threaded per solve; MUMPS is not thread-safe, so parallel
 //! solves must run in separate processes.
 
+#[cfg(target_arch = "x86_64")]
 pub mod blas;
 pub mod collocation;
 pub mod continuation;

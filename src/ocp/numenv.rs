@@ -94,7 +94,10 @@ impl NumericalEnvironment {
             let f: extern "C" fn() -> c_int = unsafe { std::mem::transmute(p) };
             f()
         });
+        #[cfg(target_arch = "x86_64")]
         let served = super::blas::served_here();
+        #[cfg(not(target_arch = "x86_64"))]
+        let served: Vec<&str> = Vec::new();
         let one_rhs_blas = (!served.is_empty()).then(|| served.join(", "));
         NumericalEnvironment { libraries: numerical_libraries(&maps), openblas, blas_threads, one_rhs_blas }
     }
