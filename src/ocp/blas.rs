@@ -14,7 +14,8 @@
 //! (`build.rs`), come first in the dynamic linker's search order, so MUMPS calls
 //! them: they compute the products and solves with N = 1 straight from MUMPS's
 //! arrays and pass every other call on to OpenBLAS. Measured on the dumped N = 100
-//! matrix (`kkt_bench`, the products only): a solve 1.64 → 1.22 ms.
+//! matrix (`kkt_bench` with a C prototype of these products preloaded): a solve
+//! 1.64 → 1.22 ms.
 //!
 //! Bits: building MUMPS with `MUMPS_USE_BLAS2` (dgemv) would be faster still but
 //! rounds differently, and every solution would change. Here each entry is summed
