@@ -121,6 +121,21 @@ fn items(store: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
+/// Assert that item `d` and the item of the same name in `other_store` hold
+/// byte-identical results (solution, outputs, both multiplier tables).
+fn assert_same_results(d: &Path, other_store: &Path) {
+    let other = other_store.join("solve/items").join(d.file_name().unwrap());
+    for f in ["solution.parquet", "outputs.parquet", "multipliers_g.parquet", "multipliers_x.parquet"] {
+        assert!(std::fs::read(d.join(f)).unwrap() == std::fs::read(other.join(f)).unwrap(), "{f} differs");
+    }
+}
+
+/// The numerical environment an item's manifest records.
+fn numerical_environment(item: &Path) -> serde_json::Value {
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(item.join("manifest.json")).unwrap()).unwrap();
+    m["notes"]["numerical_environment"].clone()
+}
+
 fn item_named(store: &Path, prefix: &str) -> PathBuf {
     items(store)
         .into_iter()
@@ -395,14 +410,9 @@ fn a_threaded_openblas_gives_the_serial_bits_and_mixed_environments_are_reported
     let a = items(&serial);
     assert_eq!(a.len(), 2, "guess and one chain item");
     for d in &a {
-        let other = threaded.join("solve/items").join(d.file_name().unwrap());
-        for f in ["solution.parquet", "outputs.parquet", "multipliers_g.parquet", "multipliers_x.parquet"] {
-            assert!(std::fs::read(d.join(f)).unwrap() == std::fs::read(other.join(f)).unwrap(), "{f} differs");
-        }
+        assert_same_results(d, &threaded);
         // Each manifest records the libraries the item was solved with, on one BLAS thread.
-        let m: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(other.join("manifest.json")).unwrap()).unwrap();
-        let env = &m["notes"]["numerical_environment"];
+        let env = &numerical_environment(&threaded.join("solve/items").join(d.file_name().unwrap()));
         assert_eq!(env["blas_threads"], 1, "{env}");
         let libs = env["libraries"].as_array().unwrap();
         assert!(libs.iter().any(|l| l["path"].as_str().unwrap().contains("openblas-pthread")), "{env}");
@@ -466,10 +476,8 @@ fn every_cpu_runs_the_same_blas_kernels_unless_the_caller_chooses_others() {
         let out = run_bounded(c, 600);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     };
-    let kernels = |d: &Path| -> String {
-        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
-        m["notes"]["numerical_environment"]["openblas"].as_str().unwrap_or_default().to_string()
-    };
+    let kernels =
+        |d: &Path| -> String { numerical_environment(d)["openblas"].as_str().unwrap_or_default().to_string() };
     // Left to itself OpenBLAS picks the kernels of the CPU it finds (Cooperlake on an
     // AVX-512 EPYC, Zen or Haswell elsewhere): the run must not leave it that choice.
     let (own, haswell, chosen) = (tmp.path().join("own"), tmp.path().join("haswell"), tmp.path().join("chosen"));
@@ -485,10 +493,7 @@ fn every_cpu_runs_the_same_blas_kernels_unless_the_caller_chooses_others() {
             return;
         }
         assert!(k.split_whitespace().any(|w| w == BLAS_CORE), "{k}");
-        let other = haswell.join("solve/items").join(d.file_name().unwrap());
-        for f in ["solution.parquet", "outputs.parquet", "multipliers_g.parquet", "multipliers_x.parquet"] {
-            assert!(std::fs::read(d.join(f)).unwrap() == std::fs::read(other.join(f)).unwrap(), "{f} differs");
-        }
+        assert_same_results(d, &haswell);
         // The caller's own choice wins, and the manifest says which kernels made the item.
         let k = kernels(&chosen.join("solve/items").join(d.file_name().unwrap()));
         assert!(k.split_whitespace().any(|w| w == "Sandybridge"), "{k}");
@@ -521,18 +526,15 @@ fn the_mumps_built_for_this_cpu_gives_the_installed_ones_bits() {
     solve_in(&installed, "system".as_ref());
     solve_in(&tuned, dir.as_os_str());
     let mumps_of = |d: &Path| -> String {
-        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
-        let libs = m["notes"]["numerical_environment"]["libraries"].as_array().unwrap().clone();
+        let libs = numerical_environment(d)["libraries"].as_array().unwrap().clone();
         let path = |l: &serde_json::Value| l["path"].as_str().unwrap().to_string();
         libs.iter().map(path).find(|p| p.contains("libdmumps_seq")).unwrap_or_default()
     };
     let a = items(&installed);
     assert_eq!(a.len(), 2, "guess and one chain item");
     for d in &a {
+        assert_same_results(d, &tuned);
         let other = tuned.join("solve/items").join(d.file_name().unwrap());
-        for f in ["solution.parquet", "outputs.parquet", "multipliers_g.parquet", "multipliers_x.parquet"] {
-            assert!(std::fs::read(d.join(f)).unwrap() == std::fs::read(other.join(f)).unwrap(), "{f} differs");
-        }
         // Each manifest says which library made the item.
         assert!(!Path::new(&mumps_of(d)).starts_with(&dir), "{}", mumps_of(d));
         assert!(Path::new(&mumps_of(&other)).starts_with(&dir), "{}", mumps_of(&other));
@@ -558,17 +560,12 @@ fn midsoles_one_rhs_blas_gives_openblass_bits() {
     let (openblas, ours) = (tmp.path().join("openblas"), tmp.path().join("ours"));
     solve_in(&openblas, "off");
     solve_in(&ours, "on");
-    let served = |d: &Path| -> Option<String> {
-        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
-        m["notes"]["numerical_environment"]["one_rhs_blas"].as_str().map(str::to_string)
-    };
+    let served = |d: &Path| numerical_environment(d)["one_rhs_blas"].as_str().map(str::to_string);
     let a = items(&openblas);
     assert_eq!(a.len(), 2, "guess and one chain item");
     for d in &a {
+        assert_same_results(d, &ours);
         let other = ours.join("solve/items").join(d.file_name().unwrap());
-        for f in ["solution.parquet", "outputs.parquet", "multipliers_g.parquet", "multipliers_x.parquet"] {
-            assert!(std::fs::read(d.join(f)).unwrap() == std::fs::read(other.join(f)).unwrap(), "{f} differs");
-        }
         // Each manifest says who served MUMPS's one-right-hand-side calls.
         assert_eq!(served(d), None);
         assert_eq!(served(&other).as_deref(), Some("dgemm, dtrsm"));

@@ -91,7 +91,7 @@ const MAX_K: usize = 256;
 
 /// How this process serves a BLAS routine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Route {
+enum Route {
     /// Calls with one right-hand side here, the rest by OpenBLAS.
     OneColumnHere,
     /// Everything by OpenBLAS: switched off, no AVX2/FMA, or the check found a
@@ -697,17 +697,29 @@ mod tests {
         next_dgemm().expect("a BLAS is linked (through MUMPS)")
     }
 
+    /// OpenBLAS picks its kernels when it is loaded, before the test runs: unless
+    /// this process has the pinned ones, run `test` in a child process that has them
+    /// (and require it to pass). True when the child ran it.
+    fn rerun_with_pinned_kernels(test: &str) -> bool {
+        use crate::ocp::numenv::{BLAS_CORE, BLAS_CORE_ENV};
+        if std::env::var(BLAS_CORE_ENV).as_deref() == Ok(BLAS_CORE) {
+            return false;
+        }
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", &format!("ocp::blas::tests::{test}"), "--nocapture"])
+            .env(BLAS_CORE_ENV, BLAS_CORE)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{stdout}");
+        // A misspelt name would run nothing and pass.
+        assert!(stdout.contains("test result: ok. 1 passed"), "{test} did not run: {stdout}");
+        true
+    }
+
     #[test]
     fn one_column_products_have_openblass_bits() {
-        // Requires the pinned kernels: the test runs in a process of its own with them.
-        use crate::ocp::numenv::{BLAS_CORE, BLAS_CORE_ENV};
-        if std::env::var(BLAS_CORE_ENV).as_deref() != Ok(BLAS_CORE) {
-            let out = std::process::Command::new(std::env::current_exe().unwrap())
-                .args(["--exact", "ocp::blas::tests::one_column_products_have_openblass_bits", "--nocapture"])
-                .env(BLAS_CORE_ENV, BLAS_CORE)
-                .output()
-                .unwrap();
-            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+        if rerun_with_pinned_kernels("one_column_products_have_openblass_bits") {
             return;
         }
         let next = openblas();
@@ -746,14 +758,7 @@ mod tests {
 
     #[test]
     fn unit_triangle_solves_have_openblass_bits() {
-        use crate::ocp::numenv::{BLAS_CORE, BLAS_CORE_ENV};
-        if std::env::var(BLAS_CORE_ENV).as_deref() != Ok(BLAS_CORE) {
-            let out = std::process::Command::new(std::env::current_exe().unwrap())
-                .args(["--exact", "ocp::blas::tests::unit_triangle_solves_have_openblass_bits", "--nocapture"])
-                .env(BLAS_CORE_ENV, BLAS_CORE)
-                .output()
-                .unwrap();
-            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+        if rerun_with_pinned_kernels("unit_triangle_solves_have_openblass_bits") {
             return;
         }
         let next = next_dtrsm().expect("a BLAS is linked (through MUMPS)");
