@@ -18,4 +18,11 @@ fn main() {
     for symbol in ["dgemm_", "dtrsm_"].into_iter().filter(|_| x86_64) {
         println!("cargo:rustc-link-arg-bins=-Wl,--export-dynamic-symbol={symbol}");
     }
+    // Likewise its `esmumps` and `esmumpsv` (ocp::ordering), which take SCOTCH's
+    // integers as full registers: Linux on x86-64 and AArch64 only.
+    let registers = matches!(std::env::var("CARGO_CFG_TARGET_ARCH").as_deref(), Ok("x86_64" | "aarch64"))
+        && std::env::var("CARGO_CFG_TARGET_OS").as_deref() == Ok("linux");
+    for symbol in ["esmumps", "esmumpsv"].into_iter().filter(|_| registers) {
+        println!("cargo:rustc-link-arg-bins=-Wl,--export-dynamic-symbol={symbol}");
+    }
 }

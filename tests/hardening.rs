@@ -130,6 +130,14 @@ fn assert_same_results(d: &Path, other_store: &Path) {
     }
 }
 
+/// Run `study`'s solve stage into `store` with one more environment variable set.
+fn solve_stage_in(study: &Path, store: &Path, (var, value): (&str, &str)) {
+    let mut c = command(study.parent().unwrap(), &["run", "--study", study.to_str().unwrap(), "--stage", "solve"]);
+    c.env("MIDSOLE_ARTIFACTS", store).env(var, value);
+    let out = run_bounded(c, 600);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
 /// The numerical environment an item's manifest records.
 fn numerical_environment(item: &Path) -> serde_json::Value {
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(item.join("manifest.json")).unwrap()).unwrap();
@@ -550,13 +558,10 @@ fn midsoles_one_rhs_blas_gives_openblass_bits() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let study = tiny_study(tmp.path(), 40);
-    let s = study.to_str().unwrap();
-    let solve_in = |store: &Path, switch: &str| {
-        let mut c = command(tmp.path(), &["run", "--study", s, "--stage", "solve"]);
-        c.env("MIDSOLE_ARTIFACTS", store).env(SWITCH_ENV, switch);
-        let out = run_bounded(c, 600);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    };
+    // MUMPS orders the primal-dual matrices of N = 50 with AMD, of N = 100 with SCOTCH.
+    let text = std::fs::read_to_string(&study).unwrap();
+    std::fs::write(&study, text.replace("nodes = 50", "nodes = 100")).unwrap();
+    let solve_in = |store: &Path, switch: &str| solve_stage_in(&study, store, (SWITCH_ENV, switch));
     let (openblas, ours) = (tmp.path().join("openblas"), tmp.path().join("ours"));
     solve_in(&openblas, "off");
     solve_in(&ours, "on");
@@ -570,4 +575,66 @@ fn midsoles_one_rhs_blas_gives_openblass_bits() {
         assert_eq!(served(d), None);
         assert_eq!(served(&other).as_deref(), Some("dgemm, dtrsm"));
     }
+}
+
+#[test]
+fn mumps_orderings_are_reused_with_scotchs_bits_and_a_damaged_file_is_written_again() {
+    use midsole::ocp::ordering::{STORE_FOLDER, SWITCH_ENV};
+    let tmp = tempfile::tempdir().unwrap();
+    let study = tiny_study(tmp.path(), 40);
+    // MUMPS orders the primal-dual matrices of N = 50 with AMD, of N = 100 with SCOTCH.
+    let text = std::fs::read_to_string(&study).unwrap();
+    std::fs::write(&study, text.replace("nodes = 50", "nodes = 100")).unwrap();
+    let solve_in = |store: &Path, switch: &str| solve_stage_in(&study, store, (SWITCH_ENV, switch));
+    // (computed, reused, rejected) summed over a store's items.
+    let orderings = |store: &Path| {
+        items(store).iter().fold((0, 0, 0), |(c, r, x), d| {
+            let m: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
+            let o = &m["notes"]["orderings"];
+            let n = |k: &str| o[k].as_u64().unwrap_or_else(|| panic!("{}: no orderings.{k}", d.display()));
+            (c + n("computed"), r + n("reused"), x + n("rejected"))
+        })
+    };
+    let files = |store: &Path| {
+        let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(store.join(STORE_FOLDER))
+            .map(|rd| {
+                rd.map(|e| e.unwrap().path())
+                    .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap()))
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.sort();
+        v
+    };
+    let (scotch, memo, damaged) = (tmp.path().join("scotch"), tmp.path().join("memo"), tmp.path().join("damaged"));
+    solve_in(&scotch, "off");
+    solve_in(&memo, "on");
+    let a = items(&scotch);
+    assert_eq!(a.len(), 2, "guess and one chain item");
+    for d in &a {
+        assert_same_results(d, &memo);
+    }
+    let (computed, reused, rejected) = orderings(&memo);
+    assert!(computed >= 1 && reused >= 1 && rejected == 0, "memo: {computed} computed, {reused} reused");
+    assert_eq!(orderings(&scotch).1, 0, "switched off: nothing reused");
+    assert!(files(&scotch).is_empty());
+    let kept = files(&memo);
+    assert!(!kept.is_empty() && kept.iter().all(|(name, _)| name.ends_with(".esmumps")), "{:?}", kept.len());
+
+    // A store whose files are all damaged: each is rejected, SCOTCH orders again,
+    // the results stay the same and the files are whole again.
+    std::fs::create_dir_all(damaged.join(STORE_FOLDER)).unwrap();
+    for (name, bytes) in &kept {
+        let mut b = bytes.clone();
+        let mid = b.len() / 2;
+        b[mid] ^= 0x10;
+        std::fs::write(damaged.join(STORE_FOLDER).join(name), b).unwrap();
+    }
+    solve_in(&damaged, "on");
+    for d in &a {
+        assert_same_results(d, &damaged);
+    }
+    assert!(orderings(&damaged).2 >= kept.len() as u64, "every damaged file rejected");
+    assert_eq!(files(&damaged), kept);
 }

@@ -9,6 +9,7 @@
 //! * [`hessian`] — exact Hessian of the Lagrangian of the collocation problem.
 //! * [`multistart`] — the seeded perturbations of a chain's start (issue 18).
 //! * [`blas`] — MUMPS's one-right-hand-side products without OpenBLAS's packing.
+//! * [`ordering`] — MUMPS's SCOTCH orderings, computed once per graph and reused.
 //! * [`numenv`] — the loaded BLAS/LAPACK/MUMPS/IPOPT libraries, BLAS on one thread.
 //! * [`profile`] — where a study's solver time went (issue 15).
 //! * [`continuation`] — the W continuation with its warm-start, retry and polish
@@ -27,6 +28,7 @@ pub mod layout;
 pub mod multistart;
 pub mod mumps;
 pub mod numenv;
+pub mod ordering;
 pub mod profile;
 pub mod sensitivity;
 pub mod solver;

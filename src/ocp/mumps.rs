@@ -55,12 +55,20 @@ const ORDERING_AUTOMATIC: i32 = 7;
 /// each analysis makes every ordering that of a fresh process. Looked up among the
 /// loaded libraries (libscotch comes with libdmumps_seq); absent, nothing to reset.
 /// IPOPT's solves call it too ([`super::solver::solve`]).
+/// The reset also tells [`super::ordering`] that the next ordering may be reused.
 pub(crate) fn reset_ordering_random_state() {
-    if let Some(p) = super::numenv::symbol(c"SCOTCH_randomReset") {
-        // SAFETY: `void SCOTCH_randomReset(void)` (SCOTCH 7's library interface).
-        let f: extern "C" fn() = unsafe { std::mem::transmute(p) };
-        f();
+    if reset_scotch_random_state() {
+        super::ordering::random_state_reset();
     }
+}
+
+/// `SCOTCH_randomReset()` if SCOTCH is loaded; whether it was.
+pub(crate) fn reset_scotch_random_state() -> bool {
+    let Some(p) = super::numenv::symbol(c"SCOTCH_randomReset") else { return false };
+    // SAFETY: `void SCOTCH_randomReset(void)` (SCOTCH 7's library interface).
+    let f: extern "C" fn() = unsafe { std::mem::transmute(p) };
+    f();
+    true
 }
 
 /// CNTL(1), the relative threshold for accepting a pivot: MUMPS's default for

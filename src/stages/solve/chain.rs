@@ -26,6 +26,9 @@ use std::collections::BTreeMap;
 /// Manifest note of a solve item holding its [`NumericalEnvironment`].
 pub const ENVIRONMENT_NOTE: &str = "numerical_environment";
 
+/// Manifest note of a solve item holding its process's [`crate::ocp::ordering::OrderingStats`].
+pub const ORDERINGS_NOTE: &str = "orderings";
+
 /// Read the warm start (trajectory and multipliers) stored in an item.
 pub fn read_guess(a: &Artifact) -> Result<InitialGuess> {
     let trajectory = read_solution(&a.table("solution")?)?.to_trajectory();
@@ -55,6 +58,8 @@ pub(crate) fn write_solution_item(
         ("objective".to_string(), serde_json::json!(rec.objective)),
         // How it was computed (not part of the key): the libraries of this process.
         (ENVIRONMENT_NOTE.to_string(), serde_json::json!(NumericalEnvironment::current())),
+        // How this process's MUMPS orderings were served (computed or reused).
+        (ORDERINGS_NOTE.to_string(), serde_json::json!(crate::ocp::ordering::stats())),
     ]))
 }
 

@@ -110,6 +110,8 @@ impl WorkerArgs {
 pub fn load_worker_inputs(base: &WorkerBase) -> Result<(crate::stages::StudyConfig, Store, SolveInputs)> {
     let (_, config) = crate::stages::load_study(&base.study)?;
     let store = Store::open(&base.store)?;
+    // MUMPS's orderings, computed once per graph for the whole store.
+    crate::ocp::ordering::keep_in(store.root());
     let mut keys = BTreeMap::new();
     for kv in base.inputs.split(',').filter(|s| !s.is_empty()) {
         let (k, v) = kv.split_once('=').ok_or_else(|| anyhow!("bad --inputs entry `{kv}`"))?;
