@@ -28,8 +28,12 @@ done
 # The source package of the installed library, so that only the compiler flags differ.
 VERSION="$(dpkg-query -W -f='${source:Version}' libmumps-seq-5.5 2>/dev/null)" \
   || { say "libmumps-seq-5.5 is not installed"; exit 0; }
+# midsole's own patches (scripts/mumps-patches, each saying why and that it keeps every
+# bit) are part of what the stamp records, so a changed set rebuilds the library.
+PATCHES="$(cd "$(dirname "$0")" && pwd)/mumps-patches"
+PATCH_SUM="$(cat "$PATCHES"/*.patch 2>/dev/null | sha256sum | cut -c1-16)"
 STAMP="$ROOT/lib/.version"
-if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$VERSION" ] && [ -e "$ROOT/lib/libdmumps_seq-5.5.so" ]; then
+if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$VERSION patches $PATCH_SUM" ] && [ -e "$ROOT/lib/libdmumps_seq-5.5.so" ]; then
   exit 0
 fi
 
@@ -64,6 +68,10 @@ while read -r p; do
   case "$p" in ''|'#'*) continue ;; esac
   patch -p1 -s < "debian/patches/$p" || { say "patch $p failed"; exit 0; }
 done < debian/patches/series
+for p in "$PATCHES"/*.patch; do
+  [ -e "$p" ] || continue
+  patch -p1 -s < "$p" || { say "midsole's patch $(basename "$p") failed"; exit 0; }
+done
 # Debian's sequential configuration with other optimisation flags.
 flags='-O3 -march=x86-64-v3 -ffp-contract=off'
 sed -e "s/^OPTF    := .*/OPTF    := $flags \$(OPTF_64BIT) \$(OPTF_DEBIAN) -Dintel_/" \
@@ -76,7 +84,7 @@ if ! make -j"$(nproc)" PLAT=_seq OPTF_DEBIAN=-fallow-argument-mismatch dshared >
   exit 0
 fi
 mkdir -p "$ROOT" && rm -rf "$ROOT/lib.new" && mkdir "$ROOT/lib.new" \
-  && cp -a lib/*.so* "$ROOT/lib.new/" && echo "$VERSION" > "$ROOT/lib.new/.version" \
+  && cp -a lib/*.so* "$ROOT/lib.new/" && echo "$VERSION patches $PATCH_SUM" > "$ROOT/lib.new/.version" \
   && rm -rf "$ROOT/lib" && mv "$ROOT/lib.new" "$ROOT/lib" \
   || { say "could not install into $ROOT"; exit 0; }
 say "installed into $ROOT/lib"
