@@ -697,6 +697,15 @@ mod tests {
         next_dgemm().expect("a BLAS is linked (through MUMPS)")
     }
 
+    /// The lock of every MUMPS call, held while a test calls OpenBLAS itself. Debian's
+    /// serial OpenBLAS packs into one buffer shared by all threads, so two threads of
+    /// the test runner calling it at once corrupt each other's products (seen: these
+    /// two comparisons, run side by side, found 1 and 271 of their rows differing in
+    /// some runs). midsole calls it only through MUMPS, under this lock.
+    fn openblas_to_this_thread() -> std::sync::MutexGuard<'static, ()> {
+        crate::ocp::solver::mumps_lock()
+    }
+
     /// OpenBLAS picks its kernels when it is loaded, before the test runs: unless
     /// this process has the pinned ones, run `test` in a child process that has them
     /// (and require it to pass). True when the child ran it.
@@ -722,6 +731,7 @@ mod tests {
         if rerun_with_pinned_kernels("one_column_products_have_openblass_bits") {
             return;
         }
+        let _alone = openblas_to_this_thread();
         let next = openblas();
         assert!(check_gemm(next), "the built-in check finds a difference");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(16);
@@ -761,6 +771,7 @@ mod tests {
         if rerun_with_pinned_kernels("unit_triangle_solves_have_openblass_bits") {
             return;
         }
+        let _alone = openblas_to_this_thread();
         let next = next_dtrsm().expect("a BLAS is linked (through MUMPS)");
         assert!(check_trsm(next), "the built-in check finds a difference");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
