@@ -27,8 +27,9 @@
 //! leaves SCOTCH's random state where the reset put it, not where the real call
 //! would have: if another ordering follows before the next reset, the remembered
 //! call is first computed again on copies, so that it sees the state it would have
-//! seen. In MUMPS 5.5's sequential analysis `esmumps` is SCOTCH's only call (its
-//! `SCOTCH_graphOrder` path is for ICNTL(7) choices midsole does not make).
+//! seen. In MUMPS 5.5's sequential analysis with its default KEEP(270) = 0, SCOTCH
+//! is called through `esmumps` only, once per analysis (traced); its other path,
+//! `SCOTCH_graphOrder` with MUMPS's own symbolic step, is not taken here.
 //!
 //! The files are a cache, not artifacts: no key depends on them. Each carries its
 //! key and a SHA-256 of its content; a file that does not match (torn, truncated,
