@@ -14,15 +14,13 @@ fn main() {
     println!("cargo:rustc-link-lib=dylib=dmumps_seq");
     // The binary's own `dgemm_` and `dtrsm_` (ocp::blas) go into its dynamic symbol
     // table, so that MUMPS's calls bind to them before OpenBLAS's.
-    let x86_64 = std::env::var("CARGO_CFG_TARGET_ARCH").as_deref() == Ok("x86_64");
-    for symbol in ["dgemm_", "dtrsm_"].into_iter().filter(|_| x86_64) {
-        println!("cargo:rustc-link-arg-bins=-Wl,--export-dynamic-symbol={symbol}");
-    }
+    let arch = std::env::var("CARGO_CFG_TARGET_ARCH").unwrap_or_default();
+    let linux = std::env::var("CARGO_CFG_TARGET_OS").as_deref() == Ok("linux");
+    let blas = ["dgemm_", "dtrsm_"].into_iter().filter(|_| arch == "x86_64");
     // Likewise its `esmumps` and `esmumpsv` (ocp::ordering), which take SCOTCH's
     // integers as full registers: Linux on x86-64 and AArch64 only.
-    let registers = matches!(std::env::var("CARGO_CFG_TARGET_ARCH").as_deref(), Ok("x86_64" | "aarch64"))
-        && std::env::var("CARGO_CFG_TARGET_OS").as_deref() == Ok("linux");
-    for symbol in ["esmumps", "esmumpsv"].into_iter().filter(|_| registers) {
+    let scotch = ["esmumps", "esmumpsv"].into_iter().filter(|_| linux && matches!(arch.as_str(), "x86_64" | "aarch64"));
+    for symbol in blas.chain(scotch) {
         println!("cargo:rustc-link-arg-bins=-Wl,--export-dynamic-symbol={symbol}");
     }
 }

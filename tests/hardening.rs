@@ -138,10 +138,15 @@ fn solve_stage_in(study: &Path, store: &Path, (var, value): (&str, &str)) {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
+/// The note `name` of an item's manifest.
+fn manifest_note(item: &Path, name: &str) -> serde_json::Value {
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(item.join("manifest.json")).unwrap()).unwrap();
+    m["notes"][name].clone()
+}
+
 /// The numerical environment an item's manifest records.
 fn numerical_environment(item: &Path) -> serde_json::Value {
-    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(item.join("manifest.json")).unwrap()).unwrap();
-    m["notes"]["numerical_environment"].clone()
+    manifest_note(item, midsole::stages::solve::chain::ENVIRONMENT_NOTE)
 }
 
 fn item_named(store: &Path, prefix: &str) -> PathBuf {
@@ -558,9 +563,6 @@ fn midsoles_one_rhs_blas_gives_openblass_bits() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let study = tiny_study(tmp.path(), 40);
-    // MUMPS orders the primal-dual matrices of N = 50 with AMD, of N = 100 with SCOTCH.
-    let text = std::fs::read_to_string(&study).unwrap();
-    std::fs::write(&study, text.replace("nodes = 50", "nodes = 100")).unwrap();
     let solve_in = |store: &Path, switch: &str| solve_stage_in(&study, store, (SWITCH_ENV, switch));
     let (openblas, ours) = (tmp.path().join("openblas"), tmp.path().join("ours"));
     solve_in(&openblas, "off");
@@ -579,7 +581,7 @@ fn midsoles_one_rhs_blas_gives_openblass_bits() {
 
 #[test]
 fn mumps_orderings_are_reused_with_scotchs_bits_and_a_damaged_file_is_written_again() {
-    use midsole::ocp::ordering::{STORE_FOLDER, SWITCH_ENV};
+    use midsole::ocp::ordering::{OrderingStats, STORE_FOLDER, SWITCH_ENV};
     let tmp = tempfile::tempdir().unwrap();
     let study = tiny_study(tmp.path(), 40);
     // MUMPS orders the primal-dual matrices of N = 50 with AMD, of N = 100 with SCOTCH.
@@ -589,11 +591,9 @@ fn mumps_orderings_are_reused_with_scotchs_bits_and_a_damaged_file_is_written_ag
     // (computed, reused, rejected) summed over a store's items.
     let orderings = |store: &Path| {
         items(store).iter().fold((0, 0, 0), |(c, r, x), d| {
-            let m: serde_json::Value =
-                serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
-            let o = &m["notes"]["orderings"];
-            let n = |k: &str| o[k].as_u64().unwrap_or_else(|| panic!("{}: no orderings.{k}", d.display()));
-            (c + n("computed"), r + n("reused"), x + n("rejected"))
+            let note = manifest_note(d, midsole::stages::solve::chain::ORDERINGS_NOTE);
+            let o: OrderingStats = serde_json::from_value(note).unwrap_or_else(|e| panic!("{}: {e}", d.display()));
+            (c + o.computed, r + o.reused, x + o.rejected)
         })
     };
     let files = |store: &Path| {

@@ -107,22 +107,14 @@ struct Routine<F> {
 static GEMM: OnceLock<Option<Routine<Dgemm>>> = OnceLock::new();
 static TRSM: OnceLock<Option<Routine<Dtrsm>>> = OnceLock::new();
 
-/// The definition of `name` after this one in the search order (OpenBLAS's).
-fn next_symbol(name: &std::ffi::CStr) -> Option<*mut libc::c_void> {
-    // SAFETY: dlsym only searches the loaded objects; RTLD_NEXT skips the object
-    // holding this code, so this never finds our own definitions.
-    let p = unsafe { libc::dlsym(libc::RTLD_NEXT, name.as_ptr()) };
-    (!p.is_null()).then_some(p)
-}
-
 fn next_dgemm() -> Option<Dgemm> {
     // SAFETY: a `dgemm_` symbol has the BLAS signature.
-    next_symbol(c"dgemm_").map(|p| unsafe { std::mem::transmute::<*mut libc::c_void, Dgemm>(p) })
+    super::numenv::next_symbol(c"dgemm_").map(|p| unsafe { std::mem::transmute::<*mut libc::c_void, Dgemm>(p) })
 }
 
 fn next_dtrsm() -> Option<Dtrsm> {
     // SAFETY: a `dtrsm_` symbol has the BLAS signature.
-    next_symbol(c"dtrsm_").map(|p| unsafe { std::mem::transmute::<*mut libc::c_void, Dtrsm>(p) })
+    super::numenv::next_symbol(c"dtrsm_").map(|p| unsafe { std::mem::transmute::<*mut libc::c_void, Dtrsm>(p) })
 }
 
 /// Whether this process may use its own routines at all (the switch, the CPU).

@@ -84,6 +84,16 @@ pub(crate) fn symbol(name: &CStr) -> Option<*mut libc::c_void> {
     (!p.is_null()).then_some(p)
 }
 
+/// The definition of `name` after the `midsole` binary's own in the dynamic linker's
+/// search order: the library's, for the routines the binary serves in place of
+/// MUMPS's BLAS and SCOTCH ([`super::blas`], [`super::ordering`]).
+pub(crate) fn next_symbol(name: &CStr) -> Option<*mut libc::c_void> {
+    // SAFETY: dlsym only searches the loaded objects; RTLD_NEXT skips the object
+    // holding this code (all of midsole's), so this never finds our own definitions.
+    let p = unsafe { libc::dlsym(libc::RTLD_NEXT, name.as_ptr()) };
+    (!p.is_null()).then_some(p)
+}
+
 impl NumericalEnvironment {
     /// This process's environment (from `/proc/self/maps` and OpenBLAS's own report).
     pub fn current() -> NumericalEnvironment {

@@ -108,6 +108,12 @@ impl Inputs {
         Inputs { scalars: s, pe: a.pe.to_vec(), len: a.len.to_vec(), iw: a.iw.to_vec(), nv: a.nv.to_vec() }
     }
 
+    /// The call's arrays over these copies, with `elen` and `last` (written by
+    /// nobody, read by nobody) from the caller.
+    fn arrays<'a>(&'a mut self, elen: &'a mut [u8], last: &'a mut [u8]) -> Arrays<'a> {
+        Arrays { pe: &mut self.pe, len: &mut self.len, iw: &mut self.iw, nv: &mut self.nv, elen, last }
+    }
+
     /// SHA-256 over the SCOTCH that computes (`tag`) and everything the call reads.
     fn key(&self, tag: &[u8]) -> [u8; 32] {
         let s = &self.scalars;
@@ -265,15 +271,7 @@ impl Memo {
                 reset();
                 let mut c = (*first).clone();
                 let (mut elen, mut last) = (vec![0u8; c.pe.len()], vec![0u8; c.pe.len()]);
-                let mut copies = Arrays {
-                    pe: &mut c.pe,
-                    len: &mut c.len,
-                    iw: &mut c.iw,
-                    nv: &mut c.nv,
-                    elen: &mut elen,
-                    last: &mut last,
-                };
-                compute(first.scalars, &mut copies);
+                compute(first.scalars, &mut c.arrays(&mut elen, &mut last));
                 self.stats.computed += 2;
                 compute(s, a)
             }
@@ -336,11 +334,9 @@ fn scotch_tag() -> Vec<u8> {
 
 /// SCOTCH's definition of `variant` (after this binary's in the search order).
 fn next(variant: Variant) -> Option<Esmumps> {
-    // SAFETY: dlsym only searches the loaded objects; RTLD_NEXT skips the object
-    // holding this code, so this never finds our own definitions.
-    let p = unsafe { libc::dlsym(libc::RTLD_NEXT, variant.symbol().as_ptr()) };
     // SAFETY: SCOTCH's esmumps and esmumpsv have the signature of `Esmumps`.
-    (!p.is_null()).then(|| unsafe { std::mem::transmute::<*mut libc::c_void, Esmumps>(p) })
+    super::numenv::next_symbol(variant.symbol())
+        .map(|p| unsafe { std::mem::transmute::<*mut libc::c_void, Esmumps>(p) })
 }
 
 /// The width of SCOTCH's integers, if it is one this module reads (4 or 8 bytes).
@@ -665,17 +661,8 @@ mod tests {
 
     #[test]
     fn the_key_covers_every_input() {
-        let base = Inputs::of(
-            S,
-            &Arrays {
-                pe: &mut call(3).pe,
-                len: &mut call(3).len,
-                iw: &mut call(3).iw,
-                nv: &mut call(3).nv,
-                elen: &mut call(3).elen,
-                last: &mut call(3).last,
-            },
-        );
+        let Call { pe, len, iw, nv, .. } = call(3);
+        let base = Inputs { scalars: S, pe, len, iw, nv };
         let k = base.key(b"t");
         assert_ne!(k, base.key(b"u"), "the SCOTCH");
         let mut other = Vec::new();
