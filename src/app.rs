@@ -1,7 +1,7 @@
 //! Command implementations behind the `midsole` binary (the binary only parses
 //! arguments). Each returns what it printed so tests can call it.
 
-use crate::pipeline::{Store, audit};
+use crate::pipeline::{Store, audit, store};
 use crate::stages;
 use anyhow::{Context, Result};
 use std::collections::{BTreeMap, BTreeSet};
@@ -236,11 +236,11 @@ pub fn clean_unreferenced(studies_dir: &Path, store_override: Option<&Path>, dry
     }
     if !dry_run {
         for d in &stale {
-            std::fs::remove_dir_all(d).with_context(|| format!("cannot remove {}", d.display()))?;
+            store::remove_temporary(d).with_context(|| format!("cannot remove {}", d.display()))?;
         }
     }
     Ok(format!(
-        "{out}{verb} {} unreferenced artifacts and {} stale temporary folders from {}",
+        "{out}{verb} {} unreferenced artifacts and {} stale temporaries from {}",
         removed.len(),
         stale.len(),
         store_dir.display()

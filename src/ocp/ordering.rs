@@ -241,7 +241,9 @@ impl Memo {
     /// sees a whole file or none). A store that cannot be written only loses the reuse.
     fn insert(&mut self, key: [u8; 32], width: usize, entry: Entry) {
         if let Some(path) = self.file(&key) {
-            let tmp = path.with_file_name(format!(".{}.{}.tmp", hex::encode(key), std::process::id()));
+            // A name `clean --unreferenced` and the next run sweep if this process dies
+            // before the rename.
+            let tmp = path.with_file_name(crate::pipeline::store::temporary_name());
             let written = path.parent().is_some_and(|d| std::fs::create_dir_all(d).is_ok())
                 && std::fs::write(&tmp, entry.to_file(&key, width)).is_ok()
                 && std::fs::rename(&tmp, &path).is_ok();

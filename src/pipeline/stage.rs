@@ -318,7 +318,7 @@ impl<C> Registry<C> {
         let store = Store::open(&study.store_dir)?;
         // Builds of killed runs (or of a full disk) are never finished by anyone.
         for d in store.remove_stale_temporaries() {
-            eprintln!("removed stale temporary folder {}", d.display());
+            eprintln!("removed stale temporary {}", d.display());
         }
         let mut built: BTreeMap<&'static str, Artifact> = BTreeMap::new();
         let mut summary = RunSummary::default();

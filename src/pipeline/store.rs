@@ -243,6 +243,18 @@ fn unique_suffix() -> String {
 /// Prefix of temporary build folders.
 const TMP_PREFIX: &str = ".tmp-";
 
+/// A name for a temporary folder or file under the store that
+/// [`Store::stale_temporaries`] can tell from a live one once its writer is gone:
+/// the writer's pid, a time and a counter, and this host.
+pub fn temporary_name() -> String {
+    format!("{TMP_PREFIX}{}@{}", unique_suffix(), host_name())
+}
+
+/// Remove a temporary left by a dead writer: a build folder or a cache's file.
+pub fn remove_temporary(path: &Path) -> std::io::Result<()> {
+    if path.is_dir() { std::fs::remove_dir_all(path) } else { std::fs::remove_file(path) }
+}
+
 /// This machine's host name (temporary folders of a shared store name their host).
 fn host_name() -> String {
     let mut buf = [0u8; 256];
@@ -406,6 +418,35 @@ impl Store {
                 }
             }
         }
+        // The caches in hidden folders of the root (`ocp::ordering`'s `.orderings`) write
+        // a file under a temporary name and rename it into place; a writer killed in
+        // between leaves the temporary file.
+        for cache in self.cache_folders() {
+            let Ok(rd) = std::fs::read_dir(&cache) else { continue };
+            for e in rd.filter_map(|e| e.ok()) {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if e.path().is_file() && temporary_is_stale(&e.path(), &name) {
+                    v.push(e.path());
+                }
+            }
+        }
+        v.sort();
+        v
+    }
+
+    /// The hidden folders of the root that hold caches (not the trash, not a
+    /// temporary build).
+    fn cache_folders(&self) -> Vec<PathBuf> {
+        let Ok(rd) = std::fs::read_dir(&self.root) else { return Vec::new() };
+        let mut v: Vec<PathBuf> = rd
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().is_dir())
+            .filter(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                n.starts_with('.') && n != ".trash" && !n.starts_with(TMP_PREFIX)
+            })
+            .map(|e| e.path())
+            .collect();
         v.sort();
         v
     }
@@ -413,7 +454,7 @@ impl Store {
     /// Remove [`Store::stale_temporaries`]; returns what was removed.
     pub fn remove_stale_temporaries(&self) -> Vec<PathBuf> {
         let mut removed = self.stale_temporaries();
-        removed.retain(|d| std::fs::remove_dir_all(d).is_ok());
+        removed.retain(|d| remove_temporary(d).is_ok());
         removed
     }
 
@@ -454,7 +495,7 @@ impl Store {
     /// Start building an artifact in a fresh temporary directory.
     pub fn begin(&self, stage: &str, item: bool) -> Result<Builder> {
         let parent = if item { self.root.join(stage).join("items") } else { self.root.join(stage) };
-        let tmp = parent.join(format!("{TMP_PREFIX}{}@{}", unique_suffix(), host_name()));
+        let tmp = parent.join(temporary_name());
         let mut attempt = 0;
         loop {
             std::fs::create_dir_all(&parent).with_context(|| format!("cannot create {}", parent.display()))?;
@@ -654,6 +695,28 @@ mod tests {
         assert_eq!(store.remove_stale_temporaries(), vec![dead.clone()]);
         assert!(live.tmp_dir().exists() && elsewhere.exists() && !dead.exists());
         store.abort(live);
+    }
+
+    #[test]
+    fn temporary_files_of_dead_cache_writers_are_stale_and_the_caches_files_are_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let cache = dir.path().join(".orderings");
+        std::fs::create_dir_all(&cache).unwrap();
+        let kept = cache.join("00ff.esmumps");
+        let dead = cache.join(format!("{TMP_PREFIX}999999999-1-1@{}", host_name()));
+        let live = cache.join(temporary_name());
+        let elsewhere = cache.join(format!("{TMP_PREFIX}999999999-1-2@another-host"));
+        for f in [&kept, &dead, &live, &elsewhere] {
+            std::fs::write(f, b"x").unwrap();
+        }
+        // A file in the trash is not a cache's.
+        std::fs::create_dir_all(dir.path().join(".trash")).unwrap();
+        std::fs::write(dir.path().join(".trash").join(format!("{TMP_PREFIX}999999999-1-3@{}", host_name())), b"x")
+            .unwrap();
+        assert_eq!(store.stale_temporaries(), vec![dead.clone()]);
+        assert_eq!(store.remove_stale_temporaries(), vec![dead.clone()]);
+        assert!(kept.exists() && live.exists() && elsewhere.exists() && !dead.exists());
     }
 
     #[test]
