@@ -62,7 +62,17 @@ fn quick_study_end_to_end() {
         let (wall, lin, cb) =
             (s["wall_s"].as_f64().unwrap(), s["linear_system_s"].as_f64().unwrap(), s["callbacks_s"].as_f64().unwrap());
         assert!(lin > 0.0 && cb > 0.0 && lin + cb <= wall * 1.05, "{k}: {s}");
+        // The cold retries are a part of the solves, one per item with two attempts.
+        let r = &kinds[k]["retry"];
+        let n = |v: &serde_json::Value, f: &str| v[f].as_u64().unwrap();
+        assert!(n(r, "solves") <= n(s, "solves") && n(r, "iterations") <= n(s, "iterations"), "{k}: {r}");
     }
+    let solves: Vec<midsole::stages::solve::record::SolveRow> =
+        Table::read_parquet(&only_key(&store, "solve").join("solves.parquet")).unwrap().rows().unwrap();
+    let retried = solves.iter().filter(|r| r.attempts > 1).count() as u64;
+    let retry_solves: u64 =
+        ["Generic", "ChainStart", "Warm"].iter().map(|k| kinds[*k]["retry"]["solves"].as_u64().unwrap()).sum();
+    assert_eq!(retry_solves, retried, "{prof}");
     assert!(kinds["Warm"]["polish"]["solves"].as_u64().unwrap() >= 4, "every valid item is polished: {prof}");
     let notes = &prof["solve_stage"];
     assert_eq!(notes["worker_jobs"], 5, "1 guess + 4 chains: {notes}");

@@ -229,6 +229,11 @@ impl PhaseTime {
 pub struct ItemProfile {
     pub solve: PhaseTime,
     pub polish: PhaseTime,
+    /// Of `solve`, the cold retry of a failed or flagged first attempt, whether it
+    /// was kept or not (issue 15: in the default study the W = 1000 retries were a
+    /// seventh of all iterations). Zero in records made before it was kept.
+    #[serde(default)]
+    pub retry: PhaseTime,
 }
 
 impl PhaseTime {
@@ -250,7 +255,11 @@ impl PhaseTime {
 
 impl ItemProfile {
     fn plus(&self, o: &ItemProfile) -> ItemProfile {
-        ItemProfile { solve: self.solve.plus(&o.solve), polish: self.polish.plus(&o.polish) }
+        ItemProfile {
+            solve: self.solve.plus(&o.solve),
+            polish: self.polish.plus(&o.polish),
+            retry: self.retry.plus(&o.retry),
+        }
     }
 }
 
@@ -375,6 +384,8 @@ pub fn solve_item<D: ImplicitDynamics>(
         let mut both = PhaseTime::default();
         both.add(&first.solution.report);
         both.add(&second.solution.report);
+        let mut retry = PhaseTime::default();
+        retry.add(&second.solution.report);
         let mut o = if prefer_retry(first.verdict(), second.verdict()) {
             let note = format!("first attempt ({description}): {}", first.summary());
             let mut o = ItemOutcome::from_attempt(second, 2, format!("retry (cold) of {}", start.description));
@@ -390,6 +401,7 @@ pub fn solve_item<D: ImplicitDynamics>(
         (o.wall_s, o.cpu_s) = (wall, cpu);
         // Both attempts' times, whichever was kept.
         o.profile.solve = both;
+        o.profile.retry = retry;
         o
     };
     if let Some(r) = &handover {

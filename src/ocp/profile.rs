@@ -33,6 +33,8 @@ pub struct KindTotals {
     /// The solves before the polish (first attempts, retries, continuation steps).
     pub solve: PhaseTime,
     pub polish: PhaseTime,
+    /// Of `solve`, the cold retries ([`ItemProfile::retry`]).
+    pub retry: PhaseTime,
 }
 
 /// The profile: totals per kind of problem.
@@ -47,6 +49,7 @@ impl SolverProfile {
         t.problems += 1;
         t.solve = t.solve.plus(&p.solve);
         t.polish = t.polish.plus(&p.polish);
+        t.retry = t.retry.plus(&p.retry);
     }
 
     /// Every solve of every kind, polish included.
@@ -78,6 +81,10 @@ impl SolverProfile {
         };
         for (k, t) in &self.kinds {
             line(k.label(), t.problems, &t.solve);
+            if t.retry.solves > 0 {
+                // a part of the line above, not added to the total again
+                line("  of which retries", t.retry.solves, &t.retry);
+            }
             line("  their polish", t.problems, &t.polish);
         }
         let n: usize = self.kinds.values().map(|t| t.problems).sum();
@@ -126,16 +133,25 @@ mod tests {
     #[test]
     fn totals_add_up_by_kind_and_overall() {
         let mut p = SolverProfile::default();
-        p.add(ProblemKind::ChainStart, &ItemProfile { solve: phase(20.0, 400), polish: phase(1.0, 10) });
-        p.add(ProblemKind::Warm, &ItemProfile { solve: phase(5.0, 60), polish: phase(1.0, 8) });
-        p.add(ProblemKind::Warm, &ItemProfile { solve: phase(7.0, 80), polish: PhaseTime::default() });
+        let none = PhaseTime::default();
+        p.add(ProblemKind::ChainStart, &ItemProfile { solve: phase(20.0, 400), polish: phase(1.0, 10), retry: none });
+        p.add(ProblemKind::Warm, &ItemProfile { solve: phase(5.0, 60), polish: phase(1.0, 8), retry: none });
+        // an item with a retry: its solve phase holds both attempts, the retry a part of it
+        let both = phase(3.0, 50).plus(&phase(4.0, 30));
+        p.add(ProblemKind::Warm, &ItemProfile { solve: both, polish: none, retry: phase(4.0, 30) });
         let w = p.kinds[&ProblemKind::Warm];
-        assert_eq!((w.problems, w.solve.solves, w.solve.iterations, w.polish.iterations), (2, 2, 140, 8));
+        assert_eq!((w.problems, w.solve.solves, w.solve.iterations, w.polish.iterations), (2, 3, 140, 8));
+        assert_eq!((w.retry.solves, w.retry.iterations), (1, 30));
+        // the retries are inside the solves: not counted twice
         let all = p.total();
         assert!((all.wall_s - 34.0).abs() < 1e-12);
         assert_eq!(all.iterations, 558);
         let text = p.render();
         assert!(text.contains("chain starts (first W)") && text.contains("warm W steps"), "{text}");
         assert!(text.contains("All solver time 34.0 s"), "{text}");
+        let retries = text.lines().find(|l| l.starts_with("  of which retries")).expect("a retry line");
+        assert!(retries.contains(" 30 ") && retries.contains("4.0"), "{retries}");
+        // no retry line for a kind without retries
+        assert_eq!(text.matches("of which retries").count(), 1, "{text}");
     }
 }
