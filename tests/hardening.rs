@@ -256,6 +256,27 @@ fn a_study_without_a_successful_solve_gets_a_report_that_says_what_is_missing() 
     assert!(live.exists(), "a live process's temporary folder was removed");
     let md = std::fs::read_to_string(only_key(&store, "report").join("report.md")).unwrap();
     assert!(md.contains("## Missing results") && md.contains("No solve passed the checks (1 of 1 failed"), "{md}");
+    // The failed item was retried cold, and its record and `midsole profile` show the
+    // retry apart, as a part of the item's solves (issue 15's profile).
+    let items: Vec<serde_json::Value> = std::fs::read_dir(store.join("solve/items"))
+        .unwrap()
+        .filter_map(|e| std::fs::read_to_string(e.unwrap().path().join("record.json")).ok())
+        .map(|t| serde_json::from_str(&t).unwrap())
+        .collect();
+    let retried: Vec<_> = items.iter().filter(|r| r["attempts"] == 2).collect();
+    assert!(!retried.is_empty(), "no retried item: {items:?}");
+    for r in &retried {
+        let (retry, solve) = (&r["profile"]["retry"], &r["profile"]["solve"]);
+        assert_eq!(retry["solves"], 1, "{r}");
+        assert!(retry["iterations"].as_u64().unwrap() <= solve["iterations"].as_u64().unwrap(), "{r}");
+        assert!(retry["wall_s"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    let (ok, prof, err) = midsole(tmp.path(), &["profile", "--study", s, "--json"]);
+    assert!(ok, "{err}");
+    let prof: serde_json::Value = serde_json::from_str(&prof).unwrap();
+    let retry_solves: u64 =
+        prof["profile"]["kinds"].as_object().unwrap().values().map(|k| k["retry"]["solves"].as_u64().unwrap()).sum();
+    assert_eq!(retry_solves, retried.len() as u64, "{prof}");
     for f in ["fig7_grf.svg", "fig7_excitations.svg", "fig8_e_met.svg"] {
         let svg = std::fs::read_to_string(only_key(&store, "report").join(f)).unwrap();
         assert!(svg.starts_with("<svg") && !svg.contains("NaN"), "{f}");
