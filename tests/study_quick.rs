@@ -70,8 +70,7 @@ fn quick_study_end_to_end() {
     let solves: Vec<midsole::stages::solve::record::SolveRow> =
         Table::read_parquet(&only_key(&store, "solve").join("solves.parquet")).unwrap().rows().unwrap();
     let retried = solves.iter().filter(|r| r.attempts > 1).count() as u64;
-    let retry_solves: u64 =
-        ["Generic", "ChainStart", "Warm"].iter().map(|k| kinds[*k]["retry"]["solves"].as_u64().unwrap()).sum();
+    let retry_solves: u64 = kinds.as_object().unwrap().values().map(|k| k["retry"]["solves"].as_u64().unwrap()).sum();
     assert_eq!(retry_solves, retried, "{prof}");
     assert!(kinds["Warm"]["polish"]["solves"].as_u64().unwrap() >= 4, "every valid item is polished: {prof}");
     let notes = &prof["solve_stage"];
