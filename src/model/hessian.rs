@@ -18,11 +18,13 @@
 //!   Hessians gives the (q, q̇) block. Each leg's part (its three rows, its load on
 //!   the hip, its contacts) depends on the trunk's and its own coordinates only, so
 //!   it is evaluated over those 11 directions ([`Multibody::leg_residual`]; 66
-//!   second-order entries instead of 153), and only the trunk rows over all 17, from
-//!   the legs' loads embedded into the 17 directions. Every entry is computed by the
-//!   same operations as in one pass over all 17 directions; the entries that pass
-//!   adds for the other leg are exact zeros, so the values are bit-identical
-//!   (tested). The rows are linear in q̈ with coefficient M(q), so
+//!   second-order entries instead of 153). The HAT's part of the trunk rows
+//!   ([`Multibody::hat_load`]) reads the trunk's coordinates only and is evaluated
+//!   over their 5 directions (15 entries), and the trunk rows, which only add the
+//!   legs' and the HAT's loads ([`trunk_sum`]), are summed entry by entry from those
+//!   parts. Every entry is computed by the same operations as in one pass over all
+//!   17 directions; the entries that pass adds for the other parts are exact zeros,
+//!   so the values are bit-identical, signs of zero included (tested). The rows are linear in q̈ with coefficient M(q), so
 //!   ∂²/∂q̈_k∂q_l = ∂(M w)_k/∂q_l with w = μ_{9..17}/100; M w is the same residual
 //!   with q̇ = 0, q̈ = w and no external effects, differentiated with `Dual<9>`
 //!   (M is symmetric). ∂²/∂q̈² = ∂²/∂q̈∂q̇ = 0.
@@ -47,7 +49,7 @@
 
 use super::dual::{Dual, HDual, Real, packed};
 use super::layout::{EOM_SCALE, N_OUTPUTS, coord_leg};
-use super::multibody::{ContactState, Effects, LegLoad, LegResidual, Multibody};
+use super::multibody::{ContactState, Effects, HatLoad, LegLoad, LegResidual, Multibody, trunk_sum};
 use super::params::{JointParams, MuscleParams, NMUS_LEG, NQ, NU, NX, X_ACT, X_LCE};
 use super::{DynHessianPattern, OutputHessian};
 
@@ -56,12 +58,18 @@ pub const NZ: usize = 2 * NX + NU;
 /// Seeded directions of the multibody pass: q1..q8, q̇0..q̇8 = x indices 1..=17.
 const ND: usize = 17;
 const NH: usize = ND * (ND + 1) / 2;
+/// The second-order type over all 17 (the reference the split passes are tested against).
+#[cfg(test)]
 type H17 = HDual<ND, NH>;
 /// Seeded directions of one leg's pass: the trunk's q1, q2, q̇0, q̇1, q̇2 and the
 /// leg's three angles and their rates ([`leg_dirs`]).
 const NL: usize = 11;
 const NLH: usize = NL * (NL + 1) / 2;
 type H11 = HDual<NL, NLH>;
+/// Seeded directions of the HAT's pass: the trunk's q1, q2, q̇0, q̇1, q̇2 ([`TRUNK_DIRS`]).
+const NT: usize = 5;
+const NTH: usize = NT * (NT + 1) / 2;
+type H5 = HDual<NT, NTH>;
 /// Marker for "not in the pattern" (structurally zero).
 const NONE: usize = usize::MAX;
 
@@ -78,6 +86,10 @@ const fn leg_dirs(s: usize) -> [usize; NL] {
     let o = 3 + 3 * s;
     [1, 2, o, o + 1, o + 2, NQ, NQ + 1, NQ + 2, NQ + o, NQ + o + 1, NQ + o + 2]
 }
+
+/// x indices of the HAT's directions ([`Multibody::hat_load`] reads q0…q2 and their
+/// rates; q0 enters no row), ascending for the reason [`leg_dirs`] gives.
+const TRUNK_DIRS: [usize; NT] = [1, 2, NQ, NQ + 1, NQ + 2];
 
 /// Whether two q/q̇ state indices can interact (not one in each leg).
 fn related(a: usize, b: usize) -> bool {
@@ -104,6 +116,9 @@ pub(super) struct HessianTables {
     /// Per leg, packed multibody direction pair → packed pair of the leg's pass
     /// ([`leg_dirs`]), or `NONE` when one of the two is not among its directions.
     leg_pair: [[usize; NH]; 2],
+    /// Packed multibody direction pair → packed pair of the HAT's pass
+    /// ([`TRUNK_DIRS`]), or `NONE`.
+    trunk_pair: [usize; NH],
 }
 
 /// z index of ẋ_k and u_k.
@@ -203,12 +218,18 @@ impl HessianTables {
                 }
             }
         }
-        HessianTables { pattern: DynHessianPattern { z, y }, mb, out, mq, see, ce, act, leg_pair }
+        let mut trunk_pair = [NONE; NH];
+        for a in 0..NT {
+            for b in 0..=a {
+                trunk_pair[packed(TRUNK_DIRS[a] - 1, TRUNK_DIRS[b] - 1)] = packed(a, b);
+            }
+        }
+        HessianTables { pattern: DynHessianPattern { z, y }, mb, out, mq, see, ce, act, leg_pair, trunk_pair }
     }
 }
 
-/// Seeded (q, q̇) of the multibody pass: q0 and q̈ enter as constants.
-#[inline]
+/// Seeded (q, q̇) of one pass over all 17 directions: q0 and q̈ enter as constants.
+#[cfg(test)]
 fn seeded(x: &[f64]) -> ([H17; NQ], [H17; NQ]) {
     let q = std::array::from_fn(|k| if k == 0 { H17::cst(x[0]) } else { H17::var(x[k], k - 1) });
     let qd = std::array::from_fn(|k| H17::var(x[NQ + k], NQ - 1 + k));
@@ -222,6 +243,16 @@ fn seeded_leg(x: &[f64], s: usize) -> ([H11; NQ], [H11; NQ]) {
     let at = |k: usize| match dirs.iter().position(|&d| d == k) {
         Some(i) => H11::var(x[k], i),
         None => H11::cst(x[k]),
+    };
+    (std::array::from_fn(at), std::array::from_fn(|k| at(NQ + k)))
+}
+
+/// Seeded (q, q̇) of the HAT's pass ([`TRUNK_DIRS`]); the other coordinates are constants.
+#[inline]
+fn seeded_trunk(x: &[f64]) -> ([H5; NQ], [H5; NQ]) {
+    let at = |k: usize| match TRUNK_DIRS.iter().position(|&d| d == k) {
+        Some(i) => H5::var(x[k], i),
+        None => H5::cst(x[k]),
     };
     (std::array::from_fn(at), std::array::from_fn(|k| at(NQ + k)))
 }
@@ -358,7 +389,8 @@ impl HessianTables {
 
     /// Σ_j w_j ∇²r_j of the multibody rows over the 17 directions (packed), and the
     /// contact states of each leg's pass: the legs over their own directions, the
-    /// trunk rows over all 17 from the legs' loads (module documentation).
+    /// HAT's load over the trunk's, and the trunk rows, which only add the loads
+    /// ([`trunk_sum`]), entry by entry from those parts (module documentation).
     fn multibody_pass(
         &self,
         model: &HessianInputs<'_>,
@@ -372,19 +404,33 @@ impl HessianTables {
             let qdd: [H11; NQ] = std::array::from_fn(|k| H11::cst(xdot[NQ + k]));
             model.mb.leg_residual(&q, &qd, &qdd, s, Effects::ALL)
         });
-        let (q, qd) = seeded(x);
-        let qdd: [H17; NQ] = std::array::from_fn(|k| H17::cst(xdot[NQ + k]));
-        let loads = std::array::from_fn(|s| {
-            let l = &legs[s];
-            LegLoad { force: l.force.map(|f| t.embed(s, &f)), moment: t.embed(s, &l.rows[0]) }
-        });
-        let trunk = model.mb.trunk_rows(&q, &qd, &qdd, loads, Effects::ALL);
+        let (q, qd) = seeded_trunk(x);
+        let qdd: [H5; NQ] = std::array::from_fn(|k| H5::cst(xdot[NQ + k]));
+        let hat = model.mb.hat_load(&q, &qd, &qdd, Effects::ALL);
         let mut block = [0.0; NH];
         for (p, v) in block.iter_mut().enumerate() {
+            // The trunk rows' entry p: the same sums of the same entries as in a pass
+            // over all 17 directions, where a part without the pair holds an exact
+            // zero. (There the HAT's zeros may be −0, but the legs' sum they are added
+            // to is then never −0: at most one leg has such a pair, and the other
+            // leg's +0 makes the sum +0 or nonzero. So the bits agree, zeros included.)
+            let leg = |s: usize| match t.leg_pair[s][p] {
+                NONE => LegLoad { force: [0.0; 2], moment: 0.0 },
+                e => LegLoad { force: [legs[s].force[0].h[e], legs[s].force[1].h[e]], moment: legs[s].rows[0].h[e] },
+            };
+            let hat = match t.trunk_pair[p] {
+                NONE => HatLoad { force: [0.0; 2], moment: 0.0, spin: 0.0 },
+                e => HatLoad {
+                    force: [hat.force[0].h[e], hat.force[1].h[e]],
+                    moment: hat.moment.h[e],
+                    spin: hat.spin.h[e],
+                },
+            };
+            let trunk = trunk_sum(&[leg(0), leg(1)], &hat);
             // Σ_j w_j r_j″ in row order; a leg's rows have no entry outside its
             // directions (exact zeros in a pass over all 17, which change no sum)
             for j in 0..3 {
-                *v += w[j] * trunk[j].h[p];
+                *v += w[j] * trunk[j];
             }
             for (s, l) in legs.iter().enumerate() {
                 let e = t.leg_pair[s][p];
@@ -396,20 +442,6 @@ impl HessianTables {
             }
         }
         (block, legs.map(|l| l.contacts))
-    }
-
-    /// A value of leg s's pass in the 17 multibody directions (the others zero).
-    fn embed(&self, s: usize, y: &H11) -> H17 {
-        let mut z = H17::cst(y.v);
-        for (i, &k) in leg_dirs(s).iter().enumerate() {
-            z.d[k - 1] = y.d[i];
-        }
-        for (h, &e) in z.h.iter_mut().zip(&self.leg_pair[s]) {
-            if e != NONE {
-                *h = y.h[e];
-            }
-        }
-        z
     }
 
     /// ∇²_x (νᵀy) from the contact states (heel, ball) of each leg's pass, seeded

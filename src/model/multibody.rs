@@ -108,6 +108,29 @@ pub struct LegLoad<T> {
     pub moment: T,
 }
 
+/// What the trunk rows need of the HAT ([`Multibody::hat_load`]): its inertial,
+/// gravity and drag force, that force's moment about the hip, and the HAT's
+/// rotational inertia term.
+pub struct HatLoad<T> {
+    pub force: V2<T>,
+    pub moment: T,
+    pub spin: T,
+}
+
+/// Rows 0–2 of the residual (the force balance and the moment about the hip of the
+/// whole body) from the legs' loads (right, left) and the HAT's. Both legs come first,
+/// in the same order for every row, so that mirrored states give bitwise mirrored
+/// residuals. Generic in any number type with addition: the exact Hessian applies it
+/// entry by entry to the second-order parts of the loads ([`super::hessian`]).
+pub fn trunk_sum<T: Copy + std::ops::Add<Output = T>>(legs: &[LegLoad<T>; 2], hat: &HatLoad<T>) -> [T; 3] {
+    let [l0, l1] = legs;
+    [
+        (l0.force[0] + l1.force[0]) + hat.force[0],
+        (l0.force[1] + l1.force[1]) + hat.force[1],
+        ((l0.moment + l1.moment) + hat.moment) + hat.spin,
+    ]
+}
+
 impl<T: Real> LegResidual<T> {
     pub fn load(&self) -> LegLoad<T> {
         LegLoad { force: self.force, moment: self.rows[0] }
@@ -395,7 +418,7 @@ impl Multibody {
 
     /// Rows 0–2 of the residual (the force balance and the moment about the hip of
     /// the whole body) from the legs' loads ([`LegResidual::load`], right then left)
-    /// and the HAT with its air drag.
+    /// and the HAT with its air drag: [`trunk_sum`] of the loads and [`Self::hat_load`].
     pub fn trunk_rows<T: Real>(
         &self,
         q: &[T; NQ],
@@ -404,6 +427,14 @@ impl Multibody {
         legs: [LegLoad<T>; 2],
         fx: Effects,
     ) -> [T; 3] {
+        trunk_sum(&legs, &self.hat_load(q, qd, qdd, fx))
+    }
+
+    /// The HAT's part of the trunk rows (MODEL.md 4.4, 4.6): the inertial and gravity
+    /// force of the HAT with the air drag at its CoM, that force's moment about the
+    /// hip and its rotational inertia term. It reads the trunk's coordinates q0…q2,
+    /// their rates and accelerations only (not the legs').
+    pub fn hat_load<T: Real>(&self, q: &[T; NQ], qd: &[T; NQ], qdd: &[T; NQ], fx: Effects) -> HatLoad<T> {
         let hip = hip_of(q, qd, qdd);
         let trunk = Frame::new(q[2], qd[2], qdd[2]);
         let g = if fx.gravity { self.gravity } else { 0.0 };
@@ -426,14 +457,7 @@ impl Multibody {
             // F_drag = −c_d |v| v enters the residual as −F_drag
             f_hat = [f_hat[0] + norm * v[0] * self.air_drag, f_hat[1] + norm * v[1] * self.air_drag];
         }
-        let [(f0, m0), (f1, m1)] = legs.map(|l| (l.force, l.moment));
-        // both legs first, in the same order for every row, so mirrored states give
-        // bitwise mirrored residuals
-        [
-            (f0[0] + f1[0]) + f_hat[0],
-            (f0[1] + f1[1]) + f_hat[1],
-            (m0 + m1) + cross(sub(hat.p, hip.p), f_hat) + trunk.alpha * self.hat.inertia,
-        ]
+        HatLoad { force: f_hat, moment: cross(sub(hat.p, hip.p), f_hat), spin: trunk.alpha * self.hat.inertia }
     }
 
     /// Positions of the seven CoMs (HAT, thigh_r, shank_r, foot_r, thigh_l, shank_l,
