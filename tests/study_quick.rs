@@ -73,6 +73,16 @@ fn quick_study_end_to_end() {
     let retry_solves: u64 = kinds.as_object().unwrap().values().map(|k| k["retry"]["solves"].as_u64().unwrap()).sum();
     assert_eq!(retry_solves, retried, "{prof}");
     assert!(kinds["Warm"]["polish"]["solves"].as_u64().unwrap() >= 4, "every valid item is polished: {prof}");
+    // By W: the chains' problems again, at the study's weights in ascending order, 4
+    // each, adding up to the chain starts and warm steps (solves and polish).
+    let by_w = prof["profile"]["by_weight"].as_array().unwrap();
+    let ws: Vec<(f64, u64)> =
+        by_w.iter().map(|t| (t["w"].as_f64().unwrap(), t["problems"].as_u64().unwrap())).collect();
+    assert_eq!(ws, [(1.0, 4), (100.0, 4)], "{prof}");
+    let iters = |t: &serde_json::Value| {
+        t["solve"]["iterations"].as_u64().unwrap() + t["polish"]["iterations"].as_u64().unwrap()
+    };
+    assert_eq!(by_w.iter().map(iters).sum::<u64>(), iters(&kinds["ChainStart"]) + iters(&kinds["Warm"]), "{prof}");
     let notes = &prof["solve_stage"];
     assert_eq!(notes["worker_jobs"], 5, "1 guess + 4 chains: {notes}");
     let (busy, idle, wall) = (
@@ -92,6 +102,7 @@ fn quick_study_end_to_end() {
     }
     let (ok, text, _) = midsole(&store, &["profile", "--study", "pipeline/quick.toml"]);
     assert!(ok && text.contains("chain starts (first W)") && text.contains("Workers of the run"), "{text}");
+    assert!(text.contains("chains' problems by W") && text.lines().any(|l| l.starts_with("W = 100 ")), "{text}");
 
     // Second run: nothing to do.
     let (ok, out, _) = midsole(&store, &["run", "--study", "pipeline/quick.toml"]);

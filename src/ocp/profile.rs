@@ -1,7 +1,8 @@
 //! The solver profile of a set of solved items (issue 15): where the wall time of
 //! the solves went, by kind of problem (a subject's generic solution, a chain's
 //! first W from it, a warm-started further W) and by component (our callbacks,
-//! MUMPS as timed by IPOPT, the rest of IPOPT), with the polish apart.
+//! MUMPS as timed by IPOPT, the rest of IPOPT), with the polish apart, and by the
+//! effort weight W of the chains' problems (which W a study's time goes to).
 
 use super::continuation::{ItemProfile, PhaseTime};
 
@@ -37,19 +38,53 @@ pub struct KindTotals {
     pub retry: PhaseTime,
 }
 
-/// The profile: totals per kind of problem.
+/// Totals of the chains' problems at one effort weight W (chain starts and warm
+/// steps alike).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct WeightTotals {
+    pub w: f64,
+    #[serde(flatten)]
+    pub totals: KindTotals,
+}
+
+/// The profile: totals per kind of problem, and of the chains' problems per W.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct SolverProfile {
     pub kinds: std::collections::BTreeMap<ProblemKind, KindTotals>,
+    /// In ascending W.
+    pub by_weight: Vec<WeightTotals>,
+}
+
+impl KindTotals {
+    fn add(&mut self, p: &ItemProfile) {
+        self.problems += 1;
+        self.solve = self.solve.plus(&p.solve);
+        self.polish = self.polish.plus(&p.polish);
+        self.retry = self.retry.plus(&p.retry);
+    }
 }
 
 impl SolverProfile {
+    /// A problem that is not part of a chain's W sequence (a subject's generic solution).
     pub fn add(&mut self, kind: ProblemKind, p: &ItemProfile) {
-        let t = self.kinds.entry(kind).or_default();
-        t.problems += 1;
-        t.solve = t.solve.plus(&p.solve);
-        t.polish = t.polish.plus(&p.polish);
-        t.retry = t.retry.plus(&p.retry);
+        self.kinds.entry(kind).or_default().add(p);
+    }
+
+    /// A chain's problem at effort weight `w`.
+    pub fn add_chain_item(&mut self, kind: ProblemKind, w: f64, p: &ItemProfile) {
+        self.add(kind, p);
+        let i = match self.by_weight.iter().position(|t| t.w >= w) {
+            Some(i) if self.by_weight[i].w == w => i,
+            Some(i) => {
+                self.by_weight.insert(i, WeightTotals { w, totals: KindTotals::default() });
+                i
+            }
+            None => {
+                self.by_weight.push(WeightTotals { w, totals: KindTotals::default() });
+                self.by_weight.len() - 1
+            }
+        };
+        self.by_weight[i].totals.add(p);
     }
 
     /// Every solve of every kind, polish included.
@@ -68,27 +103,39 @@ impl SolverProfile {
             "{:<24} {:>8} {:>7} {:>10} {:>9} {:>6} {:>9} {:>9}\n",
             "problems", "count", "solves", "iterations", "wall s", "share", "ms/iter", "cpu s"
         );
-        let mut line = |label: &str, count: usize, p: &PhaseTime| {
+        let line = |label: &str, count: usize, p: &PhaseTime| {
             let per = if p.iterations > 0 { 1e3 * p.wall_s / p.iterations as f64 } else { 0.0 };
-            out += &format!(
+            format!(
                 "{label:<24} {count:>8} {:>7} {:>10} {:>9.1} {:>5.1}% {per:>9.1} {:>9.1}\n",
                 p.solves,
                 p.iterations,
                 p.wall_s,
                 share(p.wall_s),
                 p.cpu_s
-            );
+            )
         };
         for (k, t) in &self.kinds {
-            line(k.label(), t.problems, &t.solve);
+            out += &line(k.label(), t.problems, &t.solve);
             if t.retry.solves > 0 {
                 // a part of the line above, not added to the total again
-                line("  of which retries", t.retry.solves, &t.retry);
+                out += &line("  of which retries", t.retry.solves, &t.retry);
             }
-            line("  their polish", t.problems, &t.polish);
+            out += &line("  their polish", t.problems, &t.polish);
         }
         let n: usize = self.kinds.values().map(|t| t.problems).sum();
-        line("all", n, &all);
+        out += &line("all", n, &all);
+        if !self.by_weight.is_empty() {
+            // the chains' problems again, by W: what each effort weight of the design costs
+            out += "\nchains' problems by W (each with its polish and retries)\n";
+            for t in &self.by_weight {
+                let k = &t.totals;
+                let with_polish = k.solve.plus(&k.polish);
+                out += &line(&format!("W = {}", t.w), k.problems, &with_polish);
+                if k.retry.solves > 0 {
+                    out += &line("  of which retries", k.retry.solves, &k.retry);
+                }
+            }
+        }
         let fact = (all.linear_system_s - all.symbolic_s - all.back_solve_s).max(0.0);
         let ipopt_rest = (all.wall_s - all.callbacks_s - all.linear_system_s).max(0.0);
         out += &format!(
@@ -134,24 +181,42 @@ mod tests {
     fn totals_add_up_by_kind_and_overall() {
         let mut p = SolverProfile::default();
         let none = PhaseTime::default();
-        p.add(ProblemKind::ChainStart, &ItemProfile { solve: phase(20.0, 400), polish: phase(1.0, 10), retry: none });
-        p.add(ProblemKind::Warm, &ItemProfile { solve: phase(5.0, 60), polish: phase(1.0, 8), retry: none });
+        p.add(ProblemKind::Generic, &ItemProfile { solve: phase(2.0, 100), polish: none, retry: none });
+        let start = ItemProfile { solve: phase(20.0, 400), polish: phase(1.0, 10), retry: none };
+        p.add_chain_item(ProblemKind::ChainStart, 1.0, &start);
+        p.add_chain_item(
+            ProblemKind::Warm,
+            100.0,
+            &ItemProfile { solve: phase(5.0, 60), polish: phase(1.0, 8), retry: none },
+        );
         // an item with a retry: its solve phase holds both attempts, the retry a part of it
         let both = phase(3.0, 50).plus(&phase(4.0, 30));
-        p.add(ProblemKind::Warm, &ItemProfile { solve: both, polish: none, retry: phase(4.0, 30) });
+        p.add_chain_item(ProblemKind::Warm, 10.0, &ItemProfile { solve: both, polish: none, retry: phase(4.0, 30) });
         let w = p.kinds[&ProblemKind::Warm];
         assert_eq!((w.problems, w.solve.solves, w.solve.iterations, w.polish.iterations), (2, 3, 140, 8));
         assert_eq!((w.retry.solves, w.retry.iterations), (1, 30));
         // the retries are inside the solves: not counted twice
         let all = p.total();
-        assert!((all.wall_s - 34.0).abs() < 1e-12);
-        assert_eq!(all.iterations, 558);
+        assert!((all.wall_s - 36.0).abs() < 1e-12);
+        assert_eq!(all.iterations, 658);
+        // by W: the chains' problems only (not the generic solution), in ascending W,
+        // each with its polish
+        let ws: Vec<(f64, usize, usize, usize)> = p
+            .by_weight
+            .iter()
+            .map(|t| {
+                (t.w, t.totals.problems, t.totals.solve.iterations + t.totals.polish.iterations, t.totals.retry.solves)
+            })
+            .collect();
+        assert_eq!(ws, [(1.0, 1, 410, 0), (10.0, 1, 80, 1), (100.0, 1, 68, 0)]);
         let text = p.render();
         assert!(text.contains("chain starts (first W)") && text.contains("warm W steps"), "{text}");
-        assert!(text.contains("All solver time 34.0 s"), "{text}");
+        assert!(text.contains("All solver time 36.0 s"), "{text}");
         let retries = text.lines().find(|l| l.starts_with("  of which retries")).expect("a retry line");
         assert!(retries.contains(" 30 ") && retries.contains("4.0"), "{retries}");
-        // no retry line for a kind without retries
-        assert_eq!(text.matches("of which retries").count(), 1, "{text}");
+        // no retry line for a kind or W without retries: the warm kind's and W = 10's
+        assert_eq!(text.matches("of which retries").count(), 2, "{text}");
+        let w100 = text.lines().find(|l| l.starts_with("W = 100 ")).expect("a W = 100 line");
+        assert!(w100.contains(" 68 ") && w100.contains("6.0"), "{w100}");
     }
 }
