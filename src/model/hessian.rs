@@ -300,9 +300,9 @@ impl HessianTables {
         // multibody rows
         let w: [f64; NQ] = std::array::from_fn(|j| EOM_SCALE * mu[NQ + j]);
         if w.iter().any(|&v| v != 0.0) {
-            let (block, contacts) = t.multibody_pass(model, x, xdot, &w);
+            let (block, legs) = t.multibody_pass(model, x, xdot, &w);
             if let Some(o) = outputs.take() {
-                t.contact_output_hessian(model, &contacts, o.nu, o.vals);
+                t.contact_output_hessian(model, [&legs[0].contacts, &legs[1].contacts], o.nu, o.vals);
             }
             for (p, &v) in block.iter().enumerate() {
                 let pos = t.mb[p];
@@ -380,15 +380,15 @@ impl HessianTables {
             vals.fill(0.0);
             return;
         }
-        let c = std::array::from_fn(|s| {
+        let c: [[ContactState<H11>; 2]; 2] = std::array::from_fn(|s| {
             let (q, qd) = seeded_leg(x, s);
             model.mb.leg_contacts(&q, &qd, s)
         });
-        t.contact_output_hessian(model, &c, nu, vals);
+        t.contact_output_hessian(model, [&c[0], &c[1]], nu, vals);
     }
 
-    /// Σ_j w_j ∇²r_j of the multibody rows over the 17 directions (packed), and the
-    /// contact states of each leg's pass: the legs over their own directions, the
+    /// Σ_j w_j ∇²r_j of the multibody rows over the 17 directions (packed), and each
+    /// leg's pass (its contact states are the GRF outputs'): the legs over their own directions, the
     /// HAT's load over the trunk's, and the trunk rows, which only add the loads
     /// ([`trunk_sum`]), entry by entry from those parts (module documentation).
     fn multibody_pass(
@@ -397,13 +397,15 @@ impl HessianTables {
         x: &[f64],
         xdot: &[f64],
         w: &[f64; NQ],
-    ) -> ([f64; NH], [[ContactState<H11>; 2]; 2]) {
+    ) -> ([f64; NH], [LegResidual<H11>; 2]) {
         let t = self;
-        let legs: [LegResidual<H11>; 2] = std::array::from_fn(|s| {
+        let leg = |s: usize| {
             let (q, qd) = seeded_leg(x, s);
             let qdd: [H11; NQ] = std::array::from_fn(|k| H11::cst(xdot[NQ + k]));
             model.mb.leg_residual(&q, &qd, &qdd, s, Effects::ALL)
-        });
+        };
+        // an array literal rather than `from_fn`, whose loop moves each 10 kB result
+        let legs: [LegResidual<H11>; 2] = [leg(0), leg(1)];
         let (q, qd) = seeded_trunk(x);
         let qdd: [H5; NQ] = std::array::from_fn(|k| H5::cst(xdot[NQ + k]));
         let hat = model.mb.hat_load(&q, &qd, &qdd, Effects::ALL);
@@ -441,7 +443,7 @@ impl HessianTables {
                 }
             }
         }
-        (block, legs.map(|l| l.contacts))
+        (block, legs)
     }
 
     /// ∇²_x (νᵀy) from the contact states (heel, ball) of each leg's pass, seeded
@@ -449,7 +451,7 @@ impl HessianTables {
     fn contact_output_hessian(
         &self,
         model: &HessianInputs<'_>,
-        c: &[[ContactState<H11>; 2]; 2],
+        c: [&[ContactState<H11>; 2]; 2],
         nu: &[f64],
         vals: &mut [f64],
     ) {
@@ -538,7 +540,7 @@ mod tests {
             let inv = 1.0 / inputs.body_weight;
             let wt: [f64; 4] = std::array::from_fn(|k| nu[k] * inv);
             let mut got = vec![0.0; t.pattern.y.len()];
-            t.contact_output_hessian(&inputs, &legs, &nu, &mut got);
+            t.contact_output_hessian(&inputs, [&legs[0].contacts, &legs[1].contacts], &nu, &mut got);
             let mut want = vec![0.0; t.pattern.y.len()];
             for p in 0..NH {
                 let mut v = 0.0;

@@ -233,16 +233,16 @@ impl Multibody {
     }
 
     fn leg<T: Real>(&self, hip: &PointKin<T>, trunk: (T, T, T), q: [T; 3], qd: [T; 3], qdd: [T; 3]) -> LegKin<T> {
-        // absolute angles, rates and accelerations (MODEL.md 3.3)
+        // absolute angles, rates and accelerations (MODEL.md 3.3), accumulated from
+        // the trunk's down the leg (`from_fn` calls in index order)
         let (mut phi, mut om, mut al) = trunk;
-        let mut frames = [Frame::new(phi, om, al); 3];
-        for k in 0..3 {
+        let frames: [Frame<T>; 3] = std::array::from_fn(|k| {
             phi += q[k];
             om += qd[k];
             al += qdd[k];
-            frames[k] = Frame::new(phi, om, al);
-        }
-        let [th, sh, ft] = frames;
+            Frame::new(phi, om, al)
+        });
+        let [th, sh, ft] = &frames;
         let knee = th.point(hip, [0.0, -self.thigh.length]);
         let ankle = sh.point(&knee, [0.0, -self.shank.length]);
         let com = [th.point(hip, self.thigh.com), sh.point(&knee, self.shank.com), ft.point(&ankle, self.foot.com)];
@@ -386,10 +386,11 @@ impl Multibody {
         let l = self.leg_of(q, qd, qdd, s);
         let g = if fx.gravity { self.gravity } else { 0.0 };
         let zero = T::cst(0.0);
-        let mut contacts = [ContactState { p: [zero; 2], v: [zero; 2], f: [zero; 2], d: 0.0, d_dot: 0.0 }; 2];
-        if fx.contact {
-            contacts = [self.contact_force(&l.contact[0], true), self.contact_force(&l.contact[1], false)];
-        }
+        let contacts = if fx.contact {
+            [self.contact_force(&l.contact[0], true), self.contact_force(&l.contact[1], false)]
+        } else {
+            [ContactState { p: [zero; 2], v: [zero; 2], f: [zero; 2], d: 0.0, d_dot: 0.0 }; 2]
+        };
         let segs = [&self.thigh, &self.shank, &self.foot];
         let f_seg: [V2<T>; 3] = std::array::from_fn(|k| inertial(segs[k].mass, &l.com[k], g));
         let mut rows = [zero; 3];
