@@ -24,10 +24,10 @@
 //!   legs' and the HAT's loads ([`trunk_sum`]), are summed entry by entry from those
 //!   parts. Every entry is computed by the same operations as in one pass over all
 //!   17 directions; the entries that pass adds for the other parts are exact zeros,
-//!   so the values are bit-identical, signs of zero included (tested). The rows are linear in q̈ with coefficient M(q), so
-//!   ∂²/∂q̈_k∂q_l = ∂(M w)_k/∂q_l with w = μ_{9..17}/100; M w is the same residual
-//!   with q̇ = 0, q̈ = w and no external effects, differentiated with `Dual<9>`
-//!   (M is symmetric). ∂²/∂q̈² = ∂²/∂q̈∂q̇ = 0.
+//!   so the values are bit-identical, signs of zero included (tested). The rows are
+//!   linear in q̈ with coefficient M(q), so ∂²/∂q̈_k∂q_l = ∂(M w)_k/∂q_l with
+//!   w = μ_{9..17}/100; M w is the same residual with q̇ = 0, q̈ = w and no external
+//!   effects, differentiated with `Dual<9>` (M is symmetric). ∂²/∂q̈² = ∂²/∂q̈∂q̇ = 0.
 //! * joint moments in the EoM rows and the contraction rows: the SEE force depends on
 //!   (θ, L̃) through the elongation e_S = L_m(θ) − L̃ L_opt − L_SEE,slack only, so its
 //!   part is a rank-one term F̃_SEE″ ∇e_S ∇e_Sᵀ weighted by μ_g − Σ_j μ_j d_mj F_max/100;
@@ -388,9 +388,10 @@ impl HessianTables {
     }
 
     /// Σ_j w_j ∇²r_j of the multibody rows over the 17 directions (packed), and each
-    /// leg's pass (its contact states are the GRF outputs'): the legs over their own directions, the
-    /// HAT's load over the trunk's, and the trunk rows, which only add the loads
-    /// ([`trunk_sum`]), entry by entry from those parts (module documentation).
+    /// leg's pass (its contact states give the GRF outputs' Hessian): the legs over
+    /// their own directions, the HAT's load over the trunk's, and the trunk rows,
+    /// which only add the loads ([`trunk_sum`]), entry by entry from those parts
+    /// (module documentation).
     fn multibody_pass(
         &self,
         model: &HessianInputs<'_>,
