@@ -139,14 +139,14 @@ pub fn profile(study_file: &Path, json: bool) -> Result<String> {
     let (store, inp) = solve_inputs(&study, &config, UpstreamWrites::Nothing)?;
     let mut p = SolverProfile::default();
     let mut missing = 0usize;
-    // `w`: the effort weight of a chain's problem (`None` for a generic solution).
-    let mut add = |kind: ProblemKind, w: Option<f64>, key: &str| -> Result<()> {
+    let mut add = |kind: ProblemKind, key: &str| -> Result<()> {
         match store.lookup("solve", true, key)? {
             Some(a) => {
                 let rec = a.json::<SolveRecord>("record")?;
-                match w {
-                    Some(w) => p.add_chain_item(kind, w, &rec.profile),
-                    None => p.add(kind, &rec.profile),
+                match kind {
+                    ProblemKind::Generic => p.add(kind, &rec.profile),
+                    // a chain's problem also counts at its effort weight
+                    ProblemKind::ChainStart | ProblemKind::Warm => p.add_chain_item(kind, rec.w, &rec.profile),
                 }
             }
             None => missing += 1,
@@ -154,13 +154,12 @@ pub fn profile(study_file: &Path, json: bool) -> Result<String> {
         Ok(())
     };
     for s in inp.tracking.keys() {
-        add(ProblemKind::Generic, None, &inp.guess_item(*s)?.key)?;
+        add(ProblemKind::Generic, &inp.guess_item(*s)?.key)?;
     }
-    // Every start of every chain (multi-start studies solve each chain K times); a
-    // chain's items follow the study's weights.
+    // Every start of every chain (multi-start studies solve each chain K times).
     for c in inp.chains() {
-        for (k, (it, &w)) in inp.chain_items(&c)?.iter().zip(&inp.cfg.weights).enumerate() {
-            add(if k == 0 { ProblemKind::ChainStart } else { ProblemKind::Warm }, Some(w), &it.key)?;
+        for (k, it) in inp.chain_items(&c)?.iter().enumerate() {
+            add(if k == 0 { ProblemKind::ChainStart } else { ProblemKind::Warm }, &it.key)?;
         }
     }
     let plan = stages::registry().plan(&study, &config)?;

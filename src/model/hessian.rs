@@ -417,11 +417,11 @@ impl HessianTables {
             // zero. (There the HAT's zeros may be −0, but the legs' sum they are added
             // to is then never −0: at most one leg has such a pair, and the other
             // leg's +0 makes the sum +0 or nonzero. So the bits agree, zeros included.)
-            let leg = |s: usize| match t.leg_pair[s][p] {
+            let leg_load = |s: usize| match t.leg_pair[s][p] {
                 NONE => LegLoad { force: [0.0; 2], moment: 0.0 },
                 e => LegLoad { force: [legs[s].force[0].h[e], legs[s].force[1].h[e]], moment: legs[s].rows[0].h[e] },
             };
-            let hat = match t.trunk_pair[p] {
+            let hat_load = match t.trunk_pair[p] {
                 NONE => HatLoad { force: [0.0; 2], moment: 0.0, spin: 0.0 },
                 e => HatLoad {
                     force: [hat.force[0].h[e], hat.force[1].h[e]],
@@ -429,7 +429,7 @@ impl HessianTables {
                     spin: hat.spin.h[e],
                 },
             };
-            let trunk = trunk_sum(&[leg(0), leg(1)], &hat);
+            let trunk = trunk_sum(&[leg_load(0), leg_load(1)], &hat_load);
             // Σ_j w_j r_j″ in row order; a leg's rows have no entry outside its
             // directions (exact zeros in a pass over all 17, which change no sum)
             for j in 0..3 {

@@ -73,17 +73,11 @@ impl SolverProfile {
     /// A chain's problem at effort weight `w`.
     pub fn add_chain_item(&mut self, kind: ProblemKind, w: f64, p: &ItemProfile) {
         self.add(kind, p);
-        let i = match self.by_weight.iter().position(|t| t.w >= w) {
-            Some(i) if self.by_weight[i].w == w => i,
-            Some(i) => {
-                self.by_weight.insert(i, WeightTotals { w, totals: KindTotals::default() });
-                i
-            }
-            None => {
-                self.by_weight.push(WeightTotals { w, totals: KindTotals::default() });
-                self.by_weight.len() - 1
-            }
-        };
+        // kept in ascending W: the first entry not below w, or a new one there
+        let i = self.by_weight.partition_point(|t| t.w < w);
+        if self.by_weight.get(i).is_none_or(|t| t.w != w) {
+            self.by_weight.insert(i, WeightTotals { w, totals: KindTotals::default() });
+        }
         self.by_weight[i].totals.add(p);
     }
 
