@@ -22,5 +22,7 @@ fn main() {
     let scotch = ["esmumps", "esmumpsv"].into_iter().filter(|_| linux && matches!(arch.as_str(), "x86_64" | "aarch64"));
     for symbol in blas.chain(scotch) {
         println!("cargo:rustc-link-arg-bins=-Wl,--export-dynamic-symbol={symbol}");
+        // The solve benchmarks too, so that they measure the pipeline's solves.
+        println!("cargo:rustc-link-arg-benches=-Wl,--export-dynamic-symbol={symbol}");
     }
 }

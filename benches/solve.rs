@@ -7,7 +7,7 @@
 
 use std::time::Duration;
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group};
 use midsole::ingest::fukuchi::{FigshareOptions, load_half_cycle};
 use midsole::ingest::tracking::prepare;
 use midsole::model::{Model, ModelDefaults};
@@ -87,4 +87,9 @@ fn bench(c: &mut Criterion) {
 }
 
 criterion_group!(benches, bench);
-criterion_main!(benches);
+fn main() {
+    // The solves' numerical environment, as in the `midsole` binary's worker processes.
+    midsole::ocp::numenv::pin_solver_process();
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

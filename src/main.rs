@@ -216,16 +216,12 @@ enum DesignCmd {
 }
 
 fn main() {
-    // First: one set of BLAS kernels whatever the CPU, and the MUMPS built for it if
-    // there is one (may re-execute this binary).
-    midsole::ocp::numenv::pin_numerical_libraries();
-    // Freed memory stays in the process: MUMPS's workspace, allocated anew for every
-    // factorization, is then reused instead of faulted in again.
-    midsole::ocp::numenv::keep_freed_memory();
-    // Before any thread exists; worker processes inherit it.
-    midsole::ocp::solver::pin_ordering_threads();
-    // BLAS/LAPACK on one thread in this process and every worker (issue 17).
-    midsole::ocp::numenv::pin_blas_threads_for_children();
+    // First, before any thread exists (worker processes inherit it): one set of BLAS
+    // kernels whatever the CPU and the MUMPS built for it if there is one (may
+    // re-execute this binary), freed memory kept in the process (MUMPS's workspace,
+    // allocated anew for every factorization, is reused instead of faulted in
+    // again), SCOTCH and the BLAS on one thread (issue 17).
+    midsole::ocp::numenv::pin_solver_process();
     let cli = Cli::parse();
     midsole::pipeline::progress::set_quiet(cli.quiet);
     let out = match cli.cmd {

@@ -332,6 +332,22 @@ pub fn pin_blas_threads_for_children() {
     limit_blas_threads();
 }
 
+/// The numerical environment of every process that solves, in this order: the
+/// libraries ([`pin_numerical_libraries`], which may re-execute the binary), freed
+/// memory kept ([`keep_freed_memory`]), SCOTCH on one thread
+/// ([`super::solver::pin_ordering_threads`]) and the BLAS on one thread
+/// ([`pin_blas_threads_for_children`]). The `midsole` binary and the solve
+/// benchmarks call it first thing in `main`, before any thread exists, so that a
+/// benchmark measures the solves the pipeline makes (README, session 23: without
+/// it, `benches/solve.rs` had measured Debian's MUMPS, OpenBLAS's own one-column
+/// products and unpinned kernels).
+pub fn pin_solver_process() {
+    pin_numerical_libraries();
+    keep_freed_memory();
+    super::solver::pin_ordering_threads();
+    pin_blas_threads_for_children();
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
