@@ -216,11 +216,8 @@ enum DesignCmd {
 }
 
 fn main() {
-    // First, before any thread exists (worker processes inherit it): one set of BLAS
-    // kernels whatever the CPU and the MUMPS built for it if there is one (may
-    // re-execute this binary), freed memory kept in the process (MUMPS's workspace,
-    // allocated anew for every factorization, is reused instead of faulted in
-    // again), SCOTCH and the BLAS on one thread (issue 17).
+    // First, before any thread exists; worker processes inherit it (may re-execute
+    // this binary).
     midsole::ocp::numenv::pin_solver_process();
     let cli = Cli::parse();
     midsole::pipeline::progress::set_quiet(cli.quiet);

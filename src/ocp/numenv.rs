@@ -333,8 +333,10 @@ pub fn pin_blas_threads_for_children() {
 }
 
 /// The numerical environment of every process that solves, in this order: the
-/// libraries ([`pin_numerical_libraries`], which may re-execute the binary), freed
-/// memory kept ([`keep_freed_memory`]), SCOTCH on one thread
+/// libraries ([`pin_numerical_libraries`]: one set of BLAS kernels whatever the CPU,
+/// and the MUMPS built for it if there is one; may re-execute the binary), freed
+/// memory kept ([`keep_freed_memory`]: MUMPS's workspace, allocated anew for every
+/// factorization, reused instead of faulted in again), SCOTCH on one thread
 /// ([`super::solver::pin_ordering_threads`]) and the BLAS on one thread
 /// ([`pin_blas_threads_for_children`]). The `midsole` binary and the solve
 /// benchmarks call it first thing in `main`, before any thread exists, so that a
