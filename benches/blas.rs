@@ -1,11 +1,12 @@
 //! MUMPS's one-right-hand-side BLAS calls (`ocp::blas`): this module's products
 //! and unit-triangle solves against OpenBLAS's, on shapes of the N = 100 solve
-//! (panel products of 32–256 rows and 16–160 terms; triangles of 15–62 rows).
+//! (panel products of 32–256 rows and 16–160 terms; triangles of 15–62 rows),
+//! and the factorization's products with N ≥ 2 columns.
 //! Runs with the kernels every midsole process pins (it re-executes itself with
 //! them, as the binary does).
 
 use criterion::{Criterion, criterion_group};
-use midsole::ocp::blas::{Implementation, product, unit_triangle_solve};
+use midsole::ocp::blas::{Implementation, panel_product, product, unit_triangle_solve};
 use std::hint::black_box;
 
 fn values(n: usize, seed: usize) -> Vec<f64> {
@@ -23,6 +24,20 @@ fn bench(c: &mut Criterion) {
             c.bench_function(&format!("dgemm {t} m {m} k {k} n 1, {name}"), |bch| {
                 bch.iter(|| product(imp, transposed, m, k, lda, -1.0, 1.0, black_box(&a), &b, &mut out))
             });
+        }
+    }
+    // The factorization's Schur-complement updates (the most frequent K: 16 and 64).
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        for (m, n, k) in [(128, 128, 16), (128, 128, 64), (40, 96, 16), (100, 21, 32)] {
+            let (lda, ldb, ldc) = (m + 40, k + 40, m + 40);
+            let a = values(lda * k, 6);
+            let b = values(ldb * n, 7);
+            let mut out = values(ldc * n, 8);
+            for (name, imp) in [("here", Implementation::Here), ("openblas", Implementation::OpenBlas)] {
+                c.bench_function(&format!("dgemm N m {m} k {k} n {n}, {name}"), |bch| {
+                    bch.iter(|| panel_product(imp, (m, n, k), -1.0, (black_box(&a), lda), (&b, ldb), (&mut out, ldc)))
+                });
+            }
         }
     }
     for (transposed, m) in [(true, 15), (false, 15), (true, 62), (false, 62)] {

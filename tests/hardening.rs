@@ -596,7 +596,10 @@ fn midsoles_one_rhs_blas_gives_openblass_bits() {
         let other = ours.join("solve/items").join(d.file_name().unwrap());
         // Each manifest says who served MUMPS's one-right-hand-side calls.
         assert_eq!(served(d), None);
-        assert_eq!(served(&other).as_deref(), Some("dgemm, dtrsm"));
+        // With AVX-512F the factorization's products with N ≥ 2 are served too.
+        let expected =
+            if std::arch::is_x86_feature_detected!("avx512f") { "dgemm, dgemm panels, dtrsm" } else { "dgemm, dtrsm" };
+        assert_eq!(served(&other).as_deref(), Some(expected));
     }
 }
 

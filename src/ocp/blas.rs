@@ -40,11 +40,27 @@
 //! with a separate multiplication and subtraction. Only M ≤ 256 and α = 1 take
 //! this path.
 //!
-//! Before the first call, `check_gemm` and `check_trsm` compare each with the
-//! OpenBLAS loaded in the process on every kind of block and tail; if one bit
-//! differs (another OpenBLAS, other kernels), every call of that routine goes to
-//! OpenBLAS. `MIDSOLE_ONE_RHS_GEMM=off` sends every call to OpenBLAS too (for A/B
-//! runs).
+//! The factorization's products (issue 15, session 24): the Schur-complement
+//! updates of every front are `dgemm` calls C ← C − A·B with N ≥ 2 columns and K
+//! up to the pivot block's width (16 and 64 terms are the most frequent), about
+//! 15 % of a chain's `perf` samples in OpenBLAS's Haswell kernel. On a CPU with
+//! AVX-512 this module computes them with eight entries per vector in tiles of 24
+//! rows × 8 columns held in registers, without packing, about twice as fast as
+//! OpenBLAS on those shapes (`benches/blas.rs`), and with its bits. The Haswell
+//! kernel's order, as measured against it: each entry of C takes one sum of its K
+//! products in order, every step a fused multiply–add, then C ← C + α·acc; only
+//! the last column when N is odd takes the one-column order above. Where the sum
+//! starts differs, which shows only in the sign of a zero: an entry in a row of
+//! the first 4⌊M/4⌋ and a column of the first 4⌊N/4⌋ starts from its first
+//! product when K ≥ 8 (as from −0), every other entry from +0. Only A and B not
+//! transposed, K ≤ 256, α = ±1 and β = 1 (MUMPS's calls) take this path.
+//!
+//! Before the first call, `check_gemm`, `check_panels` and `check_trsm` compare
+//! each with the OpenBLAS loaded in the process on every kind of block and tail
+//! (zeros of both signs included); if one bit differs (another OpenBLAS, other
+//! kernels), every call of that kind goes to OpenBLAS. `MIDSOLE_ONE_RHS_GEMM=off`
+//! sends every call to OpenBLAS too, and `MIDSOLE_PANEL_GEMM=off` only the
+//! products with N ≥ 2 (for A/B runs).
 
 use std::ffi::{c_char, c_int};
 use std::sync::OnceLock;
@@ -85,6 +101,9 @@ type Dtrsm = unsafe extern "C" fn(
 /// Environment variable that sends every `dgemm` and `dtrsm` call to OpenBLAS (`off`).
 pub const SWITCH_ENV: &str = "MIDSOLE_ONE_RHS_GEMM";
 
+/// Environment variable that sends the products with N ≥ 2 to OpenBLAS (`off`).
+pub const PANEL_SWITCH_ENV: &str = "MIDSOLE_PANEL_GEMM";
+
 /// OpenBLAS's `GEMM_Q` for its Haswell kernels: the longest K it sums in one
 /// pass, and the largest triangle its `dtrsm` solves in one block.
 const MAX_K: usize = 256;
@@ -104,7 +123,15 @@ struct Routine<F> {
     route: Route,
 }
 
-static GEMM: OnceLock<Option<Routine<Dgemm>>> = OnceLock::new();
+/// How this process serves `dgemm`: the one-column calls by [`Routine::route`],
+/// the products with N ≥ 2 here only when `panels_here`.
+struct GemmRoutine {
+    one_column: Routine<Dgemm>,
+    /// AVX-512F present, not switched off, and `check_panels` passed.
+    panels_here: bool,
+}
+
+static GEMM: OnceLock<Option<GemmRoutine>> = OnceLock::new();
 static TRSM: OnceLock<Option<Routine<Dtrsm>>> = OnceLock::new();
 
 fn next_dgemm() -> Option<Dgemm> {
@@ -124,11 +151,22 @@ fn enabled() -> bool {
         && std::arch::is_x86_feature_detected!("fma")
 }
 
-fn gemm() -> Option<&'static Routine<Dgemm>> {
+/// Whether this process may compute the products with N ≥ 2 (the switches, the CPU).
+fn panels_enabled() -> bool {
+    enabled()
+        && std::env::var(PANEL_SWITCH_ENV).map(|v| v != "off").unwrap_or(true)
+        && std::arch::is_x86_feature_detected!("avx512f")
+}
+
+fn gemm() -> Option<&'static GemmRoutine> {
     GEMM.get_or_init(|| {
         let next = next_dgemm()?;
         let here = enabled() && check_gemm(next);
-        Some(Routine { next, route: if here { Route::OneColumnHere } else { Route::AllToOpenBlas } })
+        let panels_here = panels_enabled() && check_panels(next);
+        Some(GemmRoutine {
+            one_column: Routine { next, route: if here { Route::OneColumnHere } else { Route::AllToOpenBlas } },
+            panels_here,
+        })
     })
     .as_ref()
 }
@@ -143,14 +181,19 @@ fn trsm() -> Option<&'static Routine<Dtrsm>> {
 }
 
 /// The routines whose one-right-hand-side calls this module serves in this
-/// process: those the binary exports (so that the dynamic linker binds MUMPS's
-/// calls to them, `build.rs`) and whose check passed. Runs the checks on first use.
+/// process, and `dgemm panels` when it serves the products with N ≥ 2: those the
+/// binary exports (so that the dynamic linker binds MUMPS's calls to them,
+/// `build.rs`) and whose check passed. Runs the checks on first use.
 /// Recorded in every solve item's manifest ([`super::numenv::NumericalEnvironment`]).
 pub fn served_here() -> Vec<&'static str> {
     let bound = |name: &std::ffi::CStr, ours: *mut libc::c_void| super::numenv::symbol(name) == Some(ours);
     let mut served = Vec::new();
-    if bound(c"dgemm_", dgemm_ as *mut libc::c_void) && gemm().is_some_and(|g| g.route == Route::OneColumnHere) {
+    let ours = bound(c"dgemm_", dgemm_ as *mut libc::c_void);
+    if ours && gemm().is_some_and(|g| g.one_column.route == Route::OneColumnHere) {
         served.push("dgemm");
+    }
+    if ours && gemm().is_some_and(|g| g.panels_here) {
+        served.push("dgemm panels");
     }
     if bound(c"dtrsm_", dtrsm_ as *mut libc::c_void) && trsm().is_some_and(|t| t.route == Route::OneColumnHere) {
         served.push("dtrsm");
@@ -294,39 +337,82 @@ unsafe fn one_column(p: OneColumn, a: *const f64, b: *const f64, c: *mut f64) {
     }
 }
 
-/// The product as [`OneColumn`] if this module takes it.
-#[allow(clippy::too_many_arguments)] // the BLAS's own argument list
-fn taken(
+/// The scalar arguments of one `dgemm` call, read once from the caller's pointers;
+/// [`GemmScalars::one_column`] and [`GemmScalars::panel`] decide who computes it.
+#[derive(Debug, Clone, Copy)]
+struct GemmScalars {
+    /// `transa` and `transb` as the caller passed them (any case).
     transa: c_char,
     transb: c_char,
     m: c_int,
     n: c_int,
     k: c_int,
     alpha: f64,
-    lda: c_int,
     beta: f64,
-) -> Option<OneColumn> {
-    let upper = |ch: c_char| (ch as u8).to_ascii_uppercase();
-    let transposed = match upper(transa) {
-        b'N' => false,
-        b'T' | b'C' => true,
-        _ => return None,
-    };
-    let ok = n == 1
-        && upper(transb) == b'N'
-        && m > 0
-        && (1..=MAX_K as c_int).contains(&k)
-        && (alpha == 1.0 || alpha == -1.0)
-        && (beta == 0.0 || beta == 1.0)
-        && lda >= if transposed { k } else { m };
-    ok.then_some(OneColumn {
-        transposed,
-        m: m as usize,
-        k: k as usize,
-        alpha,
-        beta_zero: beta == 0.0,
-        lda: lda as usize,
-    })
+    lda: c_int,
+    ldb: c_int,
+    ldc: c_int,
+}
+
+impl GemmScalars {
+    /// A call without transposes, α = −1, β = 1 and the smallest leading
+    /// dimensions, for the checks and tests to vary (`..GemmScalars::new(m, n, k)`).
+    fn new(m: usize, n: usize, k: usize) -> Self {
+        let nn = b'N' as c_char;
+        let (m, n, k) = (m as c_int, n as c_int, k as c_int);
+        GemmScalars { transa: nn, transb: nn, m, n, k, alpha: -1.0, beta: 1.0, lda: m, ldb: k, ldc: m }
+    }
+
+    fn upper(ch: c_char) -> u8 {
+        (ch as u8).to_ascii_uppercase()
+    }
+
+    /// The product as [`OneColumn`] if this module takes it.
+    fn one_column(&self) -> Option<OneColumn> {
+        let transposed = match Self::upper(self.transa) {
+            b'N' => false,
+            b'T' | b'C' => true,
+            _ => return None,
+        };
+        let ok = self.n == 1
+            && Self::upper(self.transb) == b'N'
+            && self.m > 0
+            && (1..=MAX_K as c_int).contains(&self.k)
+            && (self.alpha == 1.0 || self.alpha == -1.0)
+            && (self.beta == 0.0 || self.beta == 1.0)
+            && self.lda >= if transposed { self.k } else { self.m };
+        ok.then_some(OneColumn {
+            transposed,
+            m: self.m as usize,
+            k: self.k as usize,
+            alpha: self.alpha,
+            beta_zero: self.beta == 0.0,
+            lda: self.lda as usize,
+        })
+    }
+
+    /// The product as [`Panel`] if this module takes it.
+    fn panel(&self) -> Option<Panel> {
+        let ok = Self::upper(self.transa) == b'N'
+            && Self::upper(self.transb) == b'N'
+            && self.m > 0
+            && self.n >= 2
+            && (1..=MAX_K as c_int).contains(&self.k)
+            && (self.alpha == 1.0 || self.alpha == -1.0)
+            && self.beta == 1.0
+            && self.lda >= self.m
+            && self.ldb >= self.k
+            && self.ldc >= self.m;
+        ok.then_some(Panel {
+            m: self.m as usize,
+            n: self.n as usize,
+            k: self.k as usize,
+            subtract: self.alpha == -1.0,
+            lda: self.lda as usize,
+            ldb: self.ldb as usize,
+            ldc: self.ldc as usize,
+        })
+    }
 }
 
 /// Test values spanning seven decades (no generator needed in the library).
@@ -350,17 +436,10 @@ fn check_gemm(next: Dgemm) -> bool {
                 let b: Vec<f64> = (0..k).map(|i| value(7 * i + 3)).collect();
                 let c0: Vec<f64> = (0..m).map(|i| value(11 * i + 5)).collect();
                 let (mut ours, mut theirs) = (c0.clone(), c0);
-                let p = taken(
-                    if transposed { b'T' } else { b'N' } as c_char,
-                    b'N' as c_char,
-                    m as c_int,
-                    1,
-                    k as c_int,
-                    alpha,
-                    lda as c_int,
-                    beta,
-                )
-                .expect("a product this module takes");
+                let transa = if transposed { b'T' } else { b'N' } as c_char;
+                let p = GemmScalars { transa, alpha, beta, lda: lda as c_int, ..GemmScalars::new(m, 1, k) }
+                    .one_column()
+                    .expect("a product this module takes");
                 // SAFETY: the vectors hold every entry of the contract; AVX2/FMA were checked.
                 unsafe { one_column(p, a.as_ptr(), b.as_ptr(), ours.as_mut_ptr()) };
                 call(next, p, &a, &b, &mut theirs);
@@ -410,17 +489,259 @@ pub unsafe extern "C" fn dgemm_(
         eprintln!("error: dgemm_ called but no BLAS dgemm is loaded");
         std::process::abort();
     };
-    if st.route == Route::OneColumnHere {
+    if st.one_column.route == Route::OneColumnHere {
         // SAFETY: the caller's scalars are valid (BLAS contract).
-        let p = unsafe { taken(*transa, *transb, *m, *n, *k, *alpha, *lda, *beta) };
-        if let Some(p) = p {
+        let call = unsafe {
+            GemmScalars {
+                transa: *transa,
+                transb: *transb,
+                m: *m,
+                n: *n,
+                k: *k,
+                alpha: *alpha,
+                beta: *beta,
+                lda: *lda,
+                ldb: *ldb,
+                ldc: *ldc,
+            }
+        };
+        if let Some(p) = call.one_column() {
             // SAFETY: the arrays follow the BLAS contract; the route implies AVX2/FMA.
             unsafe { one_column(p, a, b, c) };
             return;
         }
+        if st.panels_here
+            && let Some(p) = call.panel()
+        {
+            // SAFETY: the arrays follow the BLAS contract; `panels_here` implies AVX-512F.
+            unsafe { panel(p, a, b, c) };
+            return;
+        }
     }
     // SAFETY: the caller's arguments, unchanged.
-    unsafe { (st.next)(transa, transb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc) }
+    unsafe { (st.one_column.next)(transa, transb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc) }
+}
+
+/// One product with N ≥ 2 columns: C ← C + α·A·B, A m × k, B k × n, C m × n,
+/// column-major with leading dimensions `lda`, `ldb`, `ldc` (β = 1).
+#[derive(Debug, Clone, Copy)]
+struct Panel {
+    m: usize,
+    n: usize,
+    k: usize,
+    /// α = −1 (MUMPS's updates) rather than +1.
+    subtract: bool,
+    lda: usize,
+    ldb: usize,
+    ldc: usize,
+}
+
+/// Columns of a register tile.
+const TILE_COLUMNS: usize = 8;
+
+/// Where a tile's sums start: for each of its columns, the lanes (rows) that start
+/// from their first product (−0, see the module comment), and the lanes it covers.
+#[derive(Clone, Copy)]
+struct TileStart {
+    /// Leading columns of the tile whose entries may start from −0.
+    first_product_columns: usize,
+    /// Lanes of each vector of rows that start from −0 in those columns.
+    first_product_rows: u8,
+    /// Lanes of the (single) vector of rows that exist (full tiles: all).
+    rows: u8,
+}
+
+/// C(i..i+8·V, j..j+NC) += α·A·B for one tile of V vectors of 8 rows (V = 3 full
+/// vectors, or V = 1 with the lanes `start.rows`), the sums in registers.
+///
+/// # Safety
+/// `a`, `b`, `c` point at the tile's first entry of A (row i), B (column j) and C;
+/// the rows and columns exist as the product's contract says; AVX-512F present.
+#[target_feature(enable = "avx512f,avx2,fma")]
+#[inline]
+unsafe fn tile<const V: usize, const NC: usize>(
+    p: &Panel,
+    a: *const f64,
+    b: *const f64,
+    c: *mut f64,
+    start: TileStart,
+) {
+    use std::arch::x86_64::*;
+    let negative_zero = _mm512_set1_pd(-0.0);
+    // SAFETY (whole body): every offset stays inside the tile (contract); masked
+    // loads and stores touch only the lanes in `start.rows`.
+    unsafe {
+        let mut acc = [[_mm512_setzero_pd(); NC]; V];
+        for (j, column) in acc.iter_mut().flat_map(|v| v.iter_mut().enumerate()) {
+            if j < start.first_product_columns {
+                *column = _mm512_maskz_mov_pd(start.first_product_rows, negative_zero);
+            }
+        }
+        for l in 0..p.k {
+            let col = a.add(l * p.lda);
+            let av: [__m512d; V] = std::array::from_fn(|v| {
+                if V == 1 { _mm512_maskz_loadu_pd(start.rows, col) } else { _mm512_loadu_pd(col.add(8 * v)) }
+            });
+            for j in 0..NC {
+                let bj = _mm512_set1_pd(*b.add(l + j * p.ldb));
+                for v in 0..V {
+                    acc[v][j] = _mm512_fmadd_pd(av[v], bj, acc[v][j]);
+                }
+            }
+        }
+        for j in 0..NC {
+            let cj = c.add(j * p.ldc);
+            for (v, row) in acc.iter().enumerate() {
+                let at = cj.add(8 * v);
+                let old = if V == 1 { _mm512_maskz_loadu_pd(start.rows, at) } else { _mm512_loadu_pd(at) };
+                // α·acc is exact for α = ±1: C + α·acc as OpenBLAS writes it.
+                let new = if p.subtract { _mm512_sub_pd(old, row[j]) } else { _mm512_add_pd(old, row[j]) };
+                if V == 1 { _mm512_mask_storeu_pd(at, start.rows, new) } else { _mm512_storeu_pd(at, new) }
+            }
+        }
+    }
+}
+
+/// Columns j0..j0+NC of the product, all rows: tiles of 24 rows, then of 8.
+///
+/// # Safety
+/// As [`panel`]; the columns exist.
+#[target_feature(enable = "avx512f,avx2,fma")]
+#[inline]
+unsafe fn columns<const NC: usize>(p: &Panel, j0: usize, a: *const f64, b: *const f64, c: *mut f64) {
+    let m4 = p.m & !3;
+    let n4 = p.n & !3;
+    let first_product_columns = if p.k >= 8 { n4.saturating_sub(j0).min(NC) } else { 0 };
+    // SAFETY: offsets of rows < m and columns < n (contract).
+    unsafe {
+        let (b, c) = (b.add(j0 * p.ldb), c.add(j0 * p.ldc));
+        let mut i = 0;
+        // A whole tile ends at a multiple of 24 ≤ m, so at or before 4⌊m/4⌋: every
+        // row of it starts from −0 in the columns that do.
+        let full = TileStart { first_product_columns, first_product_rows: 0xff, rows: 0xff };
+        while i + 24 <= p.m {
+            tile::<3, NC>(p, a.add(i), b, c.add(i), full);
+            i += 24;
+        }
+        while i < p.m {
+            let lanes = |n: usize| if n >= 8 { 0xff } else { (1u8 << n) - 1 };
+            let start = TileStart {
+                first_product_columns,
+                first_product_rows: lanes(m4.saturating_sub(i)),
+                rows: lanes(p.m - i),
+            };
+            tile::<1, NC>(p, a.add(i), b, c.add(i), start);
+            i += 8;
+        }
+    }
+}
+
+/// `p`: the product; `a`, `b`, `c`: MUMPS's arrays. The columns in tiles of 8 (the
+/// last tile 2, 4 or 6 wide), and the last column by [`one_column`] when N is odd.
+///
+/// # Safety
+/// The pointers must cover the entries the BLAS contract names; AVX-512F present.
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn panel(p: Panel, a: *const f64, b: *const f64, c: *mut f64) {
+    let even = p.n & !1;
+    // SAFETY: columns below n (contract); the features are this function's.
+    unsafe {
+        let mut j = 0;
+        while j < even {
+            match (even - j).min(TILE_COLUMNS) {
+                8 => columns::<8>(&p, j, a, b, c),
+                6 => columns::<6>(&p, j, a, b, c),
+                4 => columns::<4>(&p, j, a, b, c),
+                _ => columns::<2>(&p, j, a, b, c),
+            }
+            j += TILE_COLUMNS;
+        }
+        if p.n % 2 == 1 {
+            let last = OneColumn {
+                transposed: false,
+                m: p.m,
+                k: p.k,
+                alpha: if p.subtract { -1.0 } else { 1.0 },
+                beta_zero: false,
+                lda: p.lda,
+            };
+            one_column(last, a, b.add((p.n - 1) * p.ldb), c.add((p.n - 1) * p.ldc));
+        }
+    }
+}
+
+/// `next` (a BLAS `dgemm`) on one product with N ≥ 2.
+fn call_panel(next: Dgemm, p: Panel, a: &[f64], b: &[f64], c: &mut [f64]) {
+    let nn = b'N' as c_char;
+    let (m, n, k) = (p.m as c_int, p.n as c_int, p.k as c_int);
+    let (lda, ldb, ldc) = (p.lda as c_int, p.ldb as c_int, p.ldc as c_int);
+    let alpha = if p.subtract { -1.0 } else { 1.0 };
+    // SAFETY: the slices hold every entry the BLAS contract names for these sizes.
+    unsafe { next(&nn, &nn, &m, &n, &k, &alpha, a.as_ptr(), &lda, b.as_ptr(), &ldb, &1.0, c.as_mut_ptr(), &ldc) };
+}
+
+/// Values for the checks with zeros of both signs among them, as a front's
+/// structurally empty entries are: a product of zeros is where the sums' starting
+/// points differ.
+fn value_or_zero(i: usize) -> f64 {
+    match i % 5 {
+        0 => 0.0,
+        1 => -0.0,
+        _ => value(i),
+    }
+}
+
+/// Compare [`panel`] with `next` bit for bit on every kind of tile, row tail
+/// (M mod 24, mod 8 and mod 4), column tail (N mod 8, mod 4, odd N), K below and
+/// from 8 and the longest K, α = ±1, with zeros of both signs in A, B and C.
+fn check_panels(next: Dgemm) -> bool {
+    let shapes = [
+        (1, 2, 1),
+        (3, 3, 7),
+        (4, 4, 8),
+        (5, 5, 9),
+        (7, 6, 16),
+        (8, 7, 3),
+        (13, 9, 17),
+        (23, 10, 8),
+        (24, 11, 33),
+        (25, 12, 7),
+        (30, 13, 64),
+        (47, 14, 12),
+        (49, 15, 256),
+        (70, 16, 31),
+        (131, 17, 100),
+        (97, 2, 8),
+    ];
+    for (case, &(m, n, k)) in shapes.iter().enumerate() {
+        for subtract in [true, false] {
+            let p = Panel { m, n, k, subtract, lda: m + case % 3, ldb: k + case % 2, ldc: m + case % 4 };
+            // Every third row of A is −0 and every other column of B non-negative, so
+            // that whole sums of −0 products meet −0 entries of C: where a sum starts
+            // shows only there.
+            let a: Vec<f64> = (0..p.lda * k)
+                .map(|i| if (i % p.lda).is_multiple_of(3) { -0.0 } else { value_or_zero(i + 31 * case) })
+                .collect();
+            let b: Vec<f64> = (0..p.ldb * n)
+                .map(|i| {
+                    if (i / p.ldb).is_multiple_of(2) {
+                        value_or_zero(7 * i + 3).abs()
+                    } else {
+                        value_or_zero(7 * i + 3)
+                    }
+                })
+                .collect();
+            let c0: Vec<f64> = (0..p.ldc * n).map(|i| value_or_zero(11 * i + 5)).collect();
+            let (mut ours, mut theirs) = (c0.clone(), c0);
+            // SAFETY: the vectors hold every entry of the contract; AVX-512F was checked.
+            unsafe { panel(p, a.as_ptr(), b.as_ptr(), ours.as_mut_ptr()) };
+            call_panel(next, p, &a, &b, &mut theirs);
+            if ours.iter().zip(&theirs).any(|(x, y)| x.to_bits() != y.to_bits()) {
+                return false;
+            }
+        }
+    }
+    true
 }
 
 /// One unit-upper-triangular solve with N = 1: x ← U⁻¹x (`transposed`: x ← U⁻ᵀx),
@@ -647,9 +968,10 @@ pub fn product(
     b: &[f64],
     c: &mut [f64],
 ) {
-    let ta = if transposed { b'T' } else { b'N' } as c_char;
-    let p =
-        taken(ta, b'N' as c_char, m as c_int, 1, k as c_int, alpha, lda as c_int, beta).expect("a one-column product");
+    let transa = if transposed { b'T' } else { b'N' } as c_char;
+    let p = GemmScalars { transa, alpha, beta, lda: lda as c_int, ..GemmScalars::new(m, 1, k) }
+        .one_column()
+        .expect("a one-column product");
     let cols = if transposed { m } else { k };
     assert!(a.len() >= lda * (cols - 1) + if transposed { k } else { m } && b.len() >= k && c.len() >= m);
     match imp {
@@ -659,6 +981,34 @@ pub fn product(
             unsafe { one_column(p, a.as_ptr(), b.as_ptr(), c.as_mut_ptr()) }
         }
         Implementation::OpenBlas => call(next_dgemm().expect("a BLAS dgemm"), p, a, b, c),
+    }
+}
+
+/// C ← C + α·A·B with N ≥ 2 columns, A and B not transposed, as MUMPS's
+/// factorization asks for it (`benches/blas.rs`). Panics if the slices are shorter
+/// than the sizes say, if this module would not take the product, or (for
+/// [`Implementation::Here`]) without AVX-512F.
+pub fn panel_product(
+    imp: Implementation,
+    (m, n, k): (usize, usize, usize),
+    alpha: f64,
+    (a, lda): (&[f64], usize),
+    (b, ldb): (&[f64], usize),
+    (c, ldc): (&mut [f64], usize),
+) {
+    let (lda, ldb, ldc) = (lda as c_int, ldb as c_int, ldc as c_int);
+    let p = GemmScalars { alpha, lda, ldb, ldc, ..GemmScalars::new(m, n, k) }
+        .panel()
+        .expect("a product with N ≥ 2 this module takes");
+    let (lda, ldb, ldc) = (p.lda, p.ldb, p.ldc);
+    assert!(a.len() >= lda * (k - 1) + m && b.len() >= ldb * (n - 1) + k && c.len() >= ldc * (n - 1) + m);
+    match imp {
+        Implementation::Here => {
+            assert!(std::arch::is_x86_feature_detected!("avx512f"));
+            // SAFETY: sizes checked above, the feature checked.
+            unsafe { panel(p, a.as_ptr(), b.as_ptr(), c.as_mut_ptr()) }
+        }
+        Implementation::OpenBlas => call_panel(next_dgemm().expect("a BLAS dgemm"), p, a, b, c),
     }
 }
 
@@ -740,8 +1090,10 @@ mod tests {
             let c0: Vec<f64> = (0..m).map(&mut v).collect();
             let alpha = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
             let beta = if rng.random_bool(0.5) { 1.0 } else { 0.0 };
-            let ta = if transposed { b'T' } else { b'N' } as c_char;
-            let p = taken(ta, b'N' as c_char, m as c_int, 1, k as c_int, alpha, lda as c_int, beta).unwrap();
+            let transa = if transposed { b'T' } else { b'N' } as c_char;
+            let p = GemmScalars { transa, alpha, beta, lda: lda as c_int, ..GemmScalars::new(m, 1, k) }
+                .one_column()
+                .unwrap();
             let (mut ours, mut theirs) = (c0.clone(), c0);
             // SAFETY: sizes as the contract; the machine has AVX2/FMA (checked by `check`'s caller here).
             unsafe { one_column(p, a.as_ptr(), b.as_ptr(), ours.as_mut_ptr()) };
@@ -753,6 +1105,57 @@ mod tests {
         assert!(
             differing.is_empty(),
             "{} of 3000 products differ, e.g. {:?}",
+            differing.len(),
+            &differing[..differing.len().min(5)]
+        );
+    }
+
+    #[test]
+    fn panel_products_have_openblass_bits() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("no AVX-512F: the products with N ≥ 2 go to OpenBLAS here, nothing to compare");
+            return;
+        }
+        if rerun_with_pinned_kernels("panel_products_have_openblass_bits") {
+            return;
+        }
+        let _alone = openblas_to_this_thread();
+        let next = openblas();
+        assert!(check_panels(next), "the built-in check finds a difference");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(24);
+        let mut differing = Vec::new();
+        for _ in 0..2000 {
+            let (m, n, k) = (rng.random_range(1..400usize), rng.random_range(2..300usize), rng.random_range(1..=MAX_K));
+            let subtract = rng.random_bool(0.8);
+            let p = Panel {
+                m,
+                n,
+                k,
+                subtract,
+                lda: m + rng.random_range(0..4usize),
+                ldb: k + rng.random_range(0..4usize),
+                ldc: m + rng.random_range(0..4usize),
+            };
+            // A third of the entries are zeros of either sign, as in a front.
+            let mut v = |_| match rng.random_range(0..6) {
+                0 => 0.0,
+                1 => -0.0,
+                _ => rng.random_range(-1.0..1.0f64) * 10f64.powi(rng.random_range(-3..4)),
+            };
+            let a: Vec<f64> = (0..p.lda * k).map(&mut v).collect();
+            let b: Vec<f64> = (0..p.ldb * n).map(&mut v).collect();
+            let c0: Vec<f64> = (0..p.ldc * n).map(&mut v).collect();
+            let (mut ours, mut theirs) = (c0.clone(), c0);
+            // SAFETY: sizes as the contract; AVX-512F checked above.
+            unsafe { panel(p, a.as_ptr(), b.as_ptr(), ours.as_mut_ptr()) };
+            call_panel(next, p, &a, &b, &mut theirs);
+            if ours.iter().zip(&theirs).any(|(x, y)| x.to_bits() != y.to_bits()) {
+                differing.push((m, n, k, subtract));
+            }
+        }
+        assert!(
+            differing.is_empty(),
+            "{} of 2000 products differ, e.g. {:?}",
             differing.len(),
             &differing[..differing.len().min(5)]
         );
@@ -806,15 +1209,29 @@ mod tests {
     fn only_one_column_products_within_one_pass_are_taken() {
         let n = b'N' as c_char;
         let t = b'T' as c_char;
-        assert!(taken(n, n, 10, 1, 256, -1.0, 10, 1.0).is_some());
-        assert!(taken(t, n, 10, 1, 20, 1.0, 20, 0.0).is_some());
-        assert!(taken(n, n, 10, 2, 20, -1.0, 10, 1.0).is_none(), "two columns");
-        assert!(taken(n, n, 10, 1, 257, -1.0, 10, 1.0).is_none(), "K beyond one pass");
-        assert!(taken(n, n, 10, 1, 20, 0.5, 10, 1.0).is_none(), "other alpha");
-        assert!(taken(n, n, 10, 1, 20, -1.0, 10, 2.0).is_none(), "other beta");
-        assert!(taken(n, t, 10, 1, 20, -1.0, 10, 1.0).is_none(), "B transposed");
-        assert!(taken(t, n, 10, 1, 20, -1.0, 19, 1.0).is_none(), "lda too small");
-        assert!(taken(n, n, 0, 1, 20, -1.0, 10, 1.0).is_none(), "empty");
+        let one = GemmScalars::new(10, 1, 20);
+        assert!(GemmScalars { k: 256, ..one }.one_column().is_some());
+        assert!(GemmScalars { transa: t, alpha: 1.0, beta: 0.0, lda: 20, ..one }.one_column().is_some());
+        assert!(GemmScalars { transa: b't' as c_char, lda: 20, ..one }.one_column().is_some(), "either case");
+        assert!(GemmScalars { n: 2, ..one }.one_column().is_none(), "two columns");
+        assert!(GemmScalars { k: 257, ..one }.one_column().is_none(), "K beyond one pass");
+        assert!(GemmScalars { alpha: 0.5, ..one }.one_column().is_none(), "other alpha");
+        assert!(GemmScalars { beta: 2.0, ..one }.one_column().is_none(), "other beta");
+        assert!(GemmScalars { transb: t, ..one }.one_column().is_none(), "B transposed");
+        assert!(GemmScalars { transa: t, lda: 19, ..one }.one_column().is_none(), "lda too small");
+        assert!(GemmScalars { m: 0, ..one }.one_column().is_none(), "empty");
+        let four = GemmScalars::new(10, 4, 20);
+        assert!(GemmScalars { n: 2, k: 256, ldb: 256, ..four }.panel().is_some());
+        assert!(GemmScalars { n: 9, alpha: 1.0, lda: 12, ldc: 11, ..four }.panel().is_some());
+        assert!(GemmScalars { n: 1, ..four }.panel().is_none(), "one column: one_column's");
+        assert!(GemmScalars { transa: t, lda: 20, ..four }.panel().is_none(), "A transposed");
+        assert!(GemmScalars { transb: t, ldb: 4, ..four }.panel().is_none(), "B transposed");
+        assert!(GemmScalars { k: 257, ldb: 257, ..four }.panel().is_none(), "K beyond one pass");
+        assert!(GemmScalars { alpha: 0.5, ..four }.panel().is_none(), "other alpha");
+        assert!(GemmScalars { beta: 0.0, ..four }.panel().is_none(), "beta 0");
+        assert!(GemmScalars { lda: 9, ..four }.panel().is_none(), "lda too small");
+        assert!(GemmScalars { ldb: 19, ..four }.panel().is_none(), "ldb too small");
+        assert!(GemmScalars { ldc: 9, ..four }.panel().is_none(), "ldc too small");
         let (l, u, r) = (b'L' as c_char, b'U' as c_char, b'R' as c_char);
         assert!(taken_triangle(l, u, t, u, 62, 1, 1.0, 62).is_some());
         assert!(taken_triangle(l, u, n, u, 256, 1, 1.0, 300).is_some());

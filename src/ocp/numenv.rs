@@ -38,7 +38,9 @@ pub struct NumericalEnvironment {
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub blas_threads: Option<i32>,
     /// BLAS routines whose one-right-hand-side calls [`super::blas`] serves with
-    /// OpenBLAS's bits (`"dgemm, dtrsm"`); absent when OpenBLAS serves them all.
+    /// OpenBLAS's bits, and `dgemm panels` when it serves the factorization's
+    /// products with N ≥ 2 too (`"dgemm, dgemm panels, dtrsm"`); absent when
+    /// OpenBLAS serves them all.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub one_rhs_blas: Option<String>,
 }
