@@ -45,8 +45,8 @@
 //! up to the pivot block's width (16 and 64 terms are the most frequent), about
 //! 15 % of a chain's `perf` samples in OpenBLAS's Haswell kernel. On a CPU with
 //! AVX-512 this module computes them with eight entries per vector in tiles of 24
-//! rows × 8 columns held in registers, without packing, about twice as fast as
-//! OpenBLAS on those shapes (`benches/blas.rs`), and with its bits. The Haswell
+//! rows × 8 columns held in registers, without packing: in half OpenBLAS's time
+//! at K = 32 to 64, 10–25 % less at K = 16 (`benches/blas.rs`), and with its bits. The Haswell
 //! kernel's order, as measured against it: each entry of C takes one sum of its K
 //! products in order, every step a fused multiply–add, then C ← C + α·acc; only
 //! the last column when N is odd takes the one-column order above. Where the sum
