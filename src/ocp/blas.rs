@@ -46,8 +46,8 @@
 //! 15 % of a chain's `perf` samples in OpenBLAS's Haswell kernel. On a CPU with
 //! AVX-512 this module computes them with eight entries per vector in tiles of 24
 //! rows × 8 columns held in registers, without packing: in half OpenBLAS's time
-//! at K = 32 to 64, 10–25 % less at K = 16 (`benches/blas.rs`), and with its bits. The Haswell
-//! kernel's order, as measured against it: each entry of C takes one sum of its K
+//! at K = 32 to 64, 10–25 % less at K = 16 (`benches/blas.rs`), and with its
+//! bits. The Haswell kernel's order, as measured against it: each entry of C takes one sum of its K
 //! products in order, every step a fused multiply–add, then C ← C + α·acc; only
 //! the last column when N is odd takes the one-column order above. Where the sum
 //! starts differs, which shows only in the sign of a zero: an entry in a row of
@@ -489,7 +489,9 @@ pub unsafe extern "C" fn dgemm_(
         eprintln!("error: dgemm_ called but no BLAS dgemm is loaded");
         std::process::abort();
     };
-    if st.one_column.route == Route::OneColumnHere {
+    // The two paths are decided apart (each by its own check), as `served_here`
+    // reports them.
+    if st.one_column.route == Route::OneColumnHere || st.panels_here {
         // SAFETY: the caller's scalars are valid (BLAS contract).
         let call = unsafe {
             GemmScalars {
@@ -505,7 +507,9 @@ pub unsafe extern "C" fn dgemm_(
                 ldc: *ldc,
             }
         };
-        if let Some(p) = call.one_column() {
+        if st.one_column.route == Route::OneColumnHere
+            && let Some(p) = call.one_column()
+        {
             // SAFETY: the arrays follow the BLAS contract; the route implies AVX2/FMA.
             unsafe { one_column(p, a, b, c) };
             return;
@@ -996,11 +1000,10 @@ pub fn panel_product(
     (b, ldb): (&[f64], usize),
     (c, ldc): (&mut [f64], usize),
 ) {
-    let (lda, ldb, ldc) = (lda as c_int, ldb as c_int, ldc as c_int);
-    let p = GemmScalars { alpha, lda, ldb, ldc, ..GemmScalars::new(m, n, k) }
+    let leading = |x: usize| x as c_int;
+    let p = GemmScalars { alpha, lda: leading(lda), ldb: leading(ldb), ldc: leading(ldc), ..GemmScalars::new(m, n, k) }
         .panel()
         .expect("a product with N ≥ 2 this module takes");
-    let (lda, ldb, ldc) = (p.lda, p.ldb, p.ldc);
     assert!(a.len() >= lda * (k - 1) + m && b.len() >= ldb * (n - 1) + k && c.len() >= ldc * (n - 1) + m);
     match imp {
         Implementation::Here => {
