@@ -136,6 +136,27 @@ fn check(r: &midsole::ocp::solver::SolveReport, xtol: f64) {
     assert_eq!(r.multipliers.z_l.len(), 4);
 }
 
+/// The solve reads no `ipopt.opt` from its working directory: this one would stop
+/// IPOPT at its first check (it is an option midsole does not set itself), so the exact
+/// test, run again by this binary in the file's directory, would fail.
+#[test]
+fn an_options_file_in_the_working_directory_is_not_read() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    std::fs::write(dir.path().join("ipopt.opt"), "max_cpu_time 1e-9\n").expect("ipopt.opt");
+    let me = std::env::current_exe().expect("test binary");
+    let out = std::process::Command::new(me)
+        .args(["--exact", "hs071_exact_hessian", "--test-threads", "1"])
+        .current_dir(dir.path())
+        .output()
+        .expect("run the test binary");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("1 passed"),
+        "HS071 in a directory with an ipopt.opt:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 #[test]
 fn hs071_exact_hessian() {
     let r = run(HessianMode::Exact);

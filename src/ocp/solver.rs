@@ -696,6 +696,10 @@ pub fn solve<P: Nlp>(
     set("bound_frac", Num(opts.bound_frac))?;
     set("print_level", Int(opts.print_level))?;
     set("sb", Str("yes".into()))?; // suppress IPOPT's banner
+    // Without this IPOPT reads the options of a file `ipopt.opt` in the working
+    // directory, if there is one, and a stray file would change the solutions under
+    // the same content keys. A solve depends on its options and the code alone.
+    set("option_file_name", Str(String::new()))?;
     if opts.user_scaling {
         set("nlp_scaling_method", Str("user-scaling".into()))?;
     }
