@@ -12,6 +12,12 @@ fn main() {
         .warnings(true)
         .compile("mumps_kkt");
     println!("cargo:rustc-link-lib=dylib=dmumps_seq");
+    // The crate defines `dmumps_c` itself (ocp::mumps_calls, which passes every call
+    // on to MUMPS's): without this the linker would find no call left for the library
+    // and drop it from executables that do not load IPOPT (the unit tests).
+    if std::env::var("CARGO_CFG_TARGET_OS").as_deref() == Ok("linux") {
+        println!("cargo:rustc-link-arg=-Wl,--push-state,--no-as-needed,-ldmumps_seq,--pop-state");
+    }
     // The binary's own `dgemm_` and `dtrsm_` (ocp::blas) go into its dynamic symbol
     // table, so that MUMPS's calls bind to them before OpenBLAS's.
     let arch = std::env::var("CARGO_CFG_TARGET_ARCH").unwrap_or_default();
@@ -20,7 +26,9 @@ fn main() {
     // Likewise its `esmumps` and `esmumpsv` (ocp::ordering), which take SCOTCH's
     // integers as full registers: Linux on x86-64 and AArch64 only.
     let scotch = ["esmumps", "esmumpsv"].into_iter().filter(|_| linux && matches!(arch.as_str(), "x86_64" | "aarch64"));
-    for symbol in blas.chain(scotch) {
+    // And its `dmumps_c` (ocp::mumps_calls), which counts MUMPS's phases per solve.
+    let mumps = ["dmumps_c"].into_iter().filter(|_| linux);
+    for symbol in blas.chain(scotch).chain(mumps) {
         println!("cargo:rustc-link-arg-bins=-Wl,--export-dynamic-symbol={symbol}");
         // The solve benchmarks too, so that they measure the pipeline's solves.
         println!("cargo:rustc-link-arg-benches=-Wl,--export-dynamic-symbol={symbol}");

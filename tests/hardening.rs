@@ -603,6 +603,31 @@ fn midsoles_one_rhs_blas_gives_openblass_bits() {
     }
 }
 
+/// The binary counts MUMPS's factorizations and solves per solve (`ocp::mumps_calls`):
+/// every IPOPT step factors the primal-dual matrix at least once and solves with it,
+/// so a record with iterations and no calls means IPOPT's calls bypassed the binary's
+/// `dmumps_c`.
+#[test]
+fn the_records_count_mumps_calls() {
+    let tmp = tempfile::tempdir().unwrap();
+    let study = tiny_study(tmp.path(), 40);
+    let store = tmp.path().join("store");
+    solve_stage_in(&study, &store, (midsole::ocp::blas::PANEL_SWITCH_ENV, "on"));
+    let a = items(&store);
+    assert_eq!(a.len(), 2, "guess and one chain item");
+    for d in &a {
+        let record: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("record.json")).unwrap()).unwrap();
+        let p = &record["profile"]["solve"];
+        let count = |k: &str| p[k].as_u64().unwrap_or_else(|| panic!("{}: no {k} in {p}", d.display()));
+        let (it, f, s) = (count("iterations"), count("factorizations"), count("back_solves"));
+        assert!(
+            it > 1 && f + 1 >= it && s + 1 >= it,
+            "{}: {it} iterations, {f} factorizations, {s} solves",
+            d.display()
+        );
+    }
+}
+
 #[test]
 fn mumps_orderings_are_reused_with_scotchs_bits_and_a_damaged_file_is_written_again() {
     use midsole::ocp::ordering::{OrderingStats, STORE_FOLDER, SWITCH_ENV};

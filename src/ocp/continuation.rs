@@ -203,6 +203,13 @@ pub struct PhaseTime {
     /// Of which MUMPS's analysis and its back-solves.
     pub symbolic_s: f64,
     pub back_solve_s: f64,
+    /// MUMPS's numeric factorizations (IPOPT's refused ones with the wrong inertia
+    /// included) and its one-right-hand-side solves, when counted
+    /// ([`super::mumps_calls`]; zero in records made before they were).
+    #[serde(default)]
+    pub factorizations: u64,
+    #[serde(default)]
+    pub back_solves: u64,
 }
 
 impl PhaseTime {
@@ -218,6 +225,10 @@ impl PhaseTime {
             self.linear_system_s += t.linear_system;
             self.symbolic_s += t.symbolic;
             self.back_solve_s += t.back_solve;
+        }
+        if let Some(c) = r.mumps_calls {
+            self.factorizations += c.factorizations;
+            self.back_solves += c.solves;
         }
     }
 }
@@ -249,6 +260,8 @@ impl PhaseTime {
             linear_system_s: self.linear_system_s + o.linear_system_s,
             symbolic_s: self.symbolic_s + o.symbolic_s,
             back_solve_s: self.back_solve_s + o.back_solve_s,
+            factorizations: self.factorizations + o.factorizations,
+            back_solves: self.back_solves + o.back_solves,
         }
     }
 }

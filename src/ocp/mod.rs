@@ -27,6 +27,7 @@ pub mod hessian;
 pub mod layout;
 pub mod multistart;
 pub mod mumps;
+pub mod mumps_calls;
 pub mod numenv;
 pub mod ordering;
 pub mod profile;

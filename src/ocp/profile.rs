@@ -149,6 +149,37 @@ impl SolverProfile {
             ipopt_rest,
             share(ipopt_rest),
         );
+        if all.factorizations > 0 {
+            out += &self.render_mumps_calls();
+        }
+        out
+    }
+
+    /// MUMPS's factorizations and solves per iteration, by kind of problem: more
+    /// than one factorization per iteration are IPOPT's inertia corrections (a
+    /// factorization with the wrong inertia, then one with a Hessian shift).
+    fn render_mumps_calls(&self) -> String {
+        let ratio = |a: u64, b: f64| if b > 0.0 { a as f64 / b } else { 0.0 };
+        let line = |label: &str, p: &PhaseTime| {
+            let it = p.iterations as f64;
+            format!(
+                "{label:<24} {:>10} {:>14.2} {:>10} {:>12.2} {:>15.1}\n",
+                p.factorizations,
+                ratio(p.factorizations, it),
+                p.back_solves,
+                ratio(p.back_solves, it),
+                ratio(p.back_solves, p.factorizations as f64),
+            )
+        };
+        let mut out = format!(
+            "\nMUMPS calls (records made before they were counted add none)\n{:<24} {:>10} {:>14} {:>10} {:>12} {:>15}\n",
+            "problems", "factorize", "per iteration", "solves", "per iteration", "per factorize"
+        );
+        for (k, t) in &self.kinds {
+            out += &line(k.label(), &t.solve);
+            out += &line("  their polish", &t.polish);
+        }
+        out += &line("all", &self.total());
         out
     }
 }
@@ -168,6 +199,9 @@ mod tests {
             linear_system_s: 0.6 * wall,
             symbolic_s: 0.05 * wall,
             back_solve_s: 0.1 * wall,
+            // 1.5 factorizations and 6 solves per iteration
+            factorizations: 3 * it as u64 / 2,
+            back_solves: 6 * it as u64,
         }
     }
 
@@ -212,5 +246,16 @@ mod tests {
         assert_eq!(text.matches("of which retries").count(), 2, "{text}");
         let w100 = text.lines().find(|l| l.starts_with("W = 100 ")).expect("a W = 100 line");
         assert!(w100.contains(" 68 ") && w100.contains("6.0"), "{w100}");
+        // MUMPS's calls: the warm steps' 140 iterations took 210 factorizations and 840
+        // solves, 1.50 and 6.00 per iteration, 4.0 solves per factorization.
+        let calls = text.split("MUMPS calls").nth(1).expect("a MUMPS section");
+        let warm = calls.lines().find(|l| l.starts_with("warm W steps")).expect("a warm line");
+        let cells: Vec<&str> = warm["warm W steps".len()..].split_whitespace().collect();
+        assert_eq!(cells, ["210", "1.50", "840", "6.00", "4.0"], "{warm}");
+        // without counts (records made before they were), no section
+        let mut old = SolverProfile::default();
+        let uncounted = PhaseTime { factorizations: 0, back_solves: 0, ..phase(2.0, 100) };
+        old.add(ProblemKind::Generic, &ItemProfile { solve: uncounted, polish: none, retry: none });
+        assert!(!old.render().contains("MUMPS calls"), "{}", old.render());
     }
 }

@@ -321,6 +321,9 @@ pub struct SolveReport {
     pub callbacks: CallbackTimes,
     /// IPOPT's own timing statistics of the solve, when they could be read.
     pub ipopt_timing: Option<IpoptTiming>,
+    /// MUMPS's numeric factorizations and solves during the solve, when the process
+    /// counts them ([`super::mumps_calls`]).
+    pub mumps_calls: Option<super::mumps_calls::MumpsCalls>,
 }
 
 /// The wall-clock buckets of IPOPT's timing statistics (`print_timing_statistics`)
@@ -739,11 +742,13 @@ pub fn solve<P: Nlp>(
     // warm W = 100 step then took 56–75 iterations depending on what ran before
     // (measured on RBDS001 SOFT, the same inputs).
     super::mumps::reset_ordering_random_state();
+    let calls0 = super::mumps_calls::counted();
     let wall0 = Instant::now();
     let cpu0 = process_cpu_time();
     let res = ip.solve();
     let wall_time = wall0.elapsed().as_secs_f64();
     let cpu_time = process_cpu_time() - cpu0;
+    let mumps_calls = calls0.zip(super::mumps_calls::counted()).map(|(before, after)| after.since(before));
     let status = Status::from_ipopt(res.status);
     let sol = res.solver_data.solution;
     let x = sol.primal_variables.to_vec();
@@ -770,6 +775,7 @@ pub fn solve<P: Nlp>(
         multipliers,
         callbacks,
         ipopt_timing,
+        mumps_calls,
     })
 }
 
