@@ -5,8 +5,8 @@
 //! with a Hessian shift, whenever the factorization shows the wrong inertia; each
 //! accepted factorization then serves several one-right-hand-side solves (the
 //! oracle's affine and centering steps, the step itself and its iterative
-//! refinement, second-order corrections). Session 25 counted these with a preloaded
-//! library: 1.5 factorizations and 5.8 solves per iteration on subject 1's chains.
+//! refinement, second-order corrections). In the default study (session 25): 1.42
+//! factorizations and 5.06 solves per iteration, in its warm W steps 1.60 and 4.89.
 //! The `midsole` binary exports its own `dmumps_c` (`build.rs`), which the dynamic
 //! linker binds IPOPT's calls to before MUMPS's: it counts the call by its JOB and
 //! passes it on unchanged to MUMPS's `dmumps_c`, so the numbers are those of a run

@@ -150,15 +150,15 @@ impl SolverProfile {
             share(ipopt_rest),
         );
         if all.factorizations > 0 {
-            out += &self.render_mumps_calls();
+            out += &self.render_mumps_calls(&all);
         }
         out
     }
 
-    /// MUMPS's factorizations and solves per iteration, by kind of problem: more
-    /// than one factorization per iteration are IPOPT's inertia corrections (a
-    /// factorization with the wrong inertia, then one with a Hessian shift).
-    fn render_mumps_calls(&self) -> String {
+    /// MUMPS's factorizations and solves per iteration, by kind of problem and over
+    /// `all` solves: more than one factorization per iteration are IPOPT's inertia
+    /// corrections (a factorization with the wrong inertia, then one with a Hessian shift).
+    fn render_mumps_calls(&self, all: &PhaseTime) -> String {
         let ratio = |a: u64, b: f64| if b > 0.0 { a as f64 / b } else { 0.0 };
         let line = |label: &str, p: &PhaseTime| {
             let it = p.iterations as f64;
@@ -179,7 +179,7 @@ impl SolverProfile {
             out += &line(k.label(), &t.solve);
             out += &line("  their polish", &t.polish);
         }
-        out += &line("all", &self.total());
+        out += &line("all", all);
         out
     }
 }
