@@ -625,6 +625,13 @@ fn the_records_count_mumps_calls() {
             "{}: {it} iterations, {f} factorizations, {s} solves",
             d.display()
         );
+        // A chain's solves take each direction from one solve of the factored system
+        // (`fast_step_computation`): the quality-function oracle's two per iteration and
+        // a few more after a rejected step, against about five per iteration with
+        // IPOPT's residual check and refinement, which the generic solution keeps.
+        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
+        let generic = m["item"].as_str().unwrap().starts_with("guess/");
+        assert_eq!(s < 3 * it, !generic, "{}: {s} solves for {it} iterations", d.display());
     }
 }
 

@@ -372,16 +372,18 @@ pub fn solve_item<D: ImplicitDynamics>(
     let mut first_sol = solve_running(dynamics, tracking, &spec, &opts, &start.guess)?;
     let mut description = start.description.clone();
     // A chain start cut short by the handover continues with exact-Hessian steps;
-    // its L-BFGS part counts towards the item's time and the first attempt's iterations.
-    let mut handover: Option<SolveReport> = None;
+    // its L-BFGS part (and an unrefined finish given up, `solve_tight`) counts towards
+    // the item's time and the first attempt's iterations.
+    let mut handover: Vec<SolveReport> = Vec::new();
     if start.generic
         && opts.hessian == HessianMode::LimitedMemory
         && options.start_handover.is_some()
         && first_sol.report.status == Status::MaximumIterationsExceeded
     {
-        let exact = solve_running(dynamics, tracking, &spec, &options.finish(), &first_sol.as_guess())?;
+        let (exact, given_up) = solve_tight(dynamics, tracking, &spec, &options.finish(), &first_sol.as_guess())?;
         description = format!("{description}, {} L-BFGS iterations then exact", first_sol.report.iterations);
-        handover = Some(std::mem::replace(&mut first_sol, exact).report);
+        handover.push(std::mem::replace(&mut first_sol, exact).report);
+        handover.extend(given_up);
     }
     let first = Attempt::new(first_sol);
     let mut out = if first.check.clean() {
@@ -407,7 +409,7 @@ pub fn solve_item<D: ImplicitDynamics>(
         } else {
             let note = format!("retry (cold) not better: {} J = {:.6}", second.summary(), second.verdict().objective);
             let mut o = ItemOutcome::from_attempt(first, 2, description);
-            o.iterations += handover.as_ref().map_or(0, |r| r.iterations);
+            o.iterations += handover.iter().map(|r| r.iterations).sum::<usize>();
             o.issues.push(note);
             o
         };
@@ -417,7 +419,7 @@ pub fn solve_item<D: ImplicitDynamics>(
         o.profile.retry = retry;
         o
     };
-    if let Some(r) = &handover {
+    for r in &handover {
         if out.attempts == 1 {
             out.iterations += r.iterations;
         }
@@ -431,6 +433,45 @@ pub fn solve_item<D: ImplicitDynamics>(
     Ok(out)
 }
 
+/// A solve to the polish tolerance (the polish, a chain start's exact finish). Steps
+/// without IPOPT's refinement (`fast_step_computation`) can be too inaccurate to reach
+/// tol 1e-10: such a solve that stops short of it (any status but Solve_Succeeded) is
+/// repeated from the same start with the refinement, and the repeat is kept. In the
+/// default study that was 4 of 240 polishes, which without it ended at IPOPT's
+/// acceptable level and were rejected, and 1 of 57 finishes, whose item then went to
+/// its cold retry and a higher minimum (issue 15, session 26). Returns the solution and
+/// the report of the attempt given up, whose time the item keeps.
+fn solve_tight<D: ImplicitDynamics>(
+    dynamics: &D,
+    tracking: &TrackingData,
+    spec: &ProblemSpec,
+    opts: &SolverOptions,
+    guess: &InitialGuess,
+) -> Result<(RunningSolution, Option<SolveReport>)> {
+    let (sol, given_up) = refined_if_short(
+        opts,
+        |s: &RunningSolution| s.report.status,
+        |o| solve_running(dynamics, tracking, spec, o, guess),
+    )?;
+    Ok((sol, given_up.map(|s| s.report)))
+}
+
+/// [`solve_tight`]'s rule over any solve: `solve` with `opts`, and once more with the
+/// refinement if the steps were unrefined and the status is not Solve_Succeeded.
+/// Returns the kept result and the one given up.
+fn refined_if_short<T>(
+    opts: &SolverOptions,
+    status: impl Fn(&T) -> Status,
+    mut solve: impl FnMut(&SolverOptions) -> Result<T>,
+) -> Result<(T, Option<T>)> {
+    let first = solve(opts)?;
+    if !opts.fast_step_computation || status(&first) == Status::SolveSucceeded {
+        return Ok((first, None));
+    }
+    let again = solve(&SolverOptions { fast_step_computation: false, ..opts.clone() })?;
+    Ok((again, Some(first)))
+}
+
 /// Exact-Hessian polish of an accepted solution (MODEL.md 8.10). The polished
 /// solution replaces the original only if it passes the same checks; the outcome
 /// keeps the main solve's status and iterations and notes the polish.
@@ -441,7 +482,12 @@ fn polish<D: ImplicitDynamics>(
     base: &SolverOptions,
     mut out: ItemOutcome,
 ) -> Result<ItemOutcome> {
-    let p = solve_running(dynamics, tracking, spec, &polish_options(base), &out.solution.as_guess())?;
+    let (p, given_up) = solve_tight(dynamics, tracking, spec, &polish_options(base), &out.solution.as_guess())?;
+    if let Some(r) = &given_up {
+        out.profile.polish.add(r);
+        out.wall_s += r.wall_time;
+        out.cpu_s += r.cpu_time;
+    }
     let chk = check_solution(&p, &gait_bounds());
     out.profile.polish.add(&p.report);
     out.polish = Some(PolishSummary { iterations: p.report.iterations, status: p.report.status_str().to_string() });
@@ -623,6 +669,32 @@ mod tests {
 
     fn v(valid: bool, flagged: bool, objective: f64) -> Verdict {
         Verdict { valid, unflagged: !flagged, objective }
+    }
+
+    #[test]
+    fn an_unrefined_solve_short_of_its_tolerance_is_repeated_with_the_refinement() {
+        let fast = SolverOptions { fast_step_computation: true, ..SolverOptions::default() };
+        let refined = SolverOptions::default();
+        // (fast_step_computation of each call, the statuses returned in turn)
+        let run = |opts: &SolverOptions, statuses: &[Status]| {
+            let mut calls = Vec::new();
+            let (kept, given_up) = refined_if_short(
+                opts,
+                |s: &(usize, Status)| s.1,
+                |o| {
+                    calls.push(o.fast_step_computation);
+                    Ok((calls.len(), statuses[calls.len() - 1]))
+                },
+            )
+            .unwrap();
+            (calls, kept.0, given_up.map(|g| g.0))
+        };
+        use Status::*;
+        assert_eq!(run(&fast, &[SolveSucceeded]), (vec![true], 1, None));
+        assert_eq!(run(&fast, &[SolvedToAcceptableLevel, SolvedToAcceptableLevel]), (vec![true, false], 2, Some(1)));
+        assert_eq!(run(&fast, &[MaximumIterationsExceeded, SolveSucceeded]), (vec![true, false], 2, Some(1)));
+        // Refined solves are what they were before unrefined steps existed: no repeat.
+        assert_eq!(run(&refined, &[SolvedToAcceptableLevel]), (vec![false], 1, None));
     }
 
     #[test]

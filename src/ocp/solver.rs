@@ -168,6 +168,15 @@ pub struct SolverOptions {
     pub kkt_scaling: KktScaling,
     /// The primal-dual system of the L-BFGS solves.
     pub low_rank_system: LowRankSystem,
+    /// Take each search direction from one solve of the factored primal-dual system,
+    /// without IPOPT's residual check and iterative refinement
+    /// (`fast_step_computation yes`). IPOPT otherwise computes the residual of every
+    /// solve and refines at least once (`min_refinement_steps` 1), so an iteration made
+    /// about five MUMPS solves instead of two (issue 15; README, *Session 26*). The
+    /// line search and the convergence test still see the true residuals of the NLP,
+    /// so a converged solution meets the same tolerances; what is lost is IPOPT's
+    /// reaction to an inaccurate solve (more refinement, a higher pivot tolerance).
+    pub fast_step_computation: bool,
     /// Any further options, passed verbatim after the ones above.
     pub extra: Vec<(String, OptionValue)>,
 }
@@ -191,6 +200,7 @@ impl Default for SolverOptions {
             warm_start_push: None,
             kkt_scaling: KktScaling::Automatic,
             low_rank_system: LowRankSystem::Extended,
+            fast_step_computation: false,
             extra: Vec::new(),
         }
     }
@@ -719,6 +729,9 @@ pub fn solve<P: Nlp>(
                 set(name, Num(p))?;
             }
         }
+    }
+    if opts.fast_step_computation {
+        set("fast_step_computation", Str("yes".into()))?;
     }
     if opts.kkt_scaling == KktScaling::None {
         set("mumps_scaling", Int(0))?;

@@ -59,10 +59,15 @@ use serde::{Deserialize, Serialize};
 // `start_lbfgs_max_iter` (100) iterations (`ContinuationOptions::start_handover`).
 // 10: every process runs OpenBLAS's Haswell kernels whatever the CPU
 // (`ocp::numenv::pin_numerical_libraries`): items solved before on a CPU for which OpenBLAS
-// chose other kernels had other bits.
-pub const VERSION: &str = "10";
-/// Version of the stage artifact (the solves, timings and jobs tables).
-pub const STAGE_VERSION: &str = "10";
+// chose other kernels had other bits. 11: every solve of a chain (start, W steps,
+// polishes, retries) takes its steps without IPOPT's residual check and iterative
+// refinement (`SolverOptions::fast_step_computation`); the generic solutions keep them.
+pub const VERSION: &str = "11";
+/// Version of the stage artifact (the solves, timings and jobs tables). The stage's
+/// key does not contain the items' keys, so it moves with [`VERSION`]: a new item
+/// version under the old stage key would leave an existing store's tables, and
+/// every stage after them, as they were.
+pub const STAGE_VERSION: &str = "11";
 
 /// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -224,7 +229,13 @@ impl SolveSection {
         Ok(())
     }
 
-    /// IPOPT options of the cold running solves.
+    /// IPOPT options of a subject's generic solution, the cold L-BFGS solve from the
+    /// standing-based guess. It keeps IPOPT's residual check and refinement of every
+    /// step, unlike the chains ([`Self::continuation`]): far from any optimum the
+    /// refinement guards the steps, and every chain of the subject starts from this
+    /// one solution. Without it subject 3's generic solution ended in a higher
+    /// minimum (J 1.2037 → 1.2275) and all 80 of its chain problems moved (issue 15,
+    /// session 26), for 4 % of the solver time.
     pub fn solver(&self) -> SolverOptions {
         SolverOptions {
             tol: self.tol,
@@ -236,7 +247,10 @@ impl SolveSection {
     /// The continuation's solver settings (MODEL.md 8.9–8.10).
     pub fn continuation(&self) -> ContinuationOptions {
         ContinuationOptions {
-            base: self.solver(),
+            // Issue 15, solve version 11: each step from one solve of the factored
+            // primal-dual system, two MUMPS solves per iteration instead of about five
+            // (README, *Session 26*).
+            base: SolverOptions { fast_step_computation: true, ..self.solver() },
             hessian: self.hessian,
             start_hessian: self.start_hessian,
             warm_max_iter: self.warm_max_iter,
@@ -561,6 +575,22 @@ impl Environments {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_stage_version_is_never_behind_the_item_version() {
+        let n = |v: &str| v.parse::<u32>().unwrap();
+        assert!(n(STAGE_VERSION) >= n(VERSION), "stage {STAGE_VERSION}, items {VERSION}");
+    }
+
+    #[test]
+    fn chains_take_their_steps_unrefined_and_the_generic_solution_refined() {
+        let s = SolveSection::default();
+        assert!(!s.solver().fast_step_computation);
+        let c = s.continuation();
+        for o in [c.start(), c.warm(), c.finish(), c.retry(true), c.retry(false), crate::ocp::polish_options(&c.base)] {
+            assert!(o.fast_step_computation, "{o:?}");
+        }
+    }
 
     #[test]
     fn section_serializes_with_the_same_strings_as_before() {
