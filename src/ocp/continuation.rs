@@ -438,8 +438,8 @@ pub fn solve_item<D: ImplicitDynamics>(
 /// tol 1e-10: such a solve that stops short of it (any status but Solve_Succeeded) is
 /// repeated from the same start with the refinement, and the repeat is kept. In the
 /// default study that was 4 of 240 polishes, which without it ended at IPOPT's
-/// acceptable level and were rejected, and 1 of 57 finishes, whose item then went to
-/// its cold retry and a higher minimum (issue 15, session 26). Returns the solution and
+/// acceptable level and were rejected, and one chain start's finish, whose item then
+/// went to its cold retry and a higher minimum (issue 15, session 26). Returns the solution and
 /// the report of the attempt given up, whose time the item keeps.
 fn solve_tight<D: ImplicitDynamics>(
     dynamics: &D,
