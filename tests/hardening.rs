@@ -615,6 +615,7 @@ fn the_records_count_mumps_calls() {
     solve_stage_in(&study, &store, (midsole::ocp::blas::PANEL_SWITCH_ENV, "on"));
     let a = items(&store);
     assert_eq!(a.len(), 2, "guess and one chain item");
+    let guess = item_named(&store, "guess/");
     for d in &a {
         let record: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("record.json")).unwrap()).unwrap();
         let p = &record["profile"]["solve"];
@@ -629,9 +630,7 @@ fn the_records_count_mumps_calls() {
         // (`fast_step_computation`): the quality-function oracle's two per iteration and
         // a few more after a rejected step, against about five per iteration with
         // IPOPT's residual check and refinement, which the generic solution keeps.
-        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
-        let generic = m["item"].as_str().unwrap().starts_with("guess/");
-        assert_eq!(s < 3 * it, !generic, "{}: {s} solves for {it} iterations", d.display());
+        assert_eq!(s < 3 * it, *d != guess, "{}: {s} solves for {it} iterations", d.display());
     }
 }
 

@@ -46,6 +46,20 @@ pub fn warm_start_options(base: &SolverOptions) -> SolverOptions {
     }
 }
 
+/// The options of a chain's solves (its start and the start's exact finish, the warm W
+/// steps, the polishes, the retries: [`ContinuationOptions::base`]) from those of the
+/// subject's generic solution: each step from one solve of the factored primal-dual
+/// system, without IPOPT's residual check and iterative refinement, two MUMPS solves per
+/// iteration instead of about five (issue 15, solve version 11; README, *Session 26*).
+/// The generic solution keeps the refinement: far from any optimum it guards the
+/// steps, and every chain of the subject starts from that one solution. Unrefined, subject
+/// 3's ended in a higher minimum (J 1.2037 → 1.2275) and all 80 of its chain problems
+/// moved, for 4 % of the solver time. A solve to tol 1e-10 that stops short is repeated
+/// with the refinement (`solve_tight`).
+pub fn chain_solver(generic: &SolverOptions) -> SolverOptions {
+    SolverOptions { fast_step_computation: true, ..generic.clone() }
+}
+
 /// Options of the exact-Hessian polish of a converged solution (MODEL.md 8.10:
 /// "converge tightly before computing costs"): warm start, monotone μ with
 /// μ_init = bound_push = bound_frac = 1e-9, tol 1e-10. It takes 6–8 iterations

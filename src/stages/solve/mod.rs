@@ -39,7 +39,7 @@ pub use record::SolveRecord;
 pub use worker::{WorkerArgs, worker};
 
 use crate::ingest::recording::Material;
-use crate::ocp::continuation::ContinuationOptions;
+use crate::ocp::continuation::{ContinuationOptions, chain_solver};
 use crate::ocp::numenv::NumericalEnvironment;
 use crate::ocp::solver::{HessianMode, KktScaling, SolverOptions};
 use crate::pipeline::progress::{Mode, Progress};
@@ -230,12 +230,8 @@ impl SolveSection {
     }
 
     /// IPOPT options of a subject's generic solution, the cold L-BFGS solve from the
-    /// standing-based guess. It keeps IPOPT's residual check and refinement of every
-    /// step, unlike the chains ([`Self::continuation`]): far from any optimum the
-    /// refinement guards the steps, and every chain of the subject starts from this
-    /// one solution. Without it subject 3's generic solution ended in a higher
-    /// minimum (J 1.2037 → 1.2275) and all 80 of its chain problems moved (issue 15,
-    /// session 26), for 4 % of the solver time.
+    /// standing-based guess; the chains' solves take theirs from these
+    /// ([`crate::ocp::continuation::chain_solver`]).
     pub fn solver(&self) -> SolverOptions {
         SolverOptions {
             tol: self.tol,
@@ -247,10 +243,7 @@ impl SolveSection {
     /// The continuation's solver settings (MODEL.md 8.9–8.10).
     pub fn continuation(&self) -> ContinuationOptions {
         ContinuationOptions {
-            // Issue 15, solve version 11: each step from one solve of the factored
-            // primal-dual system, two MUMPS solves per iteration instead of about five
-            // (README, *Session 26*).
-            base: SolverOptions { fast_step_computation: true, ..self.solver() },
+            base: chain_solver(&self.solver()),
             hessian: self.hessian,
             start_hessian: self.start_hessian,
             warm_max_iter: self.warm_max_iter,
