@@ -33,4 +33,13 @@ fn main() {
         // The solve benchmarks too, so that they measure the pipeline's solves.
         println!("cargo:rustc-link-arg-benches=-Wl,--export-dynamic-symbol={symbol}");
     }
+    // And its IPOPT `PDPerturbationHandler::ConsiderNewSystem` (ocp::hessian_shift), a
+    // choice of the solves that ask for it, not of the numerical environment: the tests
+    // solve with it too, for a solve that asks for it fails without it.
+    if linux {
+        let symbol = "_ZN5Ipopt21PDPerturbationHandler17ConsiderNewSystemERdS1_S1_S1_";
+        for kind in ["bins", "benches", "tests"] {
+            println!("cargo:rustc-link-arg-{kind}=-Wl,--export-dynamic-symbol={symbol}");
+        }
+    }
 }

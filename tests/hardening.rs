@@ -631,6 +631,10 @@ fn the_records_count_mumps_calls() {
         // a few more after a rejected step, against about five per iteration with
         // IPOPT's residual check and refinement, which the generic solution keeps.
         assert_eq!(s < 3 * it, *d != guess, "{}: {s} solves for {it} iterations", d.display());
+        // And they keep the Hessian shift from one matrix to the next
+        // (`ocp::hessian_shift`), which the generic solution does not.
+        let kept = count("kept_shifts");
+        assert_eq!(kept > 0, *d != guess, "{}: {kept} matrices from a kept shift, {f} factorizations", d.display());
     }
 }
 

@@ -56,8 +56,13 @@ pub fn warm_start_options(base: &SolverOptions) -> SolverOptions {
 /// 3's ended in a higher minimum (J 1.2037 → 1.2275) and all 80 of its chain problems
 /// moved, for 4 % of the solver time. A solve to tol 1e-10 that stops short is repeated
 /// with the refinement (`solve_tight`).
+///
+/// Since solve version 12 the chain's solves also keep the Hessian shift from one
+/// primal-dual matrix to the next ([`super::hessian_shift`]): a third of the warm W steps'
+/// factorizations had been refused for their inertia (README, *Session 27*). The generic
+/// solution keeps IPOPT's inertia correction, for the reason above.
 pub fn chain_solver(generic: &SolverOptions) -> SolverOptions {
-    SolverOptions { fast_step_computation: true, ..generic.clone() }
+    SolverOptions { fast_step_computation: true, keep_hessian_shift: true, ..generic.clone() }
 }
 
 /// Options of the exact-Hessian polish of a converged solution (MODEL.md 8.10:
@@ -224,6 +229,10 @@ pub struct PhaseTime {
     pub factorizations: u64,
     #[serde(default)]
     pub back_solves: u64,
+    /// Of the factorizations, the matrices first tried with a kept Hessian shift
+    /// ([`super::hessian_shift`]; zero in records made before solve version 12).
+    #[serde(default)]
+    pub kept_shifts: u64,
 }
 
 impl PhaseTime {
@@ -244,6 +253,7 @@ impl PhaseTime {
             self.factorizations += c.factorizations;
             self.back_solves += c.solves;
         }
+        self.kept_shifts += r.kept_shifts;
     }
 }
 
@@ -276,6 +286,7 @@ impl PhaseTime {
             back_solve_s: self.back_solve_s + o.back_solve_s,
             factorizations: self.factorizations + o.factorizations,
             back_solves: self.back_solves + o.back_solves,
+            kept_shifts: self.kept_shifts + o.kept_shifts,
         }
     }
 }

@@ -24,6 +24,7 @@ pub mod collocation;
 pub mod continuation;
 pub mod guess;
 pub mod hessian;
+pub mod hessian_shift;
 pub mod layout;
 pub mod multistart;
 pub mod mumps;

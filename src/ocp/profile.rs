@@ -157,23 +157,26 @@ impl SolverProfile {
 
     /// MUMPS's factorizations and solves per iteration, by kind of problem and over
     /// `all` solves: more than one factorization per iteration are IPOPT's inertia
-    /// corrections (a factorization with the wrong inertia, then one with a Hessian shift).
+    /// corrections (a factorization with the wrong inertia, then one with a Hessian shift);
+    /// and how many of the matrices were first tried with a kept shift
+    /// ([`super::hessian_shift`]).
     fn render_mumps_calls(&self, all: &PhaseTime) -> String {
         let ratio = |a: u64, b: f64| if b > 0.0 { a as f64 / b } else { 0.0 };
         let line = |label: &str, p: &PhaseTime| {
             let it = p.iterations as f64;
             format!(
-                "{label:<24} {:>10} {:>14.2} {:>10} {:>12.2} {:>15.1}\n",
+                "{label:<24} {:>10} {:>14.2} {:>10} {:>12.2} {:>15.1} {:>12}\n",
                 p.factorizations,
                 ratio(p.factorizations, it),
                 p.back_solves,
                 ratio(p.back_solves, it),
                 ratio(p.back_solves, p.factorizations as f64),
+                p.kept_shifts,
             )
         };
         let mut out = format!(
-            "\nMUMPS calls (records made before they were counted add none)\n{:<24} {:>10} {:>14} {:>10} {:>12} {:>15}\n",
-            "problems", "factorize", "per iteration", "solves", "per iteration", "per factorize"
+            "\nMUMPS calls (records made before they were counted add none)\n{:<24} {:>10} {:>14} {:>10} {:>12} {:>15} {:>12}\n",
+            "problems", "factorize", "per iteration", "solves", "per iteration", "per factorize", "kept shifts"
         );
         for (k, t) in &self.kinds {
             out += &line(k.label(), &t.solve);
@@ -202,6 +205,8 @@ mod tests {
             // 1.5 factorizations and 6 solves per iteration
             factorizations: 3 * it as u64 / 2,
             back_solves: 6 * it as u64,
+            // a fifth of the factorizations first tried with a kept shift
+            kept_shifts: 3 * it as u64 / 10,
         }
     }
 
@@ -247,11 +252,12 @@ mod tests {
         let w100 = text.lines().find(|l| l.starts_with("W = 100 ")).expect("a W = 100 line");
         assert!(w100.contains(" 68 ") && w100.contains("6.0"), "{w100}");
         // MUMPS's calls: the warm steps' 140 iterations took 210 factorizations and 840
-        // solves, 1.50 and 6.00 per iteration, 4.0 solves per factorization.
+        // solves, 1.50 and 6.00 per iteration, 4.0 solves per factorization; 42 of the
+        // factorizations were tried with a kept shift first.
         let calls = text.split("MUMPS calls").nth(1).expect("a MUMPS section");
         let warm = calls.lines().find(|l| l.starts_with("warm W steps")).expect("a warm line");
         let cells: Vec<&str> = warm["warm W steps".len()..].split_whitespace().collect();
-        assert_eq!(cells, ["210", "1.50", "840", "6.00", "4.0"], "{warm}");
+        assert_eq!(cells, ["210", "1.50", "840", "6.00", "4.0", "42"], "{warm}");
         // without counts (records made before they were), no section
         let mut old = SolverProfile::default();
         let uncounted = PhaseTime { factorizations: 0, back_solves: 0, ..phase(2.0, 100) };

@@ -177,6 +177,11 @@ pub struct SolverOptions {
     /// so a converged solution meets the same tolerances; what is lost is IPOPT's
     /// reaction to an inaccurate solve (more refinement, a higher pivot tolerance).
     pub fast_step_computation: bool,
+    /// Start a primal-dual matrix after a shifted one from the kept Hessian shift
+    /// rather than unshifted ([`super::hessian_shift`]): fewer factorizations refused
+    /// for their inertia. Needs the process's IPOPT calls to reach midsole's
+    /// `ConsiderNewSystem` (`build.rs`); a solve that asks for it otherwise fails.
+    pub keep_hessian_shift: bool,
     /// Any further options, passed verbatim after the ones above.
     pub extra: Vec<(String, OptionValue)>,
 }
@@ -201,6 +206,7 @@ impl Default for SolverOptions {
             kkt_scaling: KktScaling::Automatic,
             low_rank_system: LowRankSystem::Extended,
             fast_step_computation: false,
+            keep_hessian_shift: false,
             extra: Vec::new(),
         }
     }
@@ -334,6 +340,9 @@ pub struct SolveReport {
     /// MUMPS's numeric factorizations and solves during the solve, when the process
     /// counts them ([`super::mumps_calls`]).
     pub mumps_calls: Option<super::mumps_calls::MumpsCalls>,
+    /// Primal-dual matrices first tried with a kept Hessian shift
+    /// ([`SolverOptions::keep_hessian_shift`]; 0 without it).
+    pub kept_shifts: u64,
 }
 
 /// The wall-clock buckets of IPOPT's timing statistics (`print_timing_statistics`)
@@ -603,6 +612,11 @@ pub enum SolverError {
     InitialPoint { got: usize, expected: usize },
     #[error("exact Hessian requested but the problem provides none")]
     NoHessian,
+    #[error(
+        "keep_hessian_shift requested, but IPOPT's calls of ConsiderNewSystem do not reach midsole's in this \
+         process (build.rs exports it from the binary, the benchmarks and the tests)"
+    )]
+    HessianShiftUnbound,
 }
 
 /// Serialises solves within one process: MUMPS keeps global state and crashes when two
@@ -755,6 +769,10 @@ pub fn solve<P: Nlp>(
     // warm W = 100 step then took 56–75 iterations depending on what ran before
     // (measured on RBDS001 SOFT, the same inputs).
     super::mumps::reset_ordering_random_state();
+    if opts.keep_hessian_shift && !super::hessian_shift::bound() {
+        return Err(SolverError::HessianShiftUnbound);
+    }
+    let keeping = super::hessian_shift::Keeping::new(opts.keep_hessian_shift);
     let calls0 = super::mumps_calls::counted();
     let wall0 = Instant::now();
     let cpu0 = process_cpu_time();
@@ -762,6 +780,8 @@ pub fn solve<P: Nlp>(
     let wall_time = wall0.elapsed().as_secs_f64();
     let cpu_time = process_cpu_time() - cpu0;
     let mumps_calls = calls0.zip(super::mumps_calls::counted()).map(|(before, after)| after.since(before));
+    let kept_shifts = keeping.kept();
+    drop(keeping);
     let status = Status::from_ipopt(res.status);
     let sol = res.solver_data.solution;
     let x = sol.primal_variables.to_vec();
@@ -789,6 +809,7 @@ pub fn solve<P: Nlp>(
         callbacks,
         ipopt_timing,
         mumps_calls,
+        kept_shifts,
     })
 }
 

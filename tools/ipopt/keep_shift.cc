@@ -1,7 +1,9 @@
 /*
  * keep_shift.so: an LD_PRELOAD experiment on IPOPT 3.11.9's inertia correction
- * (issue 15; README, "Where the solver time goes", session 20). Not part of the
- * pipeline: it changes the iterates, and so the bits and some minima.
+ * (issue 15; README, "Where the solver time goes", session 20). Since solve
+ * version 12 the pipeline's chain solves apply the same rule through the binary's
+ * own definition (src/ocp/hessian_shift.rs), which gives this library's bits
+ * (session 27); the library stays for preloading into other IPOPT programs.
  *
  * Every new primal-dual matrix is first factored without a Hessian shift
  * (delta_x = 0), also when the previous matrix needed one; over subject 1's 16

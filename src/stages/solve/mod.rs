@@ -62,12 +62,14 @@ use serde::{Deserialize, Serialize};
 // chose other kernels had other bits. 11: every solve of a chain (start, W steps,
 // polishes, retries) takes its steps without IPOPT's residual check and iterative
 // refinement (`SolverOptions::fast_step_computation`); the generic solutions keep them.
-pub const VERSION: &str = "11";
+// 12: the chains' solves keep the Hessian shift from one primal-dual matrix to the next
+// (`SolverOptions::keep_hessian_shift`, `ocp::hessian_shift`).
+pub const VERSION: &str = "12";
 /// Version of the stage artifact (the solves, timings and jobs tables). The stage's
 /// key does not contain the items' keys, so it moves with [`VERSION`]: a new item
 /// version under the old stage key would leave an existing store's tables, and
 /// every stage after them, as they were.
-pub const STAGE_VERSION: &str = "11";
+pub const STAGE_VERSION: &str = "12";
 
 /// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -579,9 +581,11 @@ mod tests {
     fn chains_take_their_steps_unrefined_and_the_generic_solution_refined() {
         let s = SolveSection::default();
         assert!(!s.solver().fast_step_computation);
+        assert!(!s.solver().keep_hessian_shift);
         let c = s.continuation();
         for o in [c.start(), c.warm(), c.finish(), c.retry(true), c.retry(false), crate::ocp::polish_options(&c.base)] {
             assert!(o.fast_step_computation, "{o:?}");
+            assert!(o.keep_hessian_shift, "{o:?}");
         }
     }
 
