@@ -84,7 +84,8 @@ fn members() -> &'static Members {
 
 thread_local! {
     // IPOPT runs a solve on the thread that called it, so the rule and its count are
-    // per thread: tests solve on several threads of one process at once.
+    // per thread: the tests call solves from several threads of one process (one at a
+    // time, under the solve lock), each with its own options.
     static KEEP: Cell<bool> = const { Cell::new(false) };
     static KEPT: Cell<u64> = const { Cell::new(0) };
 }
