@@ -41,6 +41,9 @@ pub const FLOOR: f64 = 1e-8;
 /// default; `get_deltas_for_wrong_inertia` multiplies the last shift by it.
 const DECREASE: f64 = 1.0 / 3.0;
 
+// The mangled name is spelled here, in `consider_new_system`'s `export_name` (which takes
+// a literal only) and in build.rs; `the_test_binary_serves_ipopts_calls` fails if the
+// three ever differ.
 const CONSIDER_NEW_SYSTEM: &CStr = c"_ZN5Ipopt21PDPerturbationHandler17ConsiderNewSystemERdS1_S1_S1_";
 const CURRENT_PERTURBATION: &CStr = c"_ZN5Ipopt21PDPerturbationHandler19CurrentPerturbationERdS1_S1_S1_";
 const DELTAS_FOR_WRONG_INERTIA: &CStr = c"_ZN5Ipopt21PDPerturbationHandler28get_deltas_for_wrong_inertiaERdS1_S1_S1_";

@@ -578,7 +578,7 @@ mod tests {
     }
 
     #[test]
-    fn chains_take_their_steps_unrefined_and_the_generic_solution_refined() {
+    fn chains_take_unrefined_steps_and_keep_the_shift_and_the_generic_solution_does_neither() {
         let s = SolveSection::default();
         assert!(!s.solver().fast_step_computation);
         assert!(!s.solver().keep_hessian_shift);
