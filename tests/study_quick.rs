@@ -100,6 +100,12 @@ fn quick_study_end_to_end() {
     for j in jobs.iter().filter(|j| !j.label.starts_with("guess")) {
         assert!(j.ok && j.start_s >= g.end_s, "chain {} started before the guess ended: {jobs:?}", j.label);
     }
+    // A CONTROL chain starts from its runner's SOFT chain (the shared start): it runs
+    // after that chain, never beside it on the other worker.
+    for j in jobs.iter().filter(|j| j.label.ends_with("/control")) {
+        let soft = jobs.iter().find(|s| s.label == j.label.replace("/control", "/soft")).unwrap();
+        assert!(j.start_s >= soft.end_s, "{} started before {} ended: {jobs:?}", j.label, soft.label);
+    }
     let (ok, text, _) = midsole(&store, &["profile", "--study", "pipeline/quick.toml"]);
     assert!(ok && text.contains("chain starts (first W)") && text.contains("Workers of the run"), "{text}");
     assert!(text.contains("chains' problems by W") && text.lines().any(|l| l.starts_with("W = 100 ")), "{text}");
@@ -153,23 +159,36 @@ fn quick_study_end_to_end() {
             }
             assert!(inside as f64 >= 0.8 * total as f64, "W=1 angles within 2 SD at {inside}/{total} nodes");
         }
-        descs.insert((rec.runner.clone(), rec.material.clone(), rec.w.to_bits()), a.manifest.config.clone());
+        if rec.w == 1.0 && rec.material == Material::control() {
+            // The first W of CONTROL starts from the same runner's SOFT solution, the
+            // generic solution's material (solve version 13), warm with the exact Hessian.
+            let from = format!("{}/soft/W1 (", rec.runner);
+            assert!(rec.started_from.starts_with(&from), "{rec:?}");
+        }
+        descs.insert(
+            (rec.runner.clone(), rec.material.clone(), rec.w.to_bits()),
+            (a.manifest.config.clone(), a.manifest.key.clone()),
+        );
     }
-    // SOFT and CONTROL differ only through the contact parameters (same runner, data, start).
-    for ((runner, material, w), d) in &descs {
+    // SOFT and CONTROL differ only through the contact parameters (same runner, data),
+    // and CONTROL's first W starts from SOFT's.
+    for ((runner, material, w), (d, soft_key)) in &descs {
         if *material != Material::soft() || f64::from_bits(*w) != 1.0 {
             continue;
         }
-        let c = &descs[&(runner.clone(), Material::control(), *w)];
+        let (c, _) = &descs[&(runner.clone(), Material::control(), *w)];
         let strip = |v: &serde_json::Value| {
             let mut v = v.clone();
             let b = v["base"].as_object_mut().unwrap();
             b.remove("material");
             b.remove("contact");
+            v.as_object_mut().unwrap().remove("start");
             v
         };
         assert_eq!(strip(d), strip(c), "{runner}");
         assert_ne!(d["base"]["contact"], c["base"]["contact"]);
+        assert_eq!(c["start"], soft_key.as_str(), "{runner}");
+        assert_ne!(d["start"], c["start"], "{runner}: SOFT starts from the generic solution");
     }
 
     // Metabolic cost at W = 100 in the range the paper calls realistic (3–4.5 J/kg/m).

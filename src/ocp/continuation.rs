@@ -360,6 +360,14 @@ impl ItemOutcome {
     pub fn single(solution: RunningSolution, started_from: &str) -> Self {
         Self::from_attempt(Attempt::new(solution), 1, started_from.to_string())
     }
+    /// This outcome after `failed`, the invalid outcome of the same item from the
+    /// shared start `from`: noted, its time added.
+    fn after_failed_start(mut self, from: &str, failed: ItemOutcome) -> Self {
+        self.issues.insert(0, format!("start from {from} ended invalid: {} {:?}", failed.status, failed.issues));
+        (self.wall_s, self.cpu_s) = (self.wall_s + failed.wall_s, self.cpu_s + failed.cpu_s);
+        self.profile = failed.profile.plus(&self.profile);
+        self
+    }
 }
 
 /// Where a chain's next solve starts.
@@ -622,10 +630,21 @@ pub trait ChainCache {
     fn contact_start(&self, _k: usize) -> Result<Option<ChainStart>> {
         Ok(None)
     }
+    /// The start of the chain's first item other than the generic solution: the valid
+    /// first solution of the same runner at the generic solution's material, for a chain
+    /// of another material (`None` for that material's own chain, or when it failed).
+    /// From there the chain's problem differs by the material alone, so a warm
+    /// exact-Hessian step replaces the L-BFGS journey from the generic model to the
+    /// runner (MODEL.md 8.9 (d): every material of the runner starts from the same
+    /// point; issue 15, solve version 13).
+    fn shared_start(&self) -> Result<Option<ChainStart>> {
+        Ok(None)
+    }
 }
 
 /// The W continuation of one chain (MODEL.md 8.9 (c)): item k solves W =
-/// `weights[k]`, the first from `start`, each further one from the last valid
+/// `weights[k]`, the first from the cache's [`ChainCache::shared_start`] if it has one,
+/// else (or when that ends invalid) from `start`, each further one from the last valid
 /// solution. Items found in `cache` are reused, so a resumed chain continues
 /// from the same stored primal and dual values. When the first item fails from
 /// the generic solution and `contact` is given, it is solved again by
@@ -642,14 +661,30 @@ pub fn run_chain<D: ImplicitDynamics, C: ChainCache>(
     let mut out = Vec::with_capacity(weights.len());
     for (k, &w) in weights.iter().enumerate() {
         let solve = || -> Result<ItemOutcome> {
+            let shared = if k == 0 { cache.shared_start()? } else { None };
+            let tried = match &shared {
+                Some(from) => {
+                    let o = solve_item(problem, w, options, from)?;
+                    if o.valid {
+                        return Ok(o);
+                    }
+                    Some((from.description.clone(), o))
+                }
+                None => None,
+            };
             let o = solve_item(problem, w, options, &start)?;
-            if o.valid || !start.generic {
-                return Ok(o);
-            }
-            match (contact, cache.contact_start(k)?) {
-                (Some(c), Some(from)) => c.solve(problem, w, options, &from, o),
-                _ => Ok(o),
-            }
+            let o = if o.valid || !start.generic {
+                o
+            } else {
+                match (contact, cache.contact_start(k)?) {
+                    (Some(c), Some(from)) => c.solve(problem, w, options, &from, o)?,
+                    _ => o,
+                }
+            };
+            Ok(match tried {
+                Some((from, failed)) => o.after_failed_start(&from, failed),
+                None => o,
+            })
         };
         let item = match cache.find(k)? {
             Some(item) => item,

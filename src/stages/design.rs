@@ -239,8 +239,10 @@ pub fn solve_verification(
 ) -> Result<Artifact> {
     let inp_with = verification_inputs(inp, section, p);
     let chain = ChainId::first(runner, &section.name);
-    let no_reference = |k: usize| -> Result<()> { bail!("the reference's item {k} of {runner} is not in the store") };
-    let items = solve_chain(store, &inp_with, &chain, &ChainMode::Here, &no_reference)?;
+    let not_stored = |m: &Material, k: usize| -> Result<()> {
+        bail!("item {k} of {runner}'s {} chain is not in the store", m.as_str())
+    };
+    let items = solve_chain(store, &inp_with, &chain, &ChainMode::Here, &not_stored)?;
     let k = weight_index(&inp_with, section.weight)?;
     items.into_iter().nth(k).ok_or_else(|| anyhow!("verification chain of {runner} has no item {k}"))
 }

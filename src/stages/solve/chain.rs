@@ -8,6 +8,7 @@ use super::item::outputs_table;
 use super::key::SolveItem;
 use super::record::{RecordContext, SolveRecord, multiplier_tables, read_multipliers};
 use crate::contact::Eq1Params;
+use crate::ingest::recording::Material;
 use crate::model::Model;
 use crate::ocp::InitialGuess;
 use crate::ocp::collocation::{ProblemSpec, gait_bounds};
@@ -111,8 +112,37 @@ struct StoreChain<'a> {
     model: &'a Model,
     ctx: RecordContext<'a>,
     mode: &'a ChainMode<'a>,
-    /// Solves the reference material's item k of the same runner (in another process).
-    solve_reference: &'a dyn Fn(usize) -> Result<()>,
+    /// Solves item k of the same runner and start at another material (in another
+    /// process): the reference's for the contact continuation, the shared start's.
+    solve_sibling: &'a SolveSibling<'a>,
+}
+
+/// Solves item k of the chain's runner and start at another material, in a worker
+/// process of its own.
+pub type SolveSibling<'a> = dyn Fn(&Material, usize) -> Result<()> + 'a;
+
+impl StoreChain<'_> {
+    /// The valid solution of item `k` of `sibling` (the same runner and start at
+    /// another material) as a warm start: solved here in a worker process of its own if
+    /// no other worker has stored it yet (same key, same bits); `None` when it failed.
+    fn sibling_start(&self, sibling: &ChainId, k: usize, what: &str) -> Result<Option<ChainStart>> {
+        let items = self.inp.chain_items(sibling)?;
+        let Some(it) = items.get(k) else { return Ok(None) };
+        let a = match self.store.lookup("solve", true, &it.key)? {
+            Some(a) => a,
+            None => {
+                (self.solve_sibling)(&sibling.material, k)
+                    .with_context(|| format!("solving the {what} item {}", it.id))?;
+                self.store.lookup("solve", true, &it.key)?.ok_or_else(|| anyhow!("{} missing after solving", it.id))?
+            }
+        };
+        let rec: SolveRecord = a.json("record")?;
+        if !rec.success {
+            return Ok(None);
+        }
+        let description = format!("{} ({})", it.id, a.manifest.key);
+        Ok(Some(ChainStart { guess: read_guess(&a)?, generic: false, description }))
+    }
 }
 
 impl ChainCache for StoreChain<'_> {
@@ -164,23 +194,14 @@ impl ChainCache for StoreChain<'_> {
         if self.ctx.material == reference {
             return Ok(None);
         }
-        // The reference's item k of the same runner: solved here in a worker process
-        // of its own if no other worker has stored it yet (same key, same bits).
-        let items = self.inp.chain_items(&self.chain.with_material(reference))?;
-        let Some(it) = items.get(k) else { return Ok(None) };
-        let a = match self.store.lookup("solve", true, &it.key)? {
-            Some(a) => a,
-            None => {
-                (self.solve_reference)(k).with_context(|| format!("solving the reference item {}", it.id))?;
-                self.store.lookup("solve", true, &it.key)?.ok_or_else(|| anyhow!("{} missing after solving", it.id))?
-            }
-        };
-        let rec: SolveRecord = a.json("record")?;
-        if !rec.success {
-            return Ok(None);
+        self.sibling_start(&self.chain.with_material(reference), k, "reference")
+    }
+
+    fn shared_start(&self) -> Result<Option<ChainStart>> {
+        match self.inp.shared_start(self.chain) {
+            Some(from) => self.sibling_start(&from, 0, "shared start"),
+            None => Ok(None),
         }
-        let description = format!("{} ({})", it.id, a.manifest.key);
-        Ok(Some(ChainStart { guess: read_guess(&a)?, generic: false, description }))
     }
 }
 
@@ -197,7 +218,7 @@ pub fn solve_chain(
     inp: &SolveInputs,
     chain: &ChainId,
     mode: &ChainMode<'_>,
-    solve_reference: &dyn Fn(usize) -> Result<()>,
+    solve_sibling: &SolveSibling<'_>,
 ) -> Result<Vec<Artifact>> {
     let material = &chain.material;
     let r = inp.runner(&chain.runner)?.clone();
@@ -231,7 +252,7 @@ pub fn solve_chain(
         model: &model,
         ctx: RecordContext { runner: &r, material, w: 0.0, contact: inp.contact(material)? },
         mode,
-        solve_reference,
+        solve_sibling,
     };
     // Contact parameters between the reference's (λ = 0) and this material's (λ = 1).
     let (target, from) = (inp.contact(material)?, inp.contact(&inp.cfg.reference)?);

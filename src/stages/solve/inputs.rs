@@ -261,11 +261,25 @@ impl SolveInputs {
 
     /// The items of one chain, in W order; each key includes the previous one, the
     /// first one of a start s ≥ 2 its perturbation.
+    /// The chain whose first solution `chain`'s first item starts from, if any
+    /// ([`crate::ocp::continuation::ChainCache::shared_start`], solve version 13): the same
+    /// runner and start at the generic solution's material (`guess_material`), when the
+    /// study solves that material and `chain` is of another one. `None`: the chain starts
+    /// from its subject's generic solution (perturbed for a start s ≥ 2).
+    pub fn shared_start(&self, chain: &ChainId) -> Option<ChainId> {
+        let guess = &self.cfg.guess_material;
+        (chain.material != *guess && self.cfg.materials.contains(guess)).then(|| chain.with_material(guess))
+    }
+
     pub fn chain_items(&self, chain: &ChainId) -> Result<Vec<SolveItem>> {
         let r = self.runner(&chain.runner)?;
-        let mut prev = self.guess_item(r.subject)?.key;
+        // The first item's start: the shared start's first item (which carries the
+        // start's perturbation), or the subject's generic solution.
+        let (mut prev, mut perturbation) = match self.shared_start(chain) {
+            Some(from) => (self.chain_items(&from)?.swap_remove(0).key, None),
+            None => (self.guess_item(r.subject)?.key, self.start_perturbation(r, chain.start)?),
+        };
         let base = self.problem_key(r, &chain.material)?;
-        let mut perturbation = self.start_perturbation(r, chain.start)?;
         let mut out = Vec::new();
         for &w in &self.cfg.weights {
             let desc = SolveItemKey::Solve {

@@ -258,8 +258,10 @@ mod tests {
         let s3 = start_items(with(3), 3);
         assert_eq!(s3, start_items(with(5), 3));
         assert!(s3.iter().all(|i| i.id.ends_with("/s3")), "{:?}", s3[0].id);
-        // Each start differs from the others, and every material of a runner gets the
-        // same perturbation (a paired ΔE_met per start); only the first W holds it.
+        // Each start differs from the others, and every material of a runner starts
+        // from the same perturbed point (a paired ΔE_met per start): the generic
+        // material's first W holds the perturbation, and the other materials' first W
+        // starts from that item (the shared start, solve version 13).
         let inp = synthetic_inputs(SolveSection { weights: vec![100.0, 1000.0], ..with(3) });
         let pert = |c: &ChainId| -> Vec<Option<serde_json::Value>> {
             inp.chain_items(c).unwrap().iter().map(|i| i.description.get("perturbation").cloned()).collect()
@@ -267,10 +269,37 @@ mod tests {
         let soft2 = ChainId { start: 2, ..ChainId::first("S001-M01", &Material::soft()) };
         let p = pert(&soft2);
         assert!(p[0].is_some() && p[1].is_none());
-        assert_eq!(p, pert(&soft2.with_material(&Material::control())));
+        let control2 = soft2.with_material(&Material::control());
+        assert!(pert(&control2).iter().all(Option::is_none));
+        let first_key = |c: &ChainId| inp.chain_items(c).unwrap().swap_remove(0);
+        assert_eq!(first_key(&control2).description["start"], first_key(&soft2).key.as_str());
         assert_ne!(p, pert(&ChainId { start: 3, ..soft2.clone() }));
         assert_ne!(p, pert(&ChainId { runner: "S001-M00".into(), ..soft2 }));
         assert!(pert(&ChainId::first("S001-M01", &Material::soft())).iter().all(Option::is_none));
+    }
+
+    #[test]
+    fn other_materials_start_from_the_generic_materials_first_solution_of_the_runner() {
+        let inp = synthetic_inputs(SolveSection::default());
+        assert_eq!(inp.cfg.guess_material, Material::soft());
+        let soft = ChainId::first("S001-M01", &Material::soft());
+        let control = soft.with_material(&Material::control());
+        assert_eq!(inp.shared_start(&soft), None, "the generic solution's material starts from it");
+        assert_eq!(inp.shared_start(&control), Some(soft.clone()));
+        let (s, c) = (inp.chain_items(&soft).unwrap(), inp.chain_items(&control).unwrap());
+        assert_eq!(s[0].description["start"], inp.guess_item(1).unwrap().key.as_str());
+        assert_eq!(c[0].description["start"], s[0].key.as_str());
+        // Later W continue along each material's own chain.
+        assert_eq!(c[1].description["start"], c[0].key.as_str());
+        // A study without the generic solution's material: every chain from the generic solution.
+        let without = synthetic_inputs(SolveSection {
+            materials: vec![Material::control()],
+            reference: Material::control(),
+            ..SolveSection::default()
+        });
+        assert_eq!(without.shared_start(&control), None);
+        let c = without.chain_items(&control).unwrap();
+        assert_eq!(c[0].description["start"], without.guess_item(1).unwrap().key.as_str());
     }
 
     /// `[solve]` settings that change no solution: how to run (`workers`), and

@@ -63,13 +63,16 @@ use serde::{Deserialize, Serialize};
 // polishes, retries) takes its steps without IPOPT's residual check and iterative
 // refinement (`SolverOptions::fast_step_computation`); the generic solutions keep them.
 // 12: the chains' solves keep the Hessian shift from one primal-dual matrix to the next
-// (`SolverOptions::keep_hessian_shift`, `ocp::hessian_shift`).
-pub const VERSION: &str = "12";
+// (`SolverOptions::keep_hessian_shift`, `ocp::hessian_shift`). 13: a chain of a material
+// other than the generic solution's starts from the same runner's first solution at that
+// material (`SolveInputs::shared_start`, `ChainCache::shared_start`), not from the
+// generic solution.
+pub const VERSION: &str = "13";
 /// Version of the stage artifact (the solves, timings and jobs tables). The stage's
 /// key does not contain the items' keys, so it moves with [`VERSION`]: a new item
 /// version under the old stage key would leave an existing store's tables, and
 /// every stage after them, as they were.
-pub const STAGE_VERSION: &str = "12";
+pub const STAGE_VERSION: &str = "13";
 
 /// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -362,8 +365,9 @@ pub fn solve_pending(
     let progress = Progress::start("solve", watched, record::item_failed, Mode::detect());
     // One job list: the guesses first (every chain of a subject starts from its
     // guess), then the chains longest first (most pending items), each waiting only
-    // for its own subject's guess, so a worker starts a chain of a subject whose
-    // guess is done while another subject's guess is still running.
+    // for its own subject's guess (and a shared start's chain, below), so a worker
+    // starts a chain of a subject whose guess is done while another subject's guess is
+    // still running.
     let mut jobs: Vec<Job> = Vec::new();
     let mut guess_job = std::collections::BTreeMap::new();
     for &s in &pending_guess {
@@ -374,12 +378,25 @@ pub fn solve_pending(
             after: Vec::new(),
         });
     }
+    // A chain whose first item starts from another chain's first solution (the shared
+    // start, solve version 13) comes after every chain without one and waits for that
+    // chain if its first item is still to be solved; were it run elsewhere (another
+    // shard), the chain's worker solves that item itself (same key, same bits).
     let mut order: Vec<&ChainPlan> = chains.iter().collect();
-    order.sort_by_key(|c| std::cmp::Reverse(c.pending));
+    order.sort_by_key(|c| (inp.shared_start(&c.chain()).is_some(), std::cmp::Reverse(c.pending)));
+    let mut chain_job = std::collections::BTreeMap::new();
     for c in order {
-        let chain = worker::chain_arg(&c.chain());
+        let id = c.chain();
+        let chain = worker::chain_arg(&id);
         let subject = inp.runner(&c.runner)?.subject;
-        let after = guess_job.get(&subject).map(|&j| vec![j]).unwrap_or_default();
+        let mut after = guess_job.get(&subject).map(|&j| vec![j]).unwrap_or_default();
+        if let Some(from) = inp.shared_start(&id)
+            && let Some(&j) = chain_job.get(&worker::chain_arg(&from))
+            && store.lookup("solve", true, &inp.chain_items(&from)?[0].key)?.is_none()
+        {
+            after.push(j);
+        }
+        chain_job.insert(chain.clone(), jobs.len());
         jobs.push(Job {
             label: chain.clone(),
             args: WorkerArgs { chain: Some(chain), ..base.clone() }.to_args(),

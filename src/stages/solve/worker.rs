@@ -161,13 +161,12 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
                 }
                 Ok(())
             };
-            let reference_chain = chain_arg(&chain.with_material(&inp.cfg.reference));
-            let solve_reference = |k: usize| spawn_item(&reference_chain, k);
+            let solve_sibling = |m: &Material, k: usize| spawn_item(&chain_arg(&chain.with_material(m)), k);
             if let Some(k) = args.item {
-                return solve_chain(&store, &inp, &chain, &ChainMode::Only(k), &solve_reference).map(|_| ());
+                return solve_chain(&store, &inp, &chain, &ChainMode::Only(k), &solve_sibling).map(|_| ());
             }
             let spawn = |k: usize| spawn_item(c, k);
-            solve_chain(&store, &inp, &chain, &ChainMode::Spawn(&spawn), &solve_reference).map(|_| ())
+            solve_chain(&store, &inp, &chain, &ChainMode::Spawn(&spawn), &solve_sibling).map(|_| ())
         }
         _ => bail!("worker solve needs exactly one of --subject or --chain"),
     }
