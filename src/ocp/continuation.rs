@@ -642,6 +642,17 @@ pub trait ChainCache {
     }
 }
 
+/// The material whose chain's first solution of the same runner and start begins the
+/// chain of `material` ([`ChainCache::shared_start`]): the generic solution's material
+/// `guess`, when the study solves it (`materials`) and `material` is another one. The
+/// chain of `guess` itself pays the journey from the generic model to the runner once;
+/// every other material starts from its end, so each differs from that one point by the
+/// material alone (MODEL.md 8.9 (d); issue 15, solve version 13). `None`: the chain starts
+/// from the generic solution.
+pub fn shared_start_material<'a, M: PartialEq>(material: &M, guess: &'a M, materials: &[M]) -> Option<&'a M> {
+    (material != guess && materials.contains(guess)).then_some(guess)
+}
+
 /// The W continuation of one chain (MODEL.md 8.9 (c)): item k solves W =
 /// `weights[k]`, the first from the cache's [`ChainCache::shared_start`] if it has one,
 /// else (or when that ends invalid) from `start`, each further one from the last valid
@@ -661,17 +672,17 @@ pub fn run_chain<D: ImplicitDynamics, C: ChainCache>(
     let mut out = Vec::with_capacity(weights.len());
     for (k, &w) in weights.iter().enumerate() {
         let solve = || -> Result<ItemOutcome> {
-            let shared = if k == 0 { cache.shared_start()? } else { None };
-            let tried = match &shared {
-                Some(from) => {
-                    let o = solve_item(problem, w, options, from)?;
-                    if o.valid {
-                        return Ok(o);
-                    }
-                    Some((from.description.clone(), o))
+            // The shared start first; an invalid outcome from it is kept for the notes.
+            let mut tried = None;
+            if k == 0
+                && let Some(from) = cache.shared_start()?
+            {
+                let o = solve_item(problem, w, options, &from)?;
+                if o.valid {
+                    return Ok(o);
                 }
-                None => None,
-            };
+                tried = Some((from.description, o));
+            }
             let o = solve_item(problem, w, options, &start)?;
             let o = if o.valid || !start.generic {
                 o
@@ -729,6 +740,15 @@ mod tests {
 
     fn v(valid: bool, flagged: bool, objective: f64) -> Verdict {
         Verdict { valid, unflagged: !flagged, objective }
+    }
+
+    #[test]
+    fn only_another_material_of_the_study_starts_from_the_generic_materials_solution() {
+        let (soft, control, foam) = ("soft", "control", "foam");
+        assert_eq!(shared_start_material(&control, &soft, &[soft, control]), Some(&soft));
+        assert_eq!(shared_start_material(&foam, &soft, &[control, soft, foam]), Some(&soft));
+        assert_eq!(shared_start_material(&soft, &soft, &[soft, control]), None, "its own chain");
+        assert_eq!(shared_start_material(&control, &soft, &[control, foam]), None, "not in the study");
     }
 
     #[test]

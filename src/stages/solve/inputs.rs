@@ -8,6 +8,7 @@ use crate::ingest::fukuchi::TRACKING_VARIABLES;
 use crate::ingest::recording::Material;
 use crate::materials::{MaterialEntry, RegionParams};
 use crate::model::{Model, ModelDefaults, MuscleParams};
+use crate::ocp::continuation::shared_start_material;
 use crate::ocp::multistart::StartPerturbation;
 use crate::ocp::tracking::{TrackedSignal, TrackingData, gait_signal_kind};
 use crate::pipeline::Artifact;
@@ -259,18 +260,18 @@ impl SolveInputs {
         Ok(StartPerturbation::for_start(&seed, start))
     }
 
-    /// The items of one chain, in W order; each key includes the previous one, the
-    /// first one of a start s ≥ 2 its perturbation.
-    /// The chain whose first solution `chain`'s first item starts from, if any
-    /// ([`crate::ocp::continuation::ChainCache::shared_start`], solve version 13): the same
-    /// runner and start at the generic solution's material (`guess_material`), when the
-    /// study solves that material and `chain` is of another one. `None`: the chain starts
-    /// from its subject's generic solution (perturbed for a start s ≥ 2).
+    /// The chain whose first solution `chain`'s first item starts from, if any: the
+    /// same runner and start at the material the policy names
+    /// ([`crate::ocp::continuation::shared_start_material`], solve version 13). `None`:
+    /// the chain starts from its subject's generic solution (perturbed for a start s ≥ 2).
     pub fn shared_start(&self, chain: &ChainId) -> Option<ChainId> {
-        let guess = &self.cfg.guess_material;
-        (chain.material != *guess && self.cfg.materials.contains(guess)).then(|| chain.with_material(guess))
+        shared_start_material(&chain.material, &self.cfg.guess_material, &self.cfg.materials)
+            .map(|m| chain.with_material(m))
     }
 
+    /// The items of one chain, in W order; each key includes the previous one, the
+    /// first one of a start s ≥ 2 its perturbation, the first one of a chain with a
+    /// [`Self::shared_start`] that chain's first key.
     pub fn chain_items(&self, chain: &ChainId) -> Result<Vec<SolveItem>> {
         let r = self.runner(&chain.runner)?;
         // The first item's start: the shared start's first item (which carries the
