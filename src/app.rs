@@ -66,6 +66,11 @@ pub fn worker_solve(args: &crate::stages::solve::WorkerArgs) -> Result<String> {
     crate::stages::solve::worker(args).map(|_| String::new())
 }
 
+/// `midsole worker sensitivity`: sensitivity items of the given solve items.
+pub fn worker_sensitivity(args: &crate::stages::sensitivity::SensitivityWorkerArgs) -> Result<String> {
+    crate::stages::sensitivity::worker(args).map(|_| String::new())
+}
+
 /// `midsole worker design`: one iterate or verification chain of the design stage.
 pub fn worker_design(args: &crate::stages::design::DesignWorkerArgs) -> Result<String> {
     crate::stages::design::worker(args).map(|_| String::new())

@@ -198,6 +198,8 @@ enum WorkerCmd {
     Solve(midsole::stages::solve::WorkerArgs),
     /// Solve one runner at one design (iterate or verification chain).
     Design(midsole::stages::design::DesignWorkerArgs),
+    /// Build the sensitivity items of the given solve items.
+    Sensitivity(midsole::stages::sensitivity::SensitivityWorkerArgs),
 }
 
 #[derive(Subcommand)]
@@ -250,6 +252,7 @@ fn main() {
         }
         Cmd::Worker { cmd: WorkerCmd::Solve(args) } => midsole::app::worker_solve(&args),
         Cmd::Worker { cmd: WorkerCmd::Design(args) } => midsole::app::worker_design(&args),
+        Cmd::Worker { cmd: WorkerCmd::Sensitivity(args) } => midsole::app::worker_sensitivity(&args),
         Cmd::Design { cmd: DesignCmd::Export { study, name, catalogue } } => {
             midsole::app::design_export(&study, &name, catalogue.as_deref())
         }

@@ -219,6 +219,9 @@ fn quick_study_end_to_end() {
     assert_eq!(notes["items"], 8, "{notes}");
     assert_eq!(notes["failed_items"], serde_json::json!([]), "{notes}");
     assert!(notes["worst_kkt_residual"].as_f64().unwrap() <= 1e-6, "{notes}");
+    // built in worker processes, none of which failed
+    assert!(notes["worker_jobs"].as_u64().unwrap() >= 1, "{notes}");
+    assert_eq!(notes["failed_worker_jobs"], serde_json::json!([]), "{notes}");
     let el: Vec<ElasticityRow> = Table::read_parquet(&sens.join("elasticities.parquet")).unwrap().rows().unwrap();
     assert_eq!(el.len(), 2 * 2 * 8, "2 materials x 2 W x 8 parameters");
     assert!(el.iter().all(|r| r.runners == 2 && r.mean.is_finite() && r.sd.is_finite()), "{el:?}");
@@ -295,6 +298,41 @@ fn quick_study_end_to_end() {
     let after: Vec<Vec<u8>> =
         ["solution.parquet", "outputs.parquet"].iter().map(|f| std::fs::read(item_dir.join(f)).unwrap()).collect();
     assert!(before == after, "the re-solved item differs from the first solve");
+
+    // The sensitivity items that worker processes built are those the stage builds in
+    // its own process: with workers that fail (`MIDSOLE_BIN=/bin/false`), a rebuild of
+    // the stage builds every item itself, byte-identical.
+    let derivatives = |store: &Path| -> std::collections::BTreeMap<String, Vec<u8>> {
+        std::fs::read_dir(store.join("sensitivity/items"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .map(|p| {
+                (
+                    p.file_name().unwrap().to_string_lossy().into_owned(),
+                    std::fs::read(p.join("derivatives.parquet")).unwrap(),
+                )
+            })
+            .collect()
+    };
+    let by_workers = derivatives(&store);
+    std::fs::remove_dir_all(store.join("sensitivity")).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_midsole"))
+        .args(["--quiet", "run", "--study", "pipeline/quick.toml", "--stage", "sensitivity"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("MIDSOLE_ARTIFACTS", &store)
+        .env("MIDSOLE_BIN", "/bin/false")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("items: solved 8, reused 0"), "{text}");
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(only_key(&store, "sensitivity").join("manifest.json")).unwrap()).unwrap();
+    let notes = &manifest["notes"];
+    let jobs = notes["worker_jobs"].as_u64().unwrap() as usize;
+    assert!(jobs >= 1 && notes["failed_worker_jobs"].as_array().unwrap().len() == jobs, "{notes}");
+    assert_eq!(notes["failed_items"], serde_json::json!([]), "{notes}");
+    assert_eq!(by_workers.len(), 8);
+    assert!(by_workers == derivatives(&store), "the stage's own items differ from the workers'");
 
     // Reproducible: a second store built from scratch has byte-identical cohort files.
     let store2 = tmp.path().join("again");

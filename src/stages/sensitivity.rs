@@ -8,6 +8,7 @@ use super::StudyConfig;
 use super::solve::inputs::SolveInputs;
 use super::solve::item::read_solution;
 use super::solve::record::{SolveRecord, SolveRow, read_multipliers};
+use super::solve::worker::{WorkerBase, load_worker_inputs};
 use crate::ingest::recording::Material;
 use crate::metabolics::measures::{HalfCycle, MeasureOptions, SolveConditions, measure_solution};
 use crate::model::Model;
@@ -18,10 +19,12 @@ use crate::ocp::collocation::{Collocation, ProblemSpec, Symmetry, gait_bounds};
 use crate::ocp::layout::{Layout, Trajectory};
 use crate::ocp::sensitivity::parametric_sensitivity;
 use crate::ocp::sensitivity::{KktFactorization, Sensitivity, path_derivative};
-use crate::pipeline::stage::cached_item;
+use crate::pipeline::stage::{cached_item, item_key};
+use crate::pipeline::workers::{Job, run_jobs, worker_count};
 use crate::pipeline::{Artifact, RunCtx, Stage, Table};
+use crate::pipeline::{Health, Store};
 use crate::stages::solve::item::{ItemOutputs, Solution};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -256,10 +259,133 @@ pub fn elasticity_summary(rows: &[DerivativeRow]) -> Vec<ElasticityRow> {
         .collect()
 }
 
+/// Key of the sensitivity item of solve item `item` (key `solve_key`).
+fn sensitivity_key(item: &str, solve_key: &str, basal: f64, step: f64) -> Result<String> {
+    item_key("sensitivity", ITEM_VERSION, item, &sensitivity_description(solve_key, basal, step))
+}
+
+fn sensitivity_description(solve_key: &str, basal: f64, step: f64) -> serde_json::Value {
+    serde_json::json!({ "solve_item": solve_key, "basal_w_per_kg": basal, "measure_step": step })
+}
+
+/// The sensitivity item of solve item `item` (key `solve_key`), built unless the store
+/// holds it: the same code in the stage's process and in its workers.
+fn sensitivity_item(
+    store: &Store,
+    inp: &SolveInputs,
+    item: &str,
+    solve_key: &str,
+    basal: f64,
+    step: f64,
+) -> Result<Artifact> {
+    let solve_item = store
+        .lookup("solve", true, solve_key)?
+        .with_context(|| format!("solve item {item} is missing or failed hash verification"))?;
+    let setting_of = |rec: &SolveRecord| MeasureSetting {
+        body_mass: rec.body_mass,
+        speed: rec.speed,
+        options: MeasureOptions { basal_w_per_kg: basal },
+    };
+    let description = sensitivity_description(solve_key, basal, step);
+    let inputs = BTreeMap::from([("solve".to_string(), solve_key.to_string())]);
+    let (a, _) = cached_item(store, "sensitivity", ITEM_VERSION, item, &description, inputs, |b| {
+        let (rows, kkt) = item_rows(inp, &solve_item, setting_of, step).with_context(|| format!("item {item}"))?;
+        b.write_table("derivatives", &Table::from_rows(&rows)?)?;
+        b.write_json("kkt", &kkt)?;
+        Ok(BTreeMap::from([("seconds".to_string(), serde_json::json!(kkt.seconds))]))
+    })?;
+    Ok(a)
+}
+
+/// Arguments of `midsole worker sensitivity`: build the sensitivity items of these
+/// solve items.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct SensitivityWorkerArgs {
+    #[command(flatten)]
+    pub base: WorkerBase,
+    /// A solve item, `ID=KEY`; repeated.
+    #[arg(long = "item", required = true)]
+    pub items: Vec<String>,
+    /// `[metabolics] basal_w_per_kg` of the stage's run (E_met includes it).
+    #[arg(long)]
+    pub basal_w_per_kg: f64,
+    /// `[sensitivity] measure_step` of the stage's run.
+    #[arg(long)]
+    pub measure_step: f64,
+}
+
+impl SensitivityWorkerArgs {
+    fn to_args(&self) -> Vec<String> {
+        let mut v = self.base.to_args("sensitivity");
+        for i in &self.items {
+            v.extend(["--item".into(), i.clone()]);
+        }
+        // Rust's Display of f64 round-trips exactly.
+        v.extend(["--basal-w-per-kg".into(), self.basal_w_per_kg.to_string()]);
+        v.extend(["--measure-step".into(), self.measure_step.to_string()]);
+        v
+    }
+}
+
+/// The worker jobs that build the `missing` items: about four per worker, so that the
+/// items' unequal times (0.09–0.3 s at N = 100) even out, few enough that starting a
+/// process (loading the study's inputs) stays small against them. MUMPS is not
+/// thread-safe, so in one process the items' factorizations ran one at a time (a lock)
+/// and the stage used 1.3 of 2 cores; in worker processes they run side by side.
+fn worker_jobs(base: &WorkerBase, missing: &[&SolveRow], basal: f64, step: f64, workers: usize) -> Vec<Job> {
+    if missing.is_empty() {
+        return Vec::new();
+    }
+    let per_job = missing.len().div_ceil(4 * workers.max(1));
+    missing
+        .chunks(per_job)
+        .map(|chunk| {
+            let args = SensitivityWorkerArgs {
+                base: base.clone(),
+                items: chunk.iter().map(|s| format!("{}={}", s.item, s.item_key)).collect(),
+                basal_w_per_kg: basal,
+                measure_step: step,
+            };
+            Job {
+                label: format!("sensitivity of {} items from {}", chunk.len(), chunk[0].item),
+                args: args.to_args(),
+                after: Vec::new(),
+            }
+        })
+        .collect()
+}
+
+/// Run the worker jobs; the failed ones' messages (their items are then built, or fail
+/// with their own error, in the stage's process).
+fn build_in_workers(jobs: &[Job], workers: usize) -> Result<Vec<String>> {
+    if jobs.is_empty() {
+        return Ok(Vec::new());
+    }
+    let outcomes = run_jobs(jobs, workers, |_| {})?;
+    Ok(outcomes.iter().filter(|o| !o.ok).map(|o| format!("{}: {}", o.label, o.message)).collect())
+}
+
+/// Entry point of `midsole worker sensitivity`. Every item is tried; the error names
+/// the ones that failed.
+pub fn worker(args: &SensitivityWorkerArgs) -> Result<()> {
+    let (_, store, inp) = load_worker_inputs(&args.base)?;
+    let mut failed = Vec::new();
+    for spec in &args.items {
+        let (item, key) = spec.split_once('=').ok_or_else(|| anyhow!("bad --item `{spec}` (ID=KEY)"))?;
+        if let Err(e) = sensitivity_item(&store, &inp, item, key, args.basal_w_per_kg, args.measure_step) {
+            failed.push(format!("{item}: {e:#}"));
+        }
+    }
+    if !failed.is_empty() {
+        bail!("no sensitivities for {} items:\n{}", failed.len(), failed.join("\n"));
+    }
+    Ok(())
+}
+
 /// Stage `sensitivity`.
 pub struct SensitivityStage;
 
-/// An item of the stage: its id, artifact and whether it was built in this run.
+/// An item of the stage: its id, artifact and whether this run built it.
 type DoneItem = (String, Artifact, bool);
 
 /// Item version: bump when the derivatives of an unchanged solve item change.
@@ -290,35 +416,34 @@ impl Stage<StudyConfig> for SensitivityStage {
         let solves: Vec<SolveRow> = solve.table("solves")?.rows()?;
         let basal = config.metabolics.basal_w_per_kg;
         let step = config.sensitivity.measure_step;
-        let setting_of = |rec: &SolveRecord| MeasureSetting {
-            body_mass: rec.body_mass,
-            speed: rec.speed,
-            options: MeasureOptions { basal_w_per_kg: basal },
-        };
         let store = ctx.store;
-        // An item without sensitivities (K singular at its solution) is reported
-        // in the notes and left out; the others are kept.
-        let one = |s: &SolveRow| -> Result<DoneItem> {
-            let item = store
-                .lookup("solve", true, &s.item_key)?
-                .with_context(|| format!("solve item {} is missing or failed hash verification", s.item))?;
-            let description =
-                serde_json::json!({ "solve_item": s.item_key, "basal_w_per_kg": basal, "measure_step": step });
-            let inputs = BTreeMap::from([("solve".to_string(), s.item_key.clone())]);
-            let (a, built) = cached_item(store, "sensitivity", ITEM_VERSION, &s.item, &description, inputs, |b| {
-                let (rows, kkt) =
-                    item_rows(&inp, &item, setting_of, step).with_context(|| format!("item {}", s.item))?;
-                b.write_table("derivatives", &Table::from_rows(&rows)?)?;
-                b.write_json("kkt", &kkt)?;
-                Ok(BTreeMap::from([("seconds".to_string(), serde_json::json!(kkt.seconds))]))
-            })?;
-            Ok((s.item.clone(), a, built))
-        };
-        let outcomes: Vec<(String, Result<DoneItem>)> = if config.sensitivity.enabled {
+        let wanted: Vec<&SolveRow> =
+            if config.sensitivity.enabled { solves.iter().filter(|s| s.success).collect() } else { Vec::new() };
+        // The items this run builds, wherever they are built: counted as ran.
+        let mut missing = Vec::new();
+        for s in &wanted {
+            let key = sensitivity_key(&s.item, &s.item_key, basal, step)?;
+            if !matches!(store.check("sensitivity", true, &key), Health::Valid(_)) {
+                missing.push(*s);
+            }
+        }
+        let workers = worker_count(inp.cfg.workers)?;
+        let base = WorkerBase::new(&ctx.study.file, store, &inp.input_keys);
+        let jobs = worker_jobs(&base, &missing, basal, step, workers);
+        let failed_jobs = build_in_workers(&jobs, workers)?;
+        // An item without sensitivities (K singular at its solution) is reported in the
+        // notes and left out; the others are kept. What a worker could not build (its
+        // error, or a worker that did not run) is built here, so its error is the item's.
+        let outcomes: Vec<(String, Result<DoneItem>)> = {
             use rayon::prelude::*;
-            solves.par_iter().filter(|s| s.success).map(|s| (s.item.clone(), one(s))).collect()
-        } else {
-            Vec::new()
+            wanted
+                .par_iter()
+                .map(|s| {
+                    let built = missing.iter().any(|m| m.item == s.item);
+                    let item = sensitivity_item(store, &inp, &s.item, &s.item_key, basal, step);
+                    (s.item.clone(), item.map(|a| (s.item.clone(), a, built)))
+                })
+                .collect()
         };
         let mut done = Vec::new();
         let mut failed = Vec::new();
@@ -332,6 +457,8 @@ impl Stage<StudyConfig> for SensitivityStage {
             eprintln!("sensitivity: no sensitivities for {f}");
         }
         ctx.note("enabled", config.sensitivity.enabled);
+        ctx.note("worker_jobs", jobs.len());
+        ctx.note("failed_worker_jobs", &failed_jobs);
         let mut rows: Vec<DerivativeRow> = Vec::new();
         let (mut seconds, mut worst_residual) = (0.0, 0.0f64);
         for (id, a, built) in &done {
