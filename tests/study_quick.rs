@@ -159,10 +159,11 @@ fn quick_study_end_to_end() {
             }
             assert!(inside as f64 >= 0.8 * total as f64, "W=1 angles within 2 SD at {inside}/{total} nodes");
         }
-        if rec.w == 1.0 && rec.material == Material::control() {
-            // The first W of CONTROL starts from the same runner's SOFT solution, the
-            // generic solution's material (solve version 13), warm with the exact Hessian.
-            let from = format!("{}/soft/W1 (", rec.runner);
+        if rec.material == Material::control() {
+            // Every W of CONTROL starts from the same runner's SOFT solution at that W, the
+            // generic solution's material (solve versions 13 and 14), warm with the exact
+            // Hessian.
+            let from = format!("{}/soft/W{} (", rec.runner, rec.w);
             assert!(rec.started_from.starts_with(&from), "{rec:?}");
         }
         descs.insert(
@@ -171,9 +172,9 @@ fn quick_study_end_to_end() {
         );
     }
     // SOFT and CONTROL differ only through the contact parameters (same runner, data),
-    // and CONTROL's first W starts from SOFT's.
+    // and CONTROL starts each W from SOFT's solution there.
     for ((runner, material, w), (d, soft_key)) in &descs {
-        if *material != Material::soft() || f64::from_bits(*w) != 1.0 {
+        if *material != Material::soft() {
             continue;
         }
         let (c, _) = &descs[&(runner.clone(), Material::control(), *w)];
@@ -183,12 +184,13 @@ fn quick_study_end_to_end() {
             b.remove("material");
             b.remove("contact");
             v.as_object_mut().unwrap().remove("start");
+            v.as_object_mut().unwrap().remove("fallback");
             v
         };
         assert_eq!(strip(d), strip(c), "{runner}");
         assert_ne!(d["base"]["contact"], c["base"]["contact"]);
         assert_eq!(c["start"], soft_key.as_str(), "{runner}");
-        assert_ne!(d["start"], c["start"], "{runner}: SOFT starts from the generic solution");
+        assert_ne!(d["start"], c["start"], "{runner}: SOFT starts from the generic solution or its previous W");
     }
 
     // Metabolic cost at W = 100 in the range the paper calls realistic (3–4.5 J/kg/m).

@@ -630,33 +630,34 @@ pub trait ChainCache {
     fn contact_start(&self, _k: usize) -> Result<Option<ChainStart>> {
         Ok(None)
     }
-    /// The start of the chain's first item other than the generic solution: the valid
-    /// first solution of the same runner at the generic solution's material, for a chain
-    /// of another material (`None` for that material's own chain, or when it failed).
-    /// From there the chain's problem differs by the material alone, so a warm
-    /// exact-Hessian step replaces the L-BFGS journey from the generic model to the
-    /// runner (MODEL.md 8.9 (d): every material of the runner starts from the same
-    /// point; issue 15, solve version 13).
-    fn shared_start(&self) -> Result<Option<ChainStart>> {
+    /// The start of item `k` before the chain's own: the valid solution of item `k` (the
+    /// same W) of the same runner at the generic solution's material, for a chain of
+    /// another material (`None` for that material's own chain, or when it failed). From
+    /// there the item's problem differs by the material alone, so one warm step replaces
+    /// the chain's own W step (×10 in W), and at the first W the L-BFGS journey from the
+    /// generic model to the runner (MODEL.md 8.9 (d): every material of the runner is
+    /// solved along the same path; issue 15, solve versions 13 and 14).
+    fn shared_start(&self, _k: usize) -> Result<Option<ChainStart>> {
         Ok(None)
     }
 }
 
-/// The material whose chain's first solution of the same runner and start begins the
-/// chain of `material` ([`ChainCache::shared_start`]): the generic solution's material
-/// `guess`, when the study solves it (`materials`) and `material` is another one. The
-/// chain of `guess` itself pays the journey from the generic model to the runner once;
-/// every other material starts from its end, so each differs from that one point by the
-/// material alone (MODEL.md 8.9 (d); issue 15, solve version 13). `None`: the chain starts
-/// from the generic solution.
+/// The material whose chain's solution of the same runner, start and W begins each item
+/// of the chain of `material` ([`ChainCache::shared_start`]): the generic solution's
+/// material `guess`, when the study solves it (`materials`) and `material` is another
+/// one. The chain of `guess` itself pays the journey from the generic model to the
+/// runner and the steps in W once; every other material starts each W from its solution
+/// there, so each differs from that path by the material alone (MODEL.md 8.9 (d); issue
+/// 15, solve versions 13 and 14). `None`: the chain follows its own path from the
+/// generic solution.
 pub fn shared_start_material<'a, M: PartialEq>(material: &M, guess: &'a M, materials: &[M]) -> Option<&'a M> {
     (material != guess && materials.contains(guess)).then_some(guess)
 }
 
 /// The W continuation of one chain (MODEL.md 8.9 (c)): item k solves W =
-/// `weights[k]`, the first from the cache's [`ChainCache::shared_start`] if it has one,
-/// else (or when that ends invalid) from `start`, each further one from the last valid
-/// solution. Items found in `cache` are reused, so a resumed chain continues
+/// `weights[k]` from the cache's [`ChainCache::shared_start`] of item k if it has one,
+/// else (or when that ends invalid) from `start` for the first item and from the last
+/// valid solution for each further one. Items found in `cache` are reused, so a resumed chain continues
 /// from the same stored primal and dual values. When the first item fails from
 /// the generic solution and `contact` is given, it is solved again by
 /// [`ContactContinuation`] from the cache's [`ChainCache::contact_start`].
@@ -674,9 +675,7 @@ pub fn run_chain<D: ImplicitDynamics, C: ChainCache>(
         let solve = || -> Result<ItemOutcome> {
             // The shared start first; an invalid outcome from it is kept for the notes.
             let mut tried = None;
-            if k == 0
-                && let Some(from) = cache.shared_start()?
-            {
+            if let Some(from) = cache.shared_start(k)? {
                 let o = solve_item(problem, w, options, &from)?;
                 if o.valid {
                     return Ok(o);

@@ -123,16 +123,21 @@ pub type SolveSibling<'a> = dyn Fn(&Material, usize) -> Result<()> + 'a;
 
 impl StoreChain<'_> {
     /// The valid solution of item `k` of `sibling` (the same runner and start at
-    /// another material) as a warm start: solved here in a worker process of its own if
-    /// no other worker has stored it yet (same key, same bits); `None` when it failed.
+    /// another material) as a warm start: solved here, with the sibling's items before
+    /// it, each in a worker process of its own, if no other worker has stored them yet
+    /// (same keys, same bits); `None` when it failed.
     fn sibling_start(&self, sibling: &ChainId, k: usize, what: &str) -> Result<Option<ChainStart>> {
         let items = self.inp.chain_items(sibling)?;
         let Some(it) = items.get(k) else { return Ok(None) };
         let a = match self.store.lookup("solve", true, &it.key)? {
             Some(a) => a,
             None => {
-                (self.solve_sibling)(&sibling.material, k)
-                    .with_context(|| format!("solving the {what} item {}", it.id))?;
+                for (j, before) in items.iter().enumerate().take(k + 1) {
+                    if self.store.lookup("solve", true, &before.key)?.is_none() {
+                        (self.solve_sibling)(&sibling.material, j)
+                            .with_context(|| format!("solving the {what} item {}", before.id))?;
+                    }
+                }
                 self.store.lookup("solve", true, &it.key)?.ok_or_else(|| anyhow!("{} missing after solving", it.id))?
             }
         };
@@ -197,9 +202,9 @@ impl ChainCache for StoreChain<'_> {
         self.sibling_start(&self.chain.with_material(reference), k, "reference")
     }
 
-    fn shared_start(&self) -> Result<Option<ChainStart>> {
+    fn shared_start(&self, k: usize) -> Result<Option<ChainStart>> {
         match self.inp.shared_start(self.chain) {
-            Some(from) => self.sibling_start(&from, 0, "shared start"),
+            Some(from) => self.sibling_start(&from, k, "shared start"),
             None => Ok(None),
         }
     }

@@ -260,32 +260,40 @@ impl SolveInputs {
         Ok(StartPerturbation::for_start(&seed, start))
     }
 
-    /// The chain whose first solution `chain`'s first item starts from, if any: the
-    /// same runner and start at the material the policy names
-    /// ([`crate::ocp::continuation::shared_start_material`], solve version 13). `None`:
-    /// the chain starts from its subject's generic solution (perturbed for a start s ≥ 2).
+    /// The chain whose solution at the same W each of `chain`'s items starts from, if
+    /// any: the same runner and start at the material the policy names
+    /// ([`crate::ocp::continuation::shared_start_material`], solve versions 13 and 14).
+    /// `None`: the chain starts from its subject's generic solution (perturbed for a
+    /// start s ≥ 2) and follows its own path in W.
     pub fn shared_start(&self, chain: &ChainId) -> Option<ChainId> {
         shared_start_material(&chain.material, &self.cfg.guess_material, &self.cfg.materials)
             .map(|m| chain.with_material(m))
     }
 
     /// The items of one chain, in W order; each key includes the previous one, the
-    /// first one of a start s ≥ 2 its perturbation, the first one of a chain with a
-    /// [`Self::shared_start`] that chain's first key.
+    /// first one of a start s ≥ 2 its perturbation; in a chain with a
+    /// [`Self::shared_start`] each key includes that chain's key at the same W as its
+    /// start, and the previous one as its fallback.
     pub fn chain_items(&self, chain: &ChainId) -> Result<Vec<SolveItem>> {
         let r = self.runner(&chain.runner)?;
-        // The first item's start: the shared start's first item (which carries the
-        // start's perturbation), or the subject's generic solution.
-        let (mut prev, mut perturbation) = match self.shared_start(chain) {
-            Some(from) => (self.chain_items(&from)?.swap_remove(0).key, None),
-            None => (self.guess_item(r.subject)?.key, self.start_perturbation(r, chain.start)?),
-        };
+        let shared = self.shared_start(chain).map(|from| self.chain_items(&from)).transpose()?;
+        // The first item's own start: the subject's generic solution, perturbed for a
+        // start s ≥ 2 (with a shared start the perturbation is in that chain's first key).
+        let mut prev = self.guess_item(r.subject)?.key;
+        let mut perturbation = if shared.is_some() { None } else { self.start_perturbation(r, chain.start)? };
         let base = self.problem_key(r, &chain.material)?;
         let mut out = Vec::new();
-        for &w in &self.cfg.weights {
+        for (k, &w) in self.cfg.weights.iter().enumerate() {
+            // The first item's fallback, the generic solution, is in the shared start's key.
+            let (start, fallback) = match &shared {
+                Some(items) if k == 0 => (items[0].key.clone(), None),
+                Some(items) => (items[k].key.clone(), Some(prev)),
+                None => (prev, None),
+            };
             let desc = SolveItemKey::Solve {
                 w,
-                start: prev,
+                start,
+                fallback,
                 base: base.clone(),
                 chain_solver: self.cfg.chain_solver_settings(),
                 perturbation: perturbation.take(),

@@ -116,13 +116,18 @@ pub struct ProblemKey {
 pub enum SolveItemKey {
     /// A subject's generic solution, solved at the first W.
     Guess { w: f64, base: ProblemKey },
-    /// One W of a chain, started from the item keyed `start` (the previous W or
-    /// the generic guess), so a change early in a chain re-solves what follows.
-    /// The first item of a chain's start s ≥ 2 also holds the perturbation of the
-    /// generic solution it starts from (absent for start 1, so its keys are unchanged).
+    /// One W of a chain, started from the item keyed `start` (the previous W, the
+    /// generic guess, or the shared start's item at the same W), so a change early in a
+    /// chain re-solves what follows. The first item of a chain's start s ≥ 2 also holds
+    /// the perturbation of the generic solution it starts from (absent for start 1, so
+    /// its keys are unchanged). An item after the first that starts from the shared
+    /// start holds the chain's previous item as `fallback`, its start when the shared
+    /// one ends invalid.
     Solve {
         w: f64,
         start: String,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        fallback: Option<String>,
         base: ProblemKey,
         chain_solver: ChainSolverSettings,
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -185,23 +190,41 @@ mod tests {
         let guess = inp.guess_key(1).unwrap();
         let base = inp.problem_key(inp.runner("S001-M00").unwrap(), &Material::soft()).unwrap();
         let chain_solver = inp.cfg.chain_solver_settings();
-        let item = SolveItemKey::Solve { w: 10.0, start: "abc".into(), base, chain_solver, perturbation: None };
+        let item = SolveItemKey::Solve {
+            w: 10.0,
+            start: "abc".into(),
+            fallback: None,
+            base,
+            chain_solver,
+            perturbation: None,
+        };
         // The first item of a start ≥ 2 also holds its perturbation.
         let r = inp.runner("S001-M01").unwrap();
         let SolveItemKey::Solve { w, start, base, chain_solver, .. } = item.clone() else { unreachable!() };
         let perturbation = inp.start_perturbation(r, 2).unwrap();
-        let first_of_start = SolveItemKey::Solve { w, start, base, chain_solver, perturbation };
+        let first_of_start = SolveItemKey::Solve {
+            w,
+            start: start.clone(),
+            fallback: None,
+            base: base.clone(),
+            chain_solver: chain_solver.clone(),
+            perturbation,
+        };
+        // A later W of a chain with a shared start also holds its fallback.
+        let shared =
+            SolveItemKey::Solve { w, start, fallback: Some("def".into()), base, chain_solver, perturbation: None };
         // Field values that stay valid after a change (enum names, other strings).
         let candidates = ["exact", "limited-memory", "soft", "control", "automatic", "none", "other"];
-        for desc in [&guess, &item, &first_of_start] {
+        for desc in [&guess, &item, &first_of_start, &shared] {
             let json = serde_json::to_value(desc).unwrap();
             for (p, n) in FIELDS {
                 if let Some(obj) = json.pointer(p) {
                     let n = match desc {
                         _ if !p.is_empty() => n,
                         SolveItemKey::Guess { .. } => 3,
-                        SolveItemKey::Solve { perturbation: Some(_), .. } => n + 1,
-                        SolveItemKey::Solve { .. } => n,
+                        SolveItemKey::Solve { perturbation, fallback, .. } => {
+                            n + usize::from(perturbation.is_some()) + usize::from(fallback.is_some())
+                        }
                     };
                     assert_eq!(obj.as_object().unwrap().len(), n, "fields of {p:?}");
                 }
@@ -279,7 +302,7 @@ mod tests {
     }
 
     #[test]
-    fn other_materials_start_from_the_generic_materials_first_solution_of_the_runner() {
+    fn other_materials_start_each_w_from_the_generic_materials_solution_of_the_runner() {
         let inp = synthetic_inputs(SolveSection::default());
         assert_eq!(inp.cfg.guess_material, Material::soft());
         let soft = ChainId::first("S001-M01", &Material::soft());
@@ -289,8 +312,16 @@ mod tests {
         let (s, c) = (inp.chain_items(&soft).unwrap(), inp.chain_items(&control).unwrap());
         assert_eq!(s[0].description["start"], inp.guess_item(1).unwrap().key.as_str());
         assert_eq!(c[0].description["start"], s[0].key.as_str());
-        // Later W continue along each material's own chain.
-        assert_eq!(c[1].description["start"], c[0].key.as_str());
+        assert!(c[0].description.get("fallback").is_none(), "the generic solution, in SOFT's first key");
+        // Every later W starts from SOFT's item at that W, with the chain's own previous
+        // item as the fallback (solve version 14); SOFT continues along its own chain.
+        assert_eq!(c.len(), s.len());
+        for k in 1..c.len() {
+            assert_eq!(c[k].description["start"], s[k].key.as_str(), "W {k}");
+            assert_eq!(c[k].description["fallback"], c[k - 1].key.as_str(), "W {k}");
+            assert_eq!(s[k].description["start"], s[k - 1].key.as_str(), "W {k}");
+            assert!(s[k].description.get("fallback").is_none());
+        }
         // A study without the generic solution's material: every chain from the generic solution.
         let without = synthetic_inputs(SolveSection {
             materials: vec![Material::control()],
@@ -300,6 +331,8 @@ mod tests {
         assert_eq!(without.shared_start(&control), None);
         let c = without.chain_items(&control).unwrap();
         assert_eq!(c[0].description["start"], without.guess_item(1).unwrap().key.as_str());
+        assert_eq!(c[1].description["start"], c[0].key.as_str());
+        assert!(c.iter().all(|i| i.description.get("fallback").is_none()));
     }
 
     /// `[solve]` settings that change no solution: how to run (`workers`), and

@@ -66,13 +66,15 @@ use serde::{Deserialize, Serialize};
 // (`SolverOptions::keep_hessian_shift`, `ocp::hessian_shift`). 13: a chain of a material
 // other than the generic solution's starts from the same runner's first solution at that
 // material (`SolveInputs::shared_start`, `ChainCache::shared_start`), not from the
-// generic solution.
-pub const VERSION: &str = "13";
+// generic solution. 14: every item of such a chain starts from the same runner's solution
+// at that material and the same W (`ChainCache::shared_start(k)`), the chain's previous
+// item its fallback.
+pub const VERSION: &str = "14";
 /// Version of the stage artifact (the solves, timings and jobs tables). The stage's
 /// key does not contain the items' keys, so it moves with [`VERSION`]: a new item
 /// version under the old stage key would leave an existing store's tables, and
 /// every stage after them, as they were.
-pub const STAGE_VERSION: &str = "13";
+pub const STAGE_VERSION: &str = "14";
 
 /// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -288,7 +290,18 @@ impl ChainPlan {
     }
 }
 
-/// Deterministic shard of a chain: the first 64 bits of its key modulo `n`.
+/// Whether any of `items` is not (validly) in the store.
+fn pending_any(store: &Store, items: &[key::SolveItem]) -> Result<bool> {
+    for it in items {
+        if store.lookup("solve", true, &it.key)?.is_none() {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
+/// Deterministic shard of a chain: the first 64 bits of its key (of its shared start's
+/// chain, when it has one: [`plan_chains`]) modulo `n`.
 pub fn shard_of(key: &str, n: usize) -> usize {
     (u64::from_str_radix(&key[..16], 16).unwrap_or(0) % n.max(1) as u64) as usize
 }
@@ -303,7 +316,13 @@ pub fn plan_chains(store: &Store, inp: &SolveInputs, shards: Option<usize>) -> R
         let pending =
             items.iter().filter(|it| !matches!(store.check("solve", true, &it.key), Health::Valid(_))).count();
         let key = items.last().map(|x| x.key.clone()).unwrap_or_default();
-        let shard = shards.map(|n| shard_of(&key, n));
+        // A chain that starts from another chain's solutions (the shared start) is in that
+        // chain's shard, so that no shard solves another's items for its own chains.
+        let shard_key = match inp.shared_start(&c) {
+            Some(from) => inp.chain_items(&from)?.last().map(|x| x.key.clone()).unwrap_or_default(),
+            None => key.clone(),
+        };
+        let shard = shards.map(|n| shard_of(&shard_key, n));
         let ChainId { runner, material, start } = c;
         v.push(ChainPlan { runner, material, start, key, items: items.len(), pending, shard });
     }
@@ -378,10 +397,10 @@ pub fn solve_pending(
             after: Vec::new(),
         });
     }
-    // A chain whose first item starts from another chain's first solution (the shared
-    // start, solve version 13) comes after every chain without one and waits for that
-    // chain if its first item is still to be solved; were it run elsewhere (another
-    // shard), the chain's worker solves that item itself (same key, same bits).
+    // A chain whose items start from another chain's solutions (the shared start, solve
+    // versions 13 and 14) comes after every chain without one and waits for that chain
+    // if any of its items is still to be solved; were it run elsewhere (another shard),
+    // the chain's worker solves those items itself (same keys, same bits).
     let mut order: Vec<&ChainPlan> = chains.iter().collect();
     order.sort_by_key(|c| (inp.shared_start(&c.chain()).is_some(), std::cmp::Reverse(c.pending)));
     let mut chain_job = std::collections::BTreeMap::new();
@@ -392,7 +411,7 @@ pub fn solve_pending(
         let mut after = guess_job.get(&subject).map(|&j| vec![j]).unwrap_or_default();
         if let Some(from) = inp.shared_start(&id)
             && let Some(&j) = chain_job.get(&worker::chain_arg(&from))
-            && store.lookup("solve", true, &inp.chain_items(&from)?[0].key)?.is_none()
+            && pending_any(store, &inp.chain_items(&from)?)?
         {
             after.push(j);
         }
@@ -587,6 +606,27 @@ impl Environments {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_runners_materials_are_in_one_shard() {
+        // Every chain of a material other than the generic solution's starts each W from
+        // that material's chain of the runner, so the two must share a shard: a shard
+        // would otherwise solve the other's items for its own chains.
+        let inp = inputs::tests::synthetic_inputs(SolveSection::default());
+        let tmp = tempfile::tempdir().unwrap();
+        let store = Store::open(tmp.path()).unwrap();
+        for n in [2, 3, 7] {
+            let plan = plan_chains(&store, &inp, Some(n)).unwrap();
+            assert_eq!(plan.len(), 4, "2 runners x 2 materials");
+            for c in &plan {
+                let soft = plan.iter().find(|s| s.runner == c.runner && s.material == Material::soft()).unwrap();
+                assert_eq!(c.shard, soft.shard, "{} {:?} of {n}", c.runner, c.material);
+                assert!(c.shard.unwrap() < n);
+            }
+        }
+        // Without shards, none.
+        assert!(plan_chains(&store, &inp, None).unwrap().iter().all(|c| c.shard.is_none()));
+    }
 
     #[test]
     fn the_stage_version_is_never_behind_the_item_version() {
