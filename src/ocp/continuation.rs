@@ -4,7 +4,11 @@
 //! * the generic solution of a subject: a standing solution, a running guess from
 //!   it and the tracked angles, solved cold at the first W (MODEL.md 8.9);
 //! * each W of a chain warm-started (primal and dual values) from the previous
-//!   successful solution, the first from the generic solution (MODEL.md 8.9 (c));
+//!   successful solution, the first from the generic solution (MODEL.md 8.9 (c)); a
+//!   chain of any other material than the generic solution's starts each W from that
+//!   material's solution of the runner at the same W instead, the shared start, so that
+//!   every material of a runner is solved along one path (MODEL.md 8.9 (d), solve
+//!   versions 13 and 14: [`ChainCache::shared_start`], [`shared_start_material`]);
 //! * one cold limited-memory retry of a failed or flagged solve from the same
 //!   primal point (MODEL.md 8.9: "Optimal Solution Found is not enough");
 //! * the exact-Hessian polish of an accepted solution (MODEL.md 8.10: "converge
@@ -655,10 +659,10 @@ pub fn shared_start_material<'a, M: PartialEq>(material: &M, guess: &'a M, mater
 }
 
 /// The W continuation of one chain (MODEL.md 8.9 (c)): item k solves W =
-/// `weights[k]` from the cache's [`ChainCache::shared_start`] of item k if it has one,
-/// else (or when that ends invalid) from `start` for the first item and from the last
-/// valid solution for each further one. Items found in `cache` are reused, so a resumed chain continues
-/// from the same stored primal and dual values. When the first item fails from
+/// `weights[k]` from the cache's [`ChainCache::shared_start`] of item k if it has
+/// one, else (or when that ends invalid) from `start` for the first item and from
+/// the last valid solution for each further one. Items found in `cache` are reused,
+/// so a resumed chain continues from the same stored primal and dual values. When the first item fails from
 /// the generic solution and `contact` is given, it is solved again by
 /// [`ContactContinuation`] from the cache's [`ChainCache::contact_start`].
 pub fn run_chain<D: ImplicitDynamics, C: ChainCache>(

@@ -4,17 +4,19 @@
 //! Initial guesses (MODEL.md 8.9 proposal, no external solution file): per
 //! tracked subject, a standing solution of the subject's default model, then a
 //! running guess from it and the tracking data, solved once at the first W
-//! (the "generic" solution, item `guess/S00k`). Every chain (runner, material)
-//! starts its first W from that generic solution — SOFT and CONTROL of a runner
-//! start from the same point, so the material is the only difference — and
-//! each further W is warm-started from the previous one (primal and dual
-//! values, which are stored with every item so that a resumed chain continues
-//! exactly as an uninterrupted one would).
+//! (the "generic" solution, item `guess/S00k`). The chain (runner, material) of the
+//! generic solution's material (`guess_material`, SOFT) starts its first W from that
+//! generic solution, and each further W is warm-started from the previous one (primal
+//! and dual values, which are stored with every item so that a resumed chain continues
+//! exactly as an uninterrupted one would). Every other material's chain of the runner
+//! starts each W from that chain's solution at the same W (the shared start, solve
+//! versions 13 and 14), its own previous W only as the fallback: SOFT and CONTROL of a
+//! runner are solved along one path, so the material is the only difference.
 //!
 //! Item keys chain: the key of (runner, material, W_k) includes the key of
-//! W_{k−1} (or of the generic guess), so all keys are known before solving, a
-//! change early in a chain re-solves what follows, and adding a W at the end
-//! solves only the new problem.
+//! W_{k−1} (or of the generic guess), and with a shared start that of the shared
+//! chain's W_k, so all keys are known before solving, a change early in a chain
+//! re-solves what follows, and adding a W at the end solves only the new problems.
 //!
 //! Concurrency: chains run in worker processes (`midsole worker solve …`),
 //! because MUMPS is not thread-safe (coin-or/Ipopt#733).
