@@ -662,9 +662,10 @@ pub fn shared_start_material<'a, M: PartialEq>(material: &M, guess: &'a M, mater
 /// `weights[k]` from the cache's [`ChainCache::shared_start`] of item k if it has
 /// one, else (or when that ends invalid) from `start` for the first item and from
 /// the last valid solution for each further one. Items found in `cache` are reused,
-/// so a resumed chain continues from the same stored primal and dual values. When the first item fails from
-/// the generic solution and `contact` is given, it is solved again by
-/// [`ContactContinuation`] from the cache's [`ChainCache::contact_start`].
+/// so a resumed chain continues from the same stored primal and dual values. When
+/// the first item fails from the generic solution and `contact` is given, it is
+/// solved again by [`ContactContinuation`] from the cache's
+/// [`ChainCache::contact_start`].
 pub fn run_chain<D: ImplicitDynamics, C: ChainCache>(
     problem: &ChainProblem<'_, D>,
     weights: &[f64],

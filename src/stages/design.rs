@@ -15,7 +15,7 @@
 //! solve items.
 
 use super::StudyConfig;
-use super::sensitivity::{DerivativeRow, MeasureSetting, differentiated_measures};
+use super::sensitivity::{DerivativeRow, differentiated_measures, measure_setting};
 use super::solve::chain::{read_guess, write_solution_item};
 use super::solve::inputs::{ChainId, SolveInputs};
 use super::solve::item::read_solution;
@@ -28,7 +28,6 @@ use crate::design::{
 };
 use crate::ingest::recording::Material;
 use crate::materials::RegionParams;
-use crate::metabolics::measures::MeasureOptions;
 use crate::model::parametric::{N_CONTACT_PARAMS, contact_pair, contact_vector};
 use crate::ocp::collocation::ProblemSpec;
 use crate::ocp::continuation::{ChainProblem, ChainStart, solve_item};
@@ -282,10 +281,6 @@ pub fn item_e_met(inp: &SolveInputs, basal_w_per_kg: f64, a: &Artifact) -> Resul
     Ok(differentiated_measures(&model, &sol, &s)?[0])
 }
 
-fn measure_setting(rec: &SolveRecord, basal_w_per_kg: f64) -> MeasureSetting {
-    MeasureSetting { body_mass: rec.body_mass, speed: rec.speed, options: MeasureOptions { basal_w_per_kg } }
-}
-
 /// dE_met/dp (all eight parameters, per unit of p) of an item by the IFT
 /// (`stages::sensitivity`), cached as a design item. A singular K is an error; it
 /// is cached too (`failure.json`), so that a resumed run does not factorise it again.
@@ -301,8 +296,7 @@ fn ift_gradient(
     let id = format!("{runner}/gradient");
     let inputs = BTreeMap::from([("item".to_string(), a.manifest.key.clone())]);
     let (g, _) = cached_item(store, "design", ITEM_VERSION, &id, &description, inputs, |b| {
-        let setting_of = |rec: &SolveRecord| measure_setting(rec, basal);
-        match super::sensitivity::item_rows(inp, a, setting_of, step) {
+        match super::sensitivity::item_rows(inp, a, basal, step) {
             Ok((rows, kkt)) => {
                 b.write_table("derivatives", &Table::from_rows(&rows)?)?;
                 b.write_json("kkt", &kkt)?;

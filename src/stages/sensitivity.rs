@@ -26,7 +26,7 @@ use crate::pipeline::{Health, Store};
 use crate::stages::solve::item::{ItemOutputs, Solution};
 use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// The measures whose derivatives the stage reports, in this order.
 pub const DIFFERENTIATED: [&str; 4] = ["e_met", "e_mech", "e_mus", "energy_loss_j"];
@@ -168,11 +168,17 @@ pub struct KktRecord {
     pub kkt_solve_seconds: f64,
 }
 
-/// The sensitivities of one stored solve item.
+/// The measure setting of a solve record: its body mass and speed, and the basal rate of
+/// `[metabolics]`, as the metabolics stage computes E_met.
+pub(crate) fn measure_setting(rec: &SolveRecord, basal_w_per_kg: f64) -> MeasureSetting {
+    MeasureSetting { body_mass: rec.body_mass, speed: rec.speed, options: MeasureOptions { basal_w_per_kg } }
+}
+
+/// The sensitivities of one stored solve item (E_met with the basal rate `basal_w_per_kg`).
 pub(crate) fn item_rows(
     inp: &SolveInputs,
     solve_item: &Artifact,
-    setting_of: impl Fn(&SolveRecord) -> MeasureSetting,
+    basal_w_per_kg: f64,
     step: f64,
 ) -> Result<(Vec<DerivativeRow>, KktRecord)> {
     let t0 = std::time::Instant::now();
@@ -188,7 +194,7 @@ pub(crate) fn item_rows(
     let layout = nlp.layout();
     let z = sol.to_trajectory().pack(&layout);
     let sens = parametric_sensitivity(&mut nlp, &z, &mult)?;
-    let setting = setting_of(&rec);
+    let setting = measure_setting(&rec, basal_w_per_kg);
     let p = model.param_values();
     // The same path derivatives that tests/sensitivity.rs checks against re-solves.
     let derivatives = measure_derivatives(&model, &layout, &z, &sens, &setting, step)?;
@@ -281,15 +287,10 @@ fn sensitivity_item(
     let solve_item = store
         .lookup("solve", true, solve_key)?
         .with_context(|| format!("solve item {item} is missing or failed hash verification"))?;
-    let setting_of = |rec: &SolveRecord| MeasureSetting {
-        body_mass: rec.body_mass,
-        speed: rec.speed,
-        options: MeasureOptions { basal_w_per_kg: basal },
-    };
     let description = sensitivity_description(solve_key, basal, step);
     let inputs = BTreeMap::from([("solve".to_string(), solve_key.to_string())]);
     let (a, _) = cached_item(store, "sensitivity", ITEM_VERSION, item, &description, inputs, |b| {
-        let (rows, kkt) = item_rows(inp, &solve_item, setting_of, step).with_context(|| format!("item {item}"))?;
+        let (rows, kkt) = item_rows(inp, &solve_item, basal, step).with_context(|| format!("item {item}"))?;
         b.write_table("derivatives", &Table::from_rows(&rows)?)?;
         b.write_json("kkt", &kkt)?;
         Ok(BTreeMap::from([("seconds".to_string(), serde_json::json!(kkt.seconds))]))
@@ -420,7 +421,7 @@ impl Stage<StudyConfig> for SensitivityStage {
         let wanted: Vec<&SolveRow> =
             if config.sensitivity.enabled { solves.iter().filter(|s| s.success).collect() } else { Vec::new() };
         // The items this run builds, wherever they are built: counted as ran.
-        let mut missing = Vec::new();
+        let mut missing: Vec<&SolveRow> = Vec::new();
         for s in &wanted {
             let key = sensitivity_key(&s.item, &s.item_key, basal, step)?;
             if !matches!(store.check("sensitivity", true, &key), Health::Valid(_)) {
@@ -431,6 +432,7 @@ impl Stage<StudyConfig> for SensitivityStage {
         let base = WorkerBase::new(&ctx.study.file, store, &inp.input_keys);
         let jobs = worker_jobs(&base, &missing, basal, step, workers);
         let failed_jobs = build_in_workers(&jobs, workers)?;
+        let built: BTreeSet<&str> = missing.iter().map(|s| s.item.as_str()).collect();
         // An item without sensitivities (K singular at its solution) is reported in the
         // notes and left out; the others are kept. What a worker could not build (its
         // error, or a worker that did not run) is built here, so its error is the item's.
@@ -439,9 +441,8 @@ impl Stage<StudyConfig> for SensitivityStage {
             wanted
                 .par_iter()
                 .map(|s| {
-                    let built = missing.iter().any(|m| m.item == s.item);
                     let item = sensitivity_item(store, &inp, &s.item, &s.item_key, basal, step);
-                    (s.item.clone(), item.map(|a| (s.item.clone(), a, built)))
+                    (s.item.clone(), item.map(|a| (s.item.clone(), a, built.contains(s.item.as_str()))))
                 })
                 .collect()
         };

@@ -292,16 +292,6 @@ impl ChainPlan {
     }
 }
 
-/// Whether any of `items` is not (validly) in the store.
-fn pending_any(store: &Store, items: &[key::SolveItem]) -> Result<bool> {
-    for it in items {
-        if store.lookup("solve", true, &it.key)?.is_none() {
-            return Ok(true);
-        }
-    }
-    Ok(false)
-}
-
 /// Deterministic shard of a chain: the first 64 bits of its key (of its shared start's
 /// chain, when it has one: [`plan_chains`]) modulo `n`.
 pub fn shard_of(key: &str, n: usize) -> usize {
@@ -401,8 +391,9 @@ pub fn solve_pending(
     }
     // A chain whose items start from another chain's solutions (the shared start, solve
     // versions 13 and 14) comes after every chain without one and waits for that chain
-    // if any of its items is still to be solved; were it run elsewhere (another shard),
-    // the chain's worker solves those items itself (same keys, same bits).
+    // if it is in the list (every chain here has items still to solve); were it run
+    // elsewhere (another shard), the chain's worker solves those items itself (same
+    // keys, same bits).
     let mut order: Vec<&ChainPlan> = chains.iter().collect();
     order.sort_by_key(|c| (inp.shared_start(&c.chain()).is_some(), std::cmp::Reverse(c.pending)));
     let mut chain_job = std::collections::BTreeMap::new();
@@ -413,7 +404,6 @@ pub fn solve_pending(
         let mut after = guess_job.get(&subject).map(|&j| vec![j]).unwrap_or_default();
         if let Some(from) = inp.shared_start(&id)
             && let Some(&j) = chain_job.get(&worker::chain_arg(&from))
-            && pending_any(store, &inp.chain_items(&from)?)?
         {
             after.push(j);
         }
