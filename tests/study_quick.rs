@@ -165,6 +165,15 @@ fn quick_study_end_to_end() {
             // Hessian.
             let from = format!("{}/soft/W{} (", rec.runner, rec.w);
             assert!(rec.started_from.starts_with(&from), "{rec:?}");
+            // After the first W, moved by CONTROL's difference to SOFT one W before
+            // (solve version 15, `continuation::material_step_start`).
+            if rec.w > 1.0 {
+                let moved = format!(" + {}/control/W1 (", rec.runner);
+                let minus = format!(" − {}/soft/W1 (", rec.runner);
+                assert!(rec.started_from.contains(&moved) && rec.started_from.contains(&minus), "{rec:?}");
+            } else {
+                assert!(!rec.started_from.contains(" + "), "{rec:?}");
+            }
         }
         descs.insert(
             (rec.runner.clone(), rec.material.clone(), rec.w.to_bits()),

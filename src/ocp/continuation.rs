@@ -8,7 +8,9 @@
 //!   chain of any other material than the generic solution's starts each W from that
 //!   material's solution of the runner at the same W instead, the shared start, so that
 //!   every material of a runner is solved along one path (MODEL.md 8.9 (d), solve
-//!   versions 13 and 14: [`ChainCache::shared_start`], [`shared_start_material`]);
+//!   versions 13 and 14: [`ChainCache::shared_start`], [`shared_start_material`]), after
+//!   the first W moved by the material's difference at the previous W (version 15:
+//!   [`material_step_start`]);
 //! * one cold limited-memory retry of a failed or flagged solve from the same
 //!   primal point (MODEL.md 8.9: "Optimal Solution Found is not enough");
 //! * the exact-Hessian polish of an accepted solution (MODEL.md 8.10: "converge
@@ -18,10 +20,12 @@
 //! solutions already exist, stores new ones and turns a stored solution back
 //! into a warm start, so a resumed chain continues exactly as an uninterrupted one.
 
+use super::collocation::Bounds;
 use super::collocation::{ProblemSpec, gait_bounds};
 use super::guess::{
     RunningGuessOptions, StandingHooks, StandingOptions, StandingSolution, running_guess, solve_standing,
 };
+use super::layout::Trajectory;
 use super::solver::{HessianMode, MuStrategy, SolveReport, SolverOptions, Status};
 use super::tracking::TrackingData;
 use super::{InitialGuess, RunningSolution, SolutionCheck, check_solution, solve_running};
@@ -383,6 +387,9 @@ pub struct ChainStart {
     pub generic: bool,
     /// What it is, recorded as `started_from`.
     pub description: String,
+    /// The primal point of the cold retry when it is not `guess`'s: the shared start's
+    /// own solution when `guess` is that solution moved by [`material_step_start`].
+    pub retry_from: Option<Trajectory>,
 }
 
 /// The problem solved along a chain, without its W.
@@ -426,8 +433,9 @@ pub fn solve_item<D: ImplicitDynamics>(
     let mut out = if first.check.clean() {
         ItemOutcome::from_attempt(first, 1, description)
     } else {
-        // The alternative start: the same primal point, without multipliers.
-        let alt = InitialGuess::cold(start.guess.trajectory.clone());
+        // The alternative start: the same primal point (or the solution a predicted one
+        // was made from), without multipliers.
+        let alt = InitialGuess::cold(start.retry_from.clone().unwrap_or_else(|| start.guess.trajectory.clone()));
         let retry_opts = options.retry(first.check.passed());
         let second = Attempt::new(solve_running(dynamics, tracking, &spec, &retry_opts, &alt)?);
         // The item's times are those of both attempts.
@@ -598,7 +606,7 @@ impl<D: ImplicitDynamics> ContactContinuation<'_, D> {
             }
         }
         let description = format!("contact continuation ({steps} solves) from {}", start.description);
-        let last = ChainStart { guess, generic: false, description };
+        let last = ChainStart { guess, generic: false, description, retry_from: None };
         let mut out = solve_item(problem, w, options, &last)?;
         if !out.valid {
             let mut f = failed;
@@ -656,6 +664,44 @@ pub trait ChainCache {
 /// generic solution.
 pub fn shared_start_material<'a, M: PartialEq>(material: &M, guess: &'a M, materials: &[M]) -> Option<&'a M> {
     (material != guess && materials.contains(guess)).then_some(guess)
+}
+
+/// The start of a shared-start item after the chain's first W (solve version 15): the
+/// shared chain's solution at this W moved by the material's difference one W before,
+///
+/// z₀(m, W_k) = z*(s, W_k) + [z*(m, W_{k−1}) − z*(s, W_{k−1})]
+///
+/// with s the generic solution's material and m this chain's, states, controls and T
+/// clamped to `bounds`; the multipliers are those of z*(s, W_k) (moving the constraint
+/// multipliers by their difference too cost 0.9 % more iterations over the three
+/// subjects' one-runner studies, README, *Session 30*). A secant
+/// predictor across materials: what the material changed at W_{k−1} (the feet's
+/// deformation under the other contact law, the GRF, the gait's adjustment to them) it
+/// changes much the same way at W_k, so the warm step starts near the material's
+/// solution instead of having to find that change again. From z*(s, W_k) itself the
+/// first iterates pay for it: at that point CONTROL's dynamics are violated by about
+/// 0.2 and J is 3.6 times its optimum (S002-M00, W = 10), and the steps are short for
+/// the first few iterations. Each subject's one-runner study, the iterations of every
+/// solve and polish: −3.8 % / −4.2 % / −5.5 % (README, *Session 30*). The item
+/// differs from its start still by the material alone at W_k in the sense of MODEL.md
+/// 8.9 (d): the move is the same material's, along the same path, and the cold retry of a
+/// flagged first attempt starts from z*(s, W_k) itself ([`ChainStart::retry_from`]).
+pub fn material_step_start(
+    shared: &InitialGuess,
+    shared_prev: &InitialGuess,
+    own_prev: &InitialGuess,
+    bounds: &Bounds,
+) -> InitialGuess {
+    let (t, sp, op) = (&shared.trajectory, &shared_prev.trajectory, &own_prev.trajectory);
+    let moved = |v: &[f64], a: &[f64], b: &[f64], lo: &[f64], hi: &[f64]| -> Vec<f64> {
+        (0..v.len()).map(|j| (v[j] + (b[j] - a[j])).clamp(lo[j], hi[j])).collect()
+    };
+    let trajectory = Trajectory {
+        x: (0..t.x.len()).map(|i| moved(&t.x[i], &sp.x[i], &op.x[i], &bounds.x_lower, &bounds.x_upper)).collect(),
+        u: (0..t.u.len()).map(|i| moved(&t.u[i], &sp.u[i], &op.u[i], &bounds.u_lower, &bounds.u_upper)).collect(),
+        duration: (t.duration + (op.duration - sp.duration)).clamp(bounds.t_lower, bounds.t_upper),
+    };
+    InitialGuess { trajectory, multipliers: shared.multipliers.clone() }
 }
 
 /// The W continuation of one chain (MODEL.md 8.9 (c)): item k solves W =
@@ -741,9 +787,47 @@ pub fn generic_solution(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ocp::solver::Multipliers;
 
     fn v(valid: bool, flagged: bool, objective: f64) -> Verdict {
         Verdict { valid, unflagged: !flagged, objective }
+    }
+
+    #[test]
+    fn a_material_step_starts_from_the_shared_solution_moved_by_the_materials_last_difference() {
+        let traj = |x: [[f64; 2]; 2], u: [f64; 2], duration: f64| Trajectory {
+            x: x.iter().map(|r| r.to_vec()).collect(),
+            u: u.iter().map(|&c| vec![c]).collect(),
+            duration,
+        };
+        let guess = |t: Trajectory, lambda: f64| InitialGuess {
+            trajectory: t,
+            multipliers: Some(Multipliers { lambda: vec![lambda], z_l: vec![0.5; 5], z_u: vec![0.25; 5] }),
+        };
+        let bounds = Bounds {
+            x_lower: vec![-1.0, 0.0],
+            x_upper: vec![1.0, 10.0],
+            u_lower: vec![0.0],
+            u_upper: vec![1.0],
+            t_lower: 0.2,
+            t_upper: 2.0,
+            node0_fixed: vec![],
+        };
+        let shared = guess(traj([[0.1, 2.0], [0.9, 3.0]], [0.5, 0.02], 0.35), 7.0);
+        let shared_prev = guess(traj([[0.0, 1.0], [0.5, 2.0]], [0.4, 0.10], 0.34), 1.0);
+        let own_prev = guess(traj([[0.2, 1.5], [0.8, 2.5]], [0.3, 0.00], 0.33), 2.0);
+        let z = material_step_start(&shared, &shared_prev, &own_prev, &bounds);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        // z*(s, W_k) + z*(m, W_k−1) − z*(s, W_k−1), entry by entry ...
+        assert!(close(z.trajectory.x[0][0], 0.3) && close(z.trajectory.x[0][1], 2.5), "{:?}", z.trajectory.x);
+        assert!(close(z.trajectory.x[1][1], 3.5));
+        assert!(close(z.trajectory.u[0][0], 0.4));
+        assert!(close(z.trajectory.duration, 0.34));
+        // ... clamped to the bounds: 0.9 + 0.3 > 1 and 0.02 − 0.1 < 0.
+        assert_eq!(z.trajectory.x[1][0], 1.0);
+        assert_eq!(z.trajectory.u[1][0], 0.0);
+        // The multipliers are the shared solution's own.
+        assert_eq!(z.multipliers, shared.multipliers);
     }
 
     #[test]

@@ -218,7 +218,12 @@ pub fn solve_iterate(
             w_reg: inp.cfg.w_reg,
         };
         let problem = ChainProblem { dynamics: &model, tracking, spec };
-        let start = ChainStart { guess: read_guess(&from)?, generic: false, description: from_key.to_string() };
+        let start = ChainStart {
+            guess: read_guess(&from)?,
+            generic: false,
+            description: from_key.to_string(),
+            retry_from: None,
+        };
         let o = solve_item(&problem, section.weight, &inp.cfg.continuation(), &start)?;
         let ctx = RecordContext { runner: &r, material: &section.name, w: section.weight, contact };
         write_solution_item(b, &model, &o, &SolveRecord::new(&o, &ctx))

@@ -10,8 +10,9 @@
 //! and dual values, which are stored with every item so that a resumed chain continues
 //! exactly as an uninterrupted one would). Every other material's chain of the runner
 //! starts each W from that chain's solution at the same W (the shared start, solve
-//! versions 13 and 14), its own previous W only as the fallback: SOFT and CONTROL of a
-//! runner are solved along one path, so the material is the only difference.
+//! versions 13 and 14; after the first W moved by its own difference to it at the
+//! previous W, version 15), its own previous W only as the fallback: SOFT and CONTROL of
+//! a runner are solved along one path, so the material is the only difference.
 //!
 //! Item keys chain: the key of (runner, material, W_k) includes the key of
 //! W_{k−1} (or of the generic guess), and with a shared start that of the shared
@@ -70,13 +71,15 @@ use serde::{Deserialize, Serialize};
 // material (`SolveInputs::shared_start`, `ChainCache::shared_start`), not from the
 // generic solution. 14: every item of such a chain starts from the same runner's solution
 // at that material and the same W (`ChainCache::shared_start(k)`), the chain's previous
-// item its fallback.
-pub const VERSION: &str = "14";
+// item its fallback. 15: such an item after the first W starts from that solution moved by
+// the material's difference at the previous W (`continuation::material_step_start`), its
+// cold retry from the solution itself (`ChainStart::retry_from`).
+pub const VERSION: &str = "15";
 /// Version of the stage artifact (the solves, timings and jobs tables). The stage's
 /// key does not contain the items' keys, so it moves with [`VERSION`]: a new item
 /// version under the old stage key would leave an existing store's tables, and
 /// every stage after them, as they were.
-pub const STAGE_VERSION: &str = "14";
+pub const STAGE_VERSION: &str = "15";
 
 /// Where the Eq. 1 contact parameters of a material come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
