@@ -4,7 +4,10 @@
 CARGO   ?= cargo
 STUDY   ?= pipeline/study.toml
 STAGE   ?=
-BIN     := $(CARGO) run --release --quiet --
+# The study binary's Cargo profile (Cargo.toml: `study` is the release build optimised
+# as one unit, the same bits, a few per cent faster; `release` rebuilds quicker).
+PROFILE ?= study
+BIN     := $(CARGO) run --profile $(PROFILE) --quiet --
 
 .PHONY: setup build study quick stage status test bench fmt clippy clean-unreferenced
 
@@ -13,7 +16,7 @@ setup:
 	@scripts/setup.sh
 
 build: setup
-	$(CARGO) build --release
+	$(CARGO) build --profile $(PROFILE)
 
 study: build
 	$(BIN) run --study $(STUDY)
