@@ -688,11 +688,11 @@ pub fn shared_start_material<'a, M: PartialEq>(material: &M, guess: &'a M, mater
 /// flagged first attempt starts from z*(s, W_k) itself ([`ChainStart::retry_from`]).
 pub fn material_step_start(
     shared: &InitialGuess,
-    shared_prev: &InitialGuess,
-    own_prev: &InitialGuess,
+    shared_prev: &Trajectory,
+    own_prev: &Trajectory,
     bounds: &Bounds,
 ) -> InitialGuess {
-    let (t, sp, op) = (&shared.trajectory, &shared_prev.trajectory, &own_prev.trajectory);
+    let (t, sp, op) = (&shared.trajectory, shared_prev, own_prev);
     let moved = |v: &[f64], a: &[f64], b: &[f64], lo: &[f64], hi: &[f64]| -> Vec<f64> {
         (0..v.len()).map(|j| (v[j] + (b[j] - a[j])).clamp(lo[j], hi[j])).collect()
     };
@@ -704,10 +704,26 @@ pub fn material_step_start(
     InitialGuess { trajectory, multipliers: shared.multipliers.clone() }
 }
 
+/// The shared start `shared` of an item moved by [`material_step_start`], with the shared
+/// chain's and the chain's own valid solutions one W before; recorded as "shared + own −
+/// shared one W before", the cold retry from `shared`'s own point.
+fn moved_shared_start(shared: ChainStart, shared_prev: &ChainStart, own_prev: &ChainStart) -> ChainStart {
+    let guess =
+        material_step_start(&shared.guess, &shared_prev.guess.trajectory, &own_prev.guess.trajectory, &gait_bounds());
+    ChainStart {
+        description: format!("{} + {} − {}", shared.description, own_prev.description, shared_prev.description),
+        retry_from: Some(shared.guess.trajectory),
+        guess,
+        generic: false,
+    }
+}
+
 /// The W continuation of one chain (MODEL.md 8.9 (c)): item k solves W =
 /// `weights[k]` from the cache's [`ChainCache::shared_start`] of item k if it has
-/// one, else (or when that ends invalid) from `start` for the first item and from
-/// the last valid solution for each further one. Items found in `cache` are reused,
+/// one (after the first W moved by [`material_step_start`] when this chain's item k − 1
+/// and the shared start of item k − 1 are valid solutions), else (or when that ends
+/// invalid) from `start` for the first item and from the last valid solution for each
+/// further one. Items found in `cache` are reused,
 /// so a resumed chain continues from the same stored primal and dual values. When
 /// the first item fails from the generic solution and `contact` is given, it is
 /// solved again by [`ContactContinuation`] from the cache's
@@ -721,12 +737,21 @@ pub fn run_chain<D: ImplicitDynamics, C: ChainCache>(
     contact: Option<&ContactContinuation<'_, D>>,
 ) -> Result<Vec<C::Item>> {
     let mut start = start;
+    // Whether `start` is the valid solution of the previous item.
+    let mut start_is_previous = false;
     let mut out = Vec::with_capacity(weights.len());
     for (k, &w) in weights.iter().enumerate() {
         let solve = || -> Result<ItemOutcome> {
             // The shared start first; an invalid outcome from it is kept for the notes.
             let mut tried = None;
             if let Some(from) = cache.shared_start(k)? {
+                let from = match k.checked_sub(1).filter(|_| start_is_previous) {
+                    Some(j) => match cache.shared_start(j)? {
+                        Some(shared_prev) => moved_shared_start(from, &shared_prev, &start),
+                        None => from,
+                    },
+                    None => from,
+                };
                 let o = solve_item(problem, w, options, &from)?;
                 if o.valid {
                     return Ok(o);
@@ -751,9 +776,13 @@ pub fn run_chain<D: ImplicitDynamics, C: ChainCache>(
             Some(item) => item,
             None => cache.solve_and_store(k, &solve)?,
         };
-        if let Some(next) = cache.next_start(k, &item)? {
-            start = next;
-        }
+        start_is_previous = match cache.next_start(k, &item)? {
+            Some(next) => {
+                start = next;
+                true
+            }
+            None => false,
+        };
         out.push(item);
     }
     Ok(out)
@@ -816,7 +845,7 @@ mod tests {
         let shared = guess(traj([[0.1, 2.0], [0.9, 3.0]], [0.5, 0.02], 0.35), 7.0);
         let shared_prev = guess(traj([[0.0, 1.0], [0.5, 2.0]], [0.4, 0.10], 0.34), 1.0);
         let own_prev = guess(traj([[0.2, 1.5], [0.8, 2.5]], [0.3, 0.00], 0.33), 2.0);
-        let z = material_step_start(&shared, &shared_prev, &own_prev, &bounds);
+        let z = material_step_start(&shared, &shared_prev.trajectory, &own_prev.trajectory, &bounds);
         let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
         // z*(s, W_k) + z*(m, W_k−1) − z*(s, W_k−1), entry by entry ...
         assert!(close(z.trajectory.x[0][0], 0.3) && close(z.trajectory.x[0][1], 2.5), "{:?}", z.trajectory.x);

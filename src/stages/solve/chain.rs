@@ -13,8 +13,7 @@ use crate::model::Model;
 use crate::ocp::InitialGuess;
 use crate::ocp::collocation::{ProblemSpec, gait_bounds};
 use crate::ocp::continuation::{
-    ChainCache, ChainProblem, ChainStart, ContactContinuation, ItemOutcome, generic_solution, material_step_start,
-    run_chain,
+    ChainCache, ChainProblem, ChainStart, ContactContinuation, ItemOutcome, generic_solution, run_chain,
 };
 use crate::ocp::guess::RunningGuessOptions;
 use crate::ocp::multistart::perturb;
@@ -204,24 +203,10 @@ impl ChainCache for StoreChain<'_> {
     }
 
     fn shared_start(&self, k: usize) -> Result<Option<ChainStart>> {
-        let Some(from) = self.inp.shared_start(self.chain) else { return Ok(None) };
-        let Some(start) = self.sibling_start(&from, k, "shared start")? else { return Ok(None) };
-        // After the first W, moved by the material's difference at the previous W when
-        // both solutions there are valid (solve version 15).
-        let Some(k_prev) = k.checked_sub(1) else { return Ok(Some(start)) };
-        let Some(shared_prev) = self.sibling_start(&from, k_prev, "shared start")? else { return Ok(Some(start)) };
-        let prev = &self.items[k_prev];
-        let own_prev = match self.store.lookup("solve", true, &prev.key)? {
-            Some(a) if a.json::<SolveRecord>("record")?.success => read_guess(&a)?,
-            _ => return Ok(Some(start)),
-        };
-        let guess = material_step_start(&start.guess, &shared_prev.guess, &own_prev, &gait_bounds());
-        Ok(Some(ChainStart {
-            description: format!("{} + {} ({}) − {}", start.description, prev.id, prev.key, shared_prev.description),
-            retry_from: Some(start.guess.trajectory),
-            guess,
-            generic: false,
-        }))
+        match self.inp.shared_start(self.chain) {
+            Some(from) => self.sibling_start(&from, k, "shared start"),
+            None => Ok(None),
+        }
     }
 }
 

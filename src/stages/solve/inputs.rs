@@ -262,8 +262,9 @@ impl SolveInputs {
 
     /// The chain whose solution at the same W each of `chain`'s items starts from, if
     /// any: the same runner and start at the material the policy names
-    /// ([`crate::ocp::continuation::shared_start_material`], solve versions 13 and 14).
-    /// `None`: the chain starts from its subject's generic solution (perturbed for a
+    /// ([`crate::ocp::continuation::shared_start_material`], solve versions 13 and 14;
+    /// after the first W moved by the chain's own difference to it one W before, version
+    /// 15, from solutions the item's key holds already). `None`: the chain starts from its subject's generic solution (perturbed for a
     /// start s ≥ 2) and follows its own path in W.
     pub fn shared_start(&self, chain: &ChainId) -> Option<ChainId> {
         shared_start_material(&chain.material, &self.cfg.guess_material, &self.cfg.materials)
