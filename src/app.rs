@@ -3,9 +3,9 @@
 
 use crate::pipeline::{Store, audit, store};
 use crate::stages;
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// `midsole run`: run a stage and what it needs; returns the summary line.
 pub fn run(study_file: &Path, stage: Option<&str>, force: bool) -> Result<String> {
@@ -356,6 +356,123 @@ pub fn show(path: &Path, limit: Option<usize>, columns: Option<&str>) -> Result<
         s += &format!("# ... {} more rows\n", t.n_rows() - n);
     }
     Ok(s.trim_end().to_string())
+}
+
+/// Options of `midsole compare`.
+#[derive(Debug, Clone)]
+pub struct CompareOptions {
+    pub material: crate::ingest::recording::Material,
+    pub reference: crate::ingest::recording::Material,
+    /// Objectives within this relative distance are the same minimum (≥ 0).
+    pub rel_tol: f64,
+    /// Pairs whose ΔE_met moved by more than this [pp] are listed (≥ 0).
+    pub moved_pp: f64,
+    pub json: bool,
+}
+
+/// The metabolics `measures.parquet` a run argument of `midsole compare` names:
+/// the file itself, an artifact folder holding it, or a store with exactly one
+/// metabolics artifact.
+fn measures_file(run: &Path) -> Result<PathBuf> {
+    if run.is_file() {
+        return Ok(run.to_path_buf());
+    }
+    let direct = run.join("measures.parquet");
+    if direct.is_file() {
+        return Ok(direct);
+    }
+    let stage = run.join("metabolics");
+    anyhow::ensure!(
+        stage.is_dir(),
+        "{}: neither a measures.parquet, a metabolics artifact folder nor a store with a metabolics stage",
+        run.display()
+    );
+    let mut found: Vec<PathBuf> = std::fs::read_dir(&stage)
+        .with_context(|| format!("cannot read {}", stage.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path().join("measures.parquet")))
+        .filter(|p| p.is_file())
+        .collect();
+    found.sort();
+    match found.len() {
+        1 => Ok(found.remove(0)),
+        0 => bail!("{}: the store has no metabolics artifact", run.display()),
+        _ => bail!(
+            "{}: the store has {} metabolics artifacts; name one of them:\n{}",
+            run.display(),
+            found.len(),
+            found.iter().map(|p| format!("  {}", p.display())).collect::<Vec<_>>().join("\n")
+        ),
+    }
+}
+
+/// `midsole compare RUN RUN…` (README "Comparing runs"): each run's measures table
+/// read, compared by `stats::compare`.
+pub fn compare(runs: &[PathBuf], o: &CompareOptions) -> Result<String> {
+    use crate::stages::metabolics::MeasuresRow;
+    use crate::stats::compare::compare_runs;
+    use crate::stats::multistart::StartObservation;
+    use crate::stats::paired::Arm;
+    anyhow::ensure!(runs.len() >= 2, "compare needs at least two runs");
+    anyhow::ensure!(o.rel_tol.is_finite() && o.rel_tol >= 0.0, "--rel-tol: {} must be a finite number ≥ 0", o.rel_tol);
+    anyhow::ensure!(
+        o.moved_pp.is_finite() && o.moved_pp >= 0.0,
+        "--moved-pp: {} must be a finite number ≥ 0",
+        o.moved_pp
+    );
+    anyhow::ensure!(o.material != o.reference, "--material and --reference are both {}", o.material);
+    let mut files = Vec::with_capacity(runs.len());
+    let mut tables: Vec<Vec<MeasuresRow>> = Vec::with_capacity(runs.len());
+    for run in runs {
+        let f = measures_file(run)?;
+        let rows: Vec<MeasuresRow> = crate::pipeline::Table::read_parquet(&f)?
+            .rows()
+            .with_context(|| format!("{}: not a metabolics measures table", f.display()))?;
+        let mut seen = std::collections::BTreeSet::new();
+        for r in &rows {
+            anyhow::ensure!(
+                seen.insert((r.runner.as_str(), r.material.clone(), r.w.to_bits())),
+                "{}: {} {} at W = {} appears twice (a multi-start study's start_measures? compare its measures table)",
+                f.display(),
+                r.runner,
+                r.material,
+                r.w
+            );
+        }
+        for m in [&o.material, &o.reference] {
+            anyhow::ensure!(rows.iter().any(|r| &r.material == m), "{}: no solution of material {m}", f.display());
+        }
+        files.push(f);
+        tables.push(rows);
+    }
+    let mut obs = Vec::new();
+    for (k, rows) in tables.iter().enumerate() {
+        for r in rows {
+            let arm = if r.material == o.material {
+                Arm::Material
+            } else if r.material == o.reference {
+                Arm::Reference
+            } else {
+                continue;
+            };
+            obs.push(StartObservation {
+                runner: &r.runner,
+                w: r.w,
+                arm,
+                start: k as u32 + 1,
+                valid: r.success,
+                objective: r.objective,
+                e_met: r.e_met_j_per_kg_m,
+            });
+        }
+    }
+    let a = compare_runs(&obs, o.rel_tol, o.moved_pp);
+    let labels: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    if o.json {
+        return Ok(serde_json::to_string_pretty(&serde_json::json!({ "runs": labels, "agreement": a }))?);
+    }
+    Ok(a.render(&labels, &o.material.to_string(), &o.reference.to_string(), o.rel_tol, o.moved_pp)
+        .trim_end()
+        .to_string())
 }
 
 /// Whether building the solve stage's inputs may write to the study's store.

@@ -94,6 +94,29 @@ enum Cmd {
         #[arg(long)]
         columns: Option<String>,
     },
+    /// How several runs of the same problems agree: per W the ΔE_met of each run and
+    /// of every problem's best-known minimum, and the runner × W pairs that moved
+    /// (README "Comparing runs").
+    Compare {
+        /// Each run: a metabolics `measures.parquet`, its artifact folder, or a store
+        /// holding one metabolics artifact.
+        #[arg(required = true, num_args = 2..)]
+        runs: Vec<PathBuf>,
+        /// The compared material.
+        #[arg(long, default_value = "soft")]
+        material: midsole::ingest::recording::Material,
+        /// The reference material.
+        #[arg(long, default_value = "control")]
+        reference: midsole::ingest::recording::Material,
+        /// Objectives J within this relative distance are the same minimum.
+        #[arg(long, default_value_t = 1e-6)]
+        rel_tol: f64,
+        /// List the runner × W pairs whose ΔE_met differs from run 1's by more than this [pp].
+        #[arg(long, default_value_t = 0.005)]
+        moved_pp: f64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Export a solved problem to other software: `midsole export opensim …`.
     Export {
         #[command(subcommand)]
@@ -236,6 +259,10 @@ fn main() {
         Cmd::Status { study, json } => midsole::app::status(&study, json),
         Cmd::Audit { key_or_path, store, json } => midsole::app::audit(&store, &key_or_path, json),
         Cmd::GenInstron { out, seed, virtual_file } => midsole::app::gen_instron(&out, seed, virtual_file.as_deref()),
+        Cmd::Compare { runs, material, reference, rel_tol, moved_pp, json } => {
+            let o = midsole::app::CompareOptions { material, reference, rel_tol, moved_pp, json };
+            midsole::app::compare(&runs, &o)
+        }
         Cmd::Show { file, rows, columns } => midsole::app::show(&file, rows, columns.as_deref()),
         Cmd::Model { cmd: ModelCmd::Eval { runner, material, catalogue, state } } => {
             midsole::app::model_eval(runner.as_deref(), &material, &catalogue, &state)

@@ -4,6 +4,7 @@
 //! statrs provides the Student t distribution but no test, so t is computed
 //! here and p from the CDF.
 
+pub mod compare;
 pub mod multistart;
 pub mod paired;
 pub mod results;
