@@ -447,13 +447,7 @@ pub fn compare(runs: &[PathBuf], o: &CompareOptions) -> Result<String> {
     let mut obs = Vec::new();
     for (k, rows) in tables.iter().enumerate() {
         for r in rows {
-            let arm = if r.material == o.material {
-                Arm::Material
-            } else if r.material == o.reference {
-                Arm::Reference
-            } else {
-                continue;
-            };
+            let Some(arm) = Arm::of(&r.material, &o.material, &o.reference) else { continue };
             obs.push(StartObservation {
                 runner: &r.runner,
                 w: r.w,

@@ -67,13 +67,7 @@ struct Comparison<'a> {
 
 impl Comparison<'_> {
     fn arm_of(&self, m: &Material) -> Option<Arm> {
-        if m == self.material {
-            Some(Arm::Material)
-        } else if m == self.reference {
-            Some(Arm::Reference)
-        } else {
-            None
-        }
+        Arm::of(m, self.material, self.reference)
     }
 }
 

@@ -18,9 +18,9 @@
 //! more than a threshold, with both materials' relative change in J (negative: the
 //! later run reached a lower minimum).
 
-use super::multistart::{StartObservation, cohort_changes, start_spreads};
+use super::multistart::{Candidate, StartObservation, best_objective, cohort_changes, start_spreads};
 use super::paired::Arm;
-use super::{Summary, summary};
+use super::{Summary, relative_change_percent, summary};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -84,12 +84,16 @@ pub fn compare_runs(obs: &[StartObservation<'_>], rel_tol: f64, moved_pp: f64) -
     let n_runs = obs.iter().map(|o| o.start).max().unwrap_or(0);
     let spreads = start_spreads(obs, rel_tol);
     let cohort = cohort_changes(&spreads);
-    // The best-known valid J of every problem.
-    let mut best_j: BTreeMap<Problem<'_>, f64> = BTreeMap::new();
-    for o in obs.iter().filter(|o| o.valid) {
-        let e = best_j.entry(problem(o)).or_insert(o.objective);
-        *e = e.min(o.objective);
-    }
+    // The best-known valid J of every problem: the multi-start study's selection.
+    let candidates: Vec<Candidate<Problem<'_>>> = obs
+        .iter()
+        .map(|o| Candidate { problem: problem(o), start: o.start, valid: o.valid, objective: o.objective })
+        .collect();
+    let best_j: BTreeMap<Problem<'_>, f64> = best_objective(&candidates)
+        .into_iter()
+        .filter(|&(_, i)| candidates[i].valid)
+        .map(|(p, i)| (p, candidates[i].objective))
+        .collect();
     let per_w = cohort
         .iter()
         .map(|c| {
@@ -128,7 +132,7 @@ pub fn compare_runs(obs: &[StartObservation<'_>], rel_tol: f64, moved_pp: f64) -
     let change = |runner: &str, material: bool, w: f64, k: u32| -> f64 {
         let p = (runner, material, w.to_bits());
         match (j_of.get(&(p, 1)), j_of.get(&(p, k))) {
-            (Some(a), Some(b)) => (b / a - 1.0) * 100.0,
+            (Some(first), Some(run)) => relative_change_percent(*run, *first),
             _ => f64::NAN,
         }
     };

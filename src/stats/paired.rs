@@ -16,6 +16,20 @@ pub enum Arm {
     Reference,
 }
 
+impl Arm {
+    /// The arm of a solution of material `m` when `material` is compared with
+    /// `reference`; `None` for a material in neither arm.
+    pub fn of<M: PartialEq>(m: &M, material: &M, reference: &M) -> Option<Arm> {
+        if m == material {
+            Some(Arm::Material)
+        } else if m == reference {
+            Some(Arm::Reference)
+        } else {
+            None
+        }
+    }
+}
+
 /// One observation (one solve): its runner, W, arm (`None` for a material that is
 /// in neither arm) and whether it is valid (the solve passed its checks).
 #[derive(Debug, Clone)]
